@@ -1,0 +1,36 @@
+# One command to set up and run the main job, one to run the tests (README "Quick start").
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.stamp-install
+export OMP_WAIT_POLICY := PASSIVE
+export PYOPENGL_PLATFORM := egl
+
+.PHONY: setup demo test lint bench clean
+
+$(STAMP): pyproject.toml requirements-cpu.txt
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements-cpu.txt
+	$(PY) -m pip install -q -e ".[dev]"
+	touch $@
+
+setup: $(STAMP)
+
+# The main job on the shipped default (until the streaming demo lands: a small test split).
+demo: setup
+	$(VENV)/bin/jenga-stream generate --out out/demo --split test --images 20 --seed 5 \
+		--preview out/demo/preview.png
+
+lint: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+
+test: lint
+	$(VENV)/bin/pytest -q
+
+bench: setup
+	$(PY) bench/generate.py
+
+clean:
+	rm -rf out .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,129 @@
+"""Exact amodal silhouettes of a posed mesh, in numpy/OpenCV (no GL).
+
+A pixel belongs to the silhouette when its centre (integer coordinates,
+OpenCV convention) lies inside the projected mesh — the same rule a GL
+rasteriser applies without multisampling, so these masks agree with
+pyrender's label pass. The silhouette is computed on an extended canvas
+(``margin`` image sizes on each side, as the BOP toolkit does) so that the
+part outside the image is counted too.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from jenga_stream.geometry import project, transform_points
+
+BoolArray = NDArray[np.bool_]
+
+
+@dataclass(frozen=True)
+class Silhouette:
+    """A silhouette as a crop: ``mask[r, c]`` is pixel (x0 + c, y0 + r)."""
+
+    x0: int
+    y0: int
+    mask: BoolArray
+
+    @property
+    def count(self) -> int:
+        """Pixels in the silhouette, including those outside the image."""
+        return int(self.mask.sum())
+
+    def bbox(self) -> tuple[int, int, int, int]:
+        """[x, y, w, h] of the silhouette on the extended canvas (may leave the image)."""
+        rows = np.flatnonzero(self.mask.any(axis=1))
+        cols = np.flatnonzero(self.mask.any(axis=0))
+        if rows.size == 0:
+            return (-1, -1, -1, -1)
+        return (
+            self.x0 + int(cols[0]),
+            self.y0 + int(rows[0]),
+            int(cols[-1] - cols[0] + 1),
+            int(rows[-1] - rows[0] + 1),
+        )
+
+    def in_image(self, width: int, height: int) -> BoolArray:
+        """The part inside a width x height image, as a full-size mask."""
+        out = np.zeros((height, width), dtype=bool)
+        h, w = self.mask.shape
+        xa, ya = max(self.x0, 0), max(self.y0, 0)
+        xb, yb = min(self.x0 + w, width), min(self.y0 + h, height)
+        if xa < xb and ya < yb:
+            out[ya:yb, xa:xb] = self.mask[ya - self.y0 : yb - self.y0, xa - self.x0 : xb - self.x0]
+        return out
+
+
+def _canvas_box(
+    uv: np.ndarray, width: int, height: int, margin: float
+) -> tuple[int, int, int, int] | None:
+    lo_x, lo_y = -margin * width, -margin * height
+    hi_x, hi_y = (1 + margin) * width - 1, (1 + margin) * height - 1
+    x0 = int(np.ceil(max(uv[:, 0].min(), lo_x)))
+    y0 = int(np.ceil(max(uv[:, 1].min(), lo_y)))
+    x1 = int(np.floor(min(uv[:, 0].max(), hi_x)))
+    y1 = int(np.floor(min(uv[:, 1].max(), hi_y)))
+    if x1 < x0 or y1 < y0:
+        return None
+    return x0, y0, x1, y1
+
+
+def convex_polygon_mask(polygon: np.ndarray, box: tuple[int, int, int, int]) -> BoolArray:
+    """Pixel centres of ``box`` (x0, y0, x1, y1 inclusive) inside a convex polygon."""
+    x0, y0, x1, y1 = box
+    hull = cv2.convexHull(polygon.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    xs = np.arange(x0, x1 + 1, dtype=np.float64)
+    ys = np.arange(y0, y1 + 1, dtype=np.float64)
+    inside = np.ones((ys.size, xs.size), dtype=bool)
+    n = len(hull)
+    area = 0.0
+    for i in range(n):
+        a, b = hull[i], hull[(i + 1) % n]
+        area += a[0] * b[1] - b[0] * a[1]
+    sign = 1.0 if area >= 0 else -1.0
+    for i in range(n):
+        a, b = hull[i], hull[(i + 1) % n]
+        ex, ey = b - a
+        # cross(edge, p - a) >= 0 for points on the inner side (sign-corrected)
+        cross = ex * (ys[:, None] - a[1]) - ey * (xs[None, :] - a[0])
+        inside &= sign * cross >= -1e-9
+    return inside
+
+
+def silhouette(
+    vertices: np.ndarray,
+    faces: np.ndarray | None,
+    cam_from_obj: np.ndarray,
+    camera_matrix: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    convex: bool,
+    margin: float = 1.0,
+) -> Silhouette:
+    """Amodal silhouette of a mesh (vertices in metres) at ``cam_from_obj``.
+
+    ``convex=True`` uses the projected convex hull with an exact pixel-centre
+    test; otherwise each triangle is filled with OpenCV (sub-pixel precision).
+    Every vertex must be in front of the camera.
+    """
+    pts = transform_points(cam_from_obj, vertices)
+    if float(pts[:, 2].min()) <= 1e-4:
+        raise ValueError("silhouette: mesh crosses the camera plane; not supported")
+    uv = project(camera_matrix, pts)
+    box = _canvas_box(uv, width, height, margin)
+    if box is None:
+        return Silhouette(0, 0, np.zeros((0, 0), dtype=bool))
+    x0, y0, x1, y1 = box
+    if convex or faces is None:
+        return Silhouette(x0, y0, convex_polygon_mask(uv, box))
+    shift = 4
+    canvas = np.zeros((y1 - y0 + 1, x1 - x0 + 1), dtype=np.uint8)
+    tris = np.round((uv[faces] - [x0, y0]) * (1 << shift)).astype(np.int32)
+    for tri in tris:
+        cv2.fillConvexPoly(canvas, tri, 1, lineType=cv2.LINE_8, shift=shift)
+    return Silhouette(x0, y0, canvas.astype(bool))

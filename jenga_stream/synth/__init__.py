@@ -1,0 +1,1 @@
+"""Synthetic stacked-brick scenes: configuration, stacks, cameras, the scene sampler."""
