@@ -25,7 +25,7 @@ def _shard(text: str) -> tuple[int, int]:
     return i, n
 
 
-def _add_generate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def _add_generate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("generate", help="render a split of the synthetic stacked-brick benchmark")
     p.add_argument("--out", type=Path, required=True, help="dataset root (BOP layout)")
     p.add_argument("--split", choices=("train", "val", "test"), required=True)
@@ -33,12 +33,20 @@ def _add_generate(sub: argparse._SubParsersAction) -> None:  # type: ignore[type
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--shard", type=_shard, default=(0, 1), help="i/N: this machine's part")
     p.add_argument("--workers", type=int, default=1, help="rendering processes")
-    p.add_argument("--views-per-scene", type=int, default=None,
-                   help="images per stack (default 10)")
-    p.add_argument("--object-size-mm", type=float, nargs=3, default=None,
-                   metavar=("X", "Y", "Z"), help="a cuboid other than the NF brick")
-    p.add_argument("--object-mesh", type=Path, default=None,
-                   help="a PLY/OBJ mesh in millimetres as the object")
+    p.add_argument(
+        "--views-per-scene", type=int, default=None, help="images per stack (default 10)"
+    )
+    p.add_argument(
+        "--object-size-mm",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("X", "Y", "Z"),
+        help="a cuboid other than the NF brick",
+    )
+    p.add_argument(
+        "--object-mesh", type=Path, default=None, help="a PLY/OBJ mesh in millimetres as the object"
+    )
     p.add_argument("--preview", type=Path, default=None, help="also write a contact sheet PNG")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_generate)
@@ -71,17 +79,28 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     if args.views_per_scene is not None:
         if args.views_per_scene < 1:
             raise UserError("--views-per-scene must be at least 1")
-        config = replace(config, camera=replace(config.camera, views_per_scene=args.views_per_scene))
+        config = replace(
+            config, camera=replace(config.camera, views_per_scene=args.views_per_scene)
+        )
     try:
-        job = GenerateJob(out=args.out, split=args.split, images=args.images, seed=args.seed,
-                          shard=args.shard, workers=args.workers, config=config,
-                          object_source=dict(model.source))
+        job = GenerateJob(
+            out=args.out,
+            split=args.split,
+            images=args.images,
+            seed=args.seed,
+            shard=args.shard,
+            workers=args.workers,
+            config=config,
+            object_source=dict(model.source),
+        )
     except ValueError as exc:
         raise UserError(str(exc)) from None
     summary = generate(job, progress=not args.no_progress)
     rate = summary.images / summary.seconds if summary.seconds > 0 else float("nan")
-    print(f"wrote {summary.images} images in {summary.scenes} scenes to {args.out / args.split} "
-          f"({rate:.2f} images/s; {summary.skipped_scenes} complete scenes skipped)")
+    print(
+        f"wrote {summary.images} images in {summary.scenes} scenes to {args.out / args.split} "
+        f"({rate:.2f} images/s; {summary.skipped_scenes} complete scenes skipped)"
+    )
     if args.preview is not None:
         print(f"contact sheet: {write_contact_sheet(args.out / args.split, args.preview)}")
     return 0
@@ -113,7 +132,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"jenga-stream {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"jenga-stream {args.command}: interrupted; complete scenes are kept", file=sys.stderr)
+        print(
+            f"jenga-stream {args.command}: interrupted; complete scenes are kept", file=sys.stderr
+        )
         return 130
 
 

@@ -19,9 +19,7 @@ F64 = NDArray[np.float64]
 WORLD_UP: F64 = np.array([0.0, 0.0, 1.0])
 
 
-def d435i_cam_from_imu(
-    rpy_deg: tuple[float, float, float], t_m: tuple[float, float, float]
-) -> F64:
+def d435i_cam_from_imu(rpy_deg: tuple[float, float, float], t_m: tuple[float, float, float]) -> F64:
     """A D435i-like ``cam_from_imu``: IMU axes roughly aligned with the colour optical frame."""
     return make_transform(rotation_from_rpy(*np.deg2rad(rpy_deg)), t_m)
 
@@ -35,7 +33,9 @@ def up_in_camera(acc_imu: ArrayLike, cam_from_imu: ArrayLike) -> F64:
     return np.asarray(cam_from_imu, dtype=np.float64)[:3, :3] @ (a / norm)
 
 
-def static_specific_force(world_from_cam: ArrayLike, cam_from_imu: ArrayLike, gravity: float) -> F64:
+def static_specific_force(
+    world_from_cam: ArrayLike, cam_from_imu: ArrayLike, gravity: float
+) -> F64:
     """Noise-free accelerometer reading (IMU frame) of a sensor at rest: +g up."""
     world_from_imu = np.asarray(world_from_cam, dtype=np.float64) @ np.asarray(
         cam_from_imu, dtype=np.float64

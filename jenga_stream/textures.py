@@ -31,7 +31,9 @@ def fractal_noise(
     fx = np.fft.rfftfreq(size)[None, :] * size
     freq = np.sqrt(fx**2 + fy**2)
     octave = np.log2(np.maximum(freq, 1e-9) / base)
-    amp = np.where((octave >= -0.5) & (octave <= octaves - 0.5), decay ** np.clip(octave, 0, None), 0.0)
+    amp = np.where(
+        (octave >= -0.5) & (octave <= octaves - 0.5), decay ** np.clip(octave, 0, None), 0.0
+    )
     amp = amp / np.maximum(freq, 1.0)
     phase = rng.uniform(0.0, 2.0 * np.pi, size=amp.shape)
     out = np.fft.irfft2(amp * np.exp(1j * phase), s=(size, size)).astype(np.float32)
@@ -39,7 +41,9 @@ def fractal_noise(
     return (out - lo) / max(hi - lo, 1e-6)
 
 
-def _colourise(value: F32, dark: Sequence[float], light: Sequence[float]) -> U8:
+def _colourise(
+    value: F32, dark: Sequence[float] | np.ndarray, light: Sequence[float] | np.ndarray
+) -> U8:
     d = np.asarray(dark, np.float32)
     lgt = np.asarray(light, np.float32)
     img = d + value[..., None] * (lgt - d)

@@ -61,8 +61,11 @@ def models_info(model: ObjectModel) -> dict[str, Any]:
         syms.append(_flat(s_mm))
     info: dict[str, Any] = {
         "diameter": model.diameter * M_TO_MM,
-        "min_x": float(lo[0]), "min_y": float(lo[1]), "min_z": float(lo[2]),
-        "size_x": float(hi[0] - lo[0]), "size_y": float(hi[1] - lo[1]),
+        "min_x": float(lo[0]),
+        "min_y": float(lo[1]),
+        "min_z": float(lo[2]),
+        "size_x": float(hi[0] - lo[0]),
+        "size_y": float(hi[1] - lo[1]),
         "size_z": float(hi[2] - lo[2]),
     }
     if syms:
@@ -78,7 +81,10 @@ def write_models(out: Path, model: ObjectModel) -> None:
     mesh_mm.visual = trimesh.visual.ColorVisuals(
         mesh_mm, vertex_colors=np.tile([170, 85, 55, 255], (len(mesh_mm.vertices), 1))
     )
-    (models / f"obj_{OBJ_ID:06d}.ply").write_bytes(mesh_mm.export(file_type="ply", encoding="ascii"))
+    ply = mesh_mm.export(file_type="ply", encoding="ascii")
+    (models / f"obj_{OBJ_ID:06d}.ply").write_bytes(
+        ply if isinstance(ply, bytes) else str(ply).encode()
+    )
     dump_json(models / "models_info.json", models_info(model))
     dump_json(models / "model_source.json", {"name": model.name, **model.source})
 
@@ -109,8 +115,11 @@ class BopSceneWriter:
     def add(self, gt: ImageGT) -> None:
         key = str(gt.im_id)
         name = f"{gt.im_id:06d}"
-        ok, jpg = cv2.imencode(".jpg", cv2.cvtColor(gt.rgb, cv2.COLOR_RGB2BGR),
-                               [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        ok, jpg = cv2.imencode(
+            ".jpg",
+            cv2.cvtColor(gt.rgb, cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY],
+        )
         if not ok:
             raise OSError("could not encode rgb")
         (self.dir / "rgb" / f"{name}.jpg").write_bytes(jpg.tobytes())
@@ -134,20 +143,24 @@ class BopSceneWriter:
         }
         gts, infos = [], []
         for gt_id, inst in enumerate(gt.instances):
-            gts.append({
-                "cam_R_m2c": _flat(inst.cam_from_obj[:3, :3]),
-                "cam_t_m2c": _mm(inst.cam_from_obj[:3, 3]),
-                "obj_id": OBJ_ID,
-            })
-            infos.append({
-                "bbox_obj": list(inst.bbox_obj),
-                "bbox_visib": list(inst.bbox_visib),
-                "px_count_all": inst.px_count_all,
-                "px_count_valid": int((inst.modal & (gt.depth_m > 0)).sum()),
-                "px_count_visib": inst.px_count_visib,
-                "visib_fract": inst.visib_fract,
-                "graspable": inst.graspable,
-            })
+            gts.append(
+                {
+                    "cam_R_m2c": _flat(inst.cam_from_obj[:3, :3]),
+                    "cam_t_m2c": _mm(inst.cam_from_obj[:3, 3]),
+                    "obj_id": OBJ_ID,
+                }
+            )
+            infos.append(
+                {
+                    "bbox_obj": list(inst.bbox_obj),
+                    "bbox_visib": list(inst.bbox_visib),
+                    "px_count_all": inst.px_count_all,
+                    "px_count_valid": int((inst.modal & (gt.depth_m > 0)).sum()),
+                    "px_count_visib": inst.px_count_visib,
+                    "visib_fract": inst.visib_fract,
+                    "graspable": inst.graspable,
+                }
+            )
             stem = f"{name}_{gt_id:06d}.png"
             _png(self.dir / "mask" / stem, inst.amodal.astype(np.uint8) * 255, bilevel=True)
             _png(self.dir / "mask_visib" / stem, inst.modal.astype(np.uint8) * 255, bilevel=True)
@@ -155,7 +168,7 @@ class BopSceneWriter:
         self.scene_gt_info[key] = infos
 
     def close(self) -> None:
-        """Write the JSON files; ``scene_gt_info.json`` last, so its presence marks a complete scene."""
+        """Write the JSON files, scene_gt_info.json last: it marks the scene complete."""
         dump_json(self.dir / "scene_gt.json", self.scene_gt)
         dump_json(self.dir / "scene_camera.json", self.scene_camera)
         dump_json(self.dir / "scene_imu.json", self.scene_imu)
@@ -173,4 +186,6 @@ def load_json(path: Path) -> Any:
 
 def scene_dirs(split_dir: Path) -> list[Path]:
     """Complete scenes of a split (those whose JSON files were all written)."""
-    return sorted(p for p in split_dir.iterdir() if p.is_dir() and (p / "scene_gt_info.json").is_file())
+    return sorted(
+        p for p in split_dir.iterdir() if p.is_dir() and (p / "scene_gt_info.json").is_file()
+    )

@@ -33,34 +33,44 @@ class CocoSceneWriter:
 
     def add(self, gt: ImageGT) -> None:
         h, w = gt.depth_m.shape
-        self.images.append({
-            "id": gt.im_id, "file_name": f"rgb/{gt.im_id:06d}.jpg", "width": w, "height": h,
-        })
+        self.images.append(
+            {
+                "id": gt.im_id,
+                "file_name": f"rgb/{gt.im_id:06d}.jpg",
+                "width": w,
+                "height": h,
+            }
+        )
         for gt_id, inst in enumerate(gt.instances):
             if inst.px_count_visib == 0:
                 continue
-            self.annotations.append({
-                "id": len(self.annotations),
-                "image_id": gt.im_id,
-                "category_id": OBJ_ID,
-                "iscrowd": 0,
-                "area": inst.px_count_visib,
-                "bbox": list(inst.bbox_visib),
-                "segmentation": rle(inst.modal),
-                "width": w,
-                "height": h,
-                "ignore": False,
-                "gt_id": gt_id,
-                "visib_fract": inst.visib_fract,
-                "graspable": inst.graspable,
-                "bbox_obj": list(inst.bbox_obj),
-            })
+            self.annotations.append(
+                {
+                    "id": len(self.annotations),
+                    "image_id": gt.im_id,
+                    "category_id": OBJ_ID,
+                    "iscrowd": 0,
+                    "area": inst.px_count_visib,
+                    "bbox": list(inst.bbox_visib),
+                    "segmentation": rle(inst.modal),
+                    "width": w,
+                    "height": h,
+                    "ignore": False,
+                    "gt_id": gt_id,
+                    "visib_fract": inst.visib_fract,
+                    "graspable": inst.graspable,
+                    "bbox_obj": list(inst.bbox_obj),
+                }
+            )
 
     def close(self) -> None:
-        dump_json(self.path, {
-            "info": {"description": "jenga-stream synthetic stacked bricks", "version": "1"},
-            "licenses": [],
-            "categories": self.categories,
-            "images": self.images,
-            "annotations": self.annotations,
-        })
+        dump_json(
+            self.path,
+            {
+                "info": {"description": "jenga-stream synthetic stacked bricks", "version": "1"},
+                "licenses": [],
+                "categories": self.categories,
+                "images": self.images,
+                "annotations": self.annotations,
+            },
+        )

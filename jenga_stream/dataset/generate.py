@@ -82,8 +82,9 @@ class GenerateSummary:
 def render_scene(
     renderer: Any, model: ObjectModel, job: GenerateJob, scene_index: int, n_views: int
 ) -> int:
-    spec = sample_scene(model, job.config, seed=job.seed, split=job.split,
-                        scene_index=scene_index, n_views=n_views)
+    spec = sample_scene(
+        model, job.config, seed=job.seed, split=job.split, scene_index=scene_index, n_views=n_views
+    )
     split_dir = job.out / job.split
     bop = BopSceneWriter(split_dir, scene_index)
     coco = CocoSceneWriter(bop.dir, model.name)
@@ -108,8 +109,11 @@ def _worker_init(job: GenerateJob) -> None:
     from jenga_stream.render.renderer import SceneRenderer
 
     model = model_from_source(job.object_source)
-    _WORKER.update(job=job, model=model,
-                   renderer=SceneRenderer(job.config.camera.width, job.config.camera.height))
+    _WORKER.update(
+        job=job,
+        model=model,
+        renderer=SceneRenderer(job.config.camera.width, job.config.camera.height),
+    )
 
 
 def _worker_scene(task: tuple[int, int]) -> int:
@@ -178,4 +182,3 @@ def generate(job: GenerateJob, *, progress: bool = True) -> GenerateSummary:
         if bar is not None:
             bar.close()
     return GenerateSummary(done, len(todo), skipped, time.perf_counter() - start)
-

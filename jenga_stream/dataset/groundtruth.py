@@ -81,8 +81,15 @@ def image_gt(
     instances = []
     for i, brick in enumerate(spec.bricks):
         cam_from_obj = cam_from_world @ as_matrix(brick.world_from_obj)
-        sil = silhouette(model.vertices, faces, cam_from_obj, cam_matrix, k.width, k.height,
-                         convex=model.is_convex)
+        sil = silhouette(
+            model.vertices,
+            faces,
+            cam_from_obj,
+            cam_matrix,
+            k.width,
+            k.height,
+            convex=model.is_convex,
+        )
         amodal = sil.in_image(k.width, k.height)
         modal = amodal & (rendered.labels == i + 1)
         instances.append(

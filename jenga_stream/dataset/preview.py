@@ -29,15 +29,23 @@ def annotate(scene_dir: Path, im_id: int) -> np.ndarray:
         info = infos[gt_id]
         if info["px_count_visib"] == 0:
             continue
-        mask = cv2.imread(str(scene_dir / "mask" / f"{im_id:06d}_{gt_id:06d}.png"), cv2.IMREAD_GRAYSCALE)
-        contours, _ = cv2.findContours((mask > 0).astype(np.uint8), cv2.RETR_EXTERNAL,
-                                       cv2.CHAIN_APPROX_SIMPLE)
+        path = scene_dir / "mask" / f"{im_id:06d}_{gt_id:06d}.png"
+        mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        if mask is None:
+            raise FileNotFoundError(f"{path} is missing or unreadable")
+        contours, _ = cv2.findContours(
+            (mask > 0).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE
+        )
         grasp = bool(info["graspable"])
-        cv2.drawContours(img, contours, -1, GRASPABLE_BGR if grasp else OTHER_BGR, 4 if grasp else 2)
+        cv2.drawContours(
+            img, contours, -1, GRASPABLE_BGR if grasp else OTHER_BGR, 4 if grasp else 2
+        )
     return img
 
 
-def contact_sheet(split_dir: Path, *, count: int = 8, columns: int = 4, scale: float = 0.5) -> np.ndarray:
+def contact_sheet(
+    split_dir: Path, *, count: int = 8, columns: int = 4, scale: float = 0.5
+) -> np.ndarray:
     """Up to ``count`` images, one per scene first, tiled ``columns`` wide (BGR)."""
     scenes = scene_dirs(split_dir)[:count]
     if not scenes:
@@ -47,11 +55,21 @@ def contact_sheet(split_dir: Path, *, count: int = 8, columns: int = 4, scale: f
         ids = sorted(int(k) for k in load_json(scene / "scene_gt_info.json"))
         ranked += [(rank, scene, im_id) for rank, im_id in enumerate(ids)]
     picks = [(scene, im_id) for _, scene, im_id in sorted(ranked)[:count]]
-    tiles = [cv2.resize(annotate(s, i), None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-             for s, i in picks]
+    tiles = [
+        cv2.resize(annotate(s, i), None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        for s, i in picks
+    ]
     for (scene, im_id), tile in zip(picks, tiles, strict=True):
-        cv2.putText(tile, f"{scene.name}/{im_id:06d}", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-                    (255, 255, 255), 1, cv2.LINE_AA)
+        cv2.putText(
+            tile,
+            f"{scene.name}/{im_id:06d}",
+            (6, 18),
+            cv2.FONT_HERSHEY_SIMPLEX,
+            0.5,
+            (255, 255, 255),
+            1,
+            cv2.LINE_AA,
+        )
     blank = np.zeros_like(tiles[0])
     while len(tiles) % columns:
         tiles.append(blank)

@@ -10,4 +10,4 @@ import numpy as np
 
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 if not hasattr(np, "infty"):
-    np.infty = np.inf  # type: ignore[attr-defined]
+    np.infty = np.inf  # type: ignore[attr-defined]  # noqa: NPY201

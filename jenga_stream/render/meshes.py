@@ -44,8 +44,12 @@ def textured_object_mesh(model: ObjectModel, material: BrickMaterial) -> pyrende
     return pyrender.Mesh([prim])
 
 
-def _quad(corners: np.ndarray, normal: np.ndarray, uv_scale: tuple[float, float], image: np.ndarray) -> pyrender.Primitive:
-    uv = np.array([[0, 0], [uv_scale[0], 0], [uv_scale[0], uv_scale[1]], [0, uv_scale[1]]], np.float32)
+def _quad(
+    corners: np.ndarray, normal: np.ndarray, uv_scale: tuple[float, float], image: np.ndarray
+) -> pyrender.Primitive:
+    uv = np.array(
+        [[0, 0], [uv_scale[0], 0], [uv_scale[0], uv_scale[1]], [0, uv_scale[1]]], np.float32
+    )
     mat = pyrender.MetallicRoughnessMaterial(
         baseColorTexture=pyrender.Texture(source=image, source_channels="RGB"),
         metallicFactor=0.0,
@@ -70,8 +74,14 @@ def room_meshes(room: RoomSpec) -> list[pyrender.Mesh]:
     wall = wall_texture(room.wall_seed, room.wall_kind)
     meshes = [
         pyrender.Mesh(
-            [_quad(np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]]),
-                   np.array([0, 0, 1.0]), (2 * h, 2 * h), floor)]
+            [
+                _quad(
+                    np.array([[-h, -h, 0], [h, -h, 0], [h, h, 0], [-h, h, 0]]),
+                    np.array([0, 0, 1.0]),
+                    (2 * h, 2 * h),
+                    floor,
+                )
+            ]
         )
     ]
     for k in range(4):
@@ -85,7 +95,7 @@ def room_meshes(room: RoomSpec) -> list[pyrender.Mesh]:
 
 
 def clutter_trimesh(item: ClutterInstance) -> trimesh.Trimesh:
-    """Shape parameters: box (x, y, z); sphere (r,); cylinder/cone/capsule (r, h); pallet (x, y, z)."""
+    """Shape parameters: box/pallet (x, y, z); sphere (r,); cylinder/cone/capsule (r, h)."""
     s = item.size
     if item.shape in ("box", "pallet"):
         return trimesh.creation.box(extents=s)
@@ -106,4 +116,6 @@ def clutter_mesh(item: ClutterInstance) -> pyrender.Mesh:
     mat = pyrender.MetallicRoughnessMaterial(
         baseColorFactor=[*item.color, 1.0], metallicFactor=0.1, roughnessFactor=0.6
     )
-    return pyrender.Mesh.from_trimesh(clutter_trimesh(item), material=mat, smooth=item.shape != "box")
+    return pyrender.Mesh.from_trimesh(
+        clutter_trimesh(item), material=mat, smooth=item.shape != "box"
+    )

@@ -59,8 +59,10 @@ class SceneRenderer:
             seg[scene.add(clutter_mesh(item), pose=as_matrix(item.world_from_obj))] = other
         for light in spec.lights:
             cls = pyrender.PointLight if light.kind == "point" else pyrender.DirectionalLight
-            scene.add(cls(color=list(light.color), intensity=light.intensity),
-                      pose=as_matrix(light.world_from_light))
+            scene.add(
+                cls(color=list(light.color), intensity=light.intensity),
+                pose=as_matrix(light.world_from_light),
+            )
         k = spec.intrinsics
         cx, cy = gl_principal_point(k.matrix)
         camera = pyrender.IntrinsicsCamera(k.fx, k.fy, cx, cy, znear=0.05, zfar=50.0)

@@ -45,9 +45,9 @@ def _clutter(
     for s in stacks:
         if s.on_pallet:
             fx, fy = s.footprint
-            size = (fx + 2 * PALLET_MARGIN_M, fy + 2 * PALLET_MARGIN_M, PALLET_HEIGHT_M)
+            extent = (fx + 2 * PALLET_MARGIN_M, fy + 2 * PALLET_MARGIN_M, PALLET_HEIGHT_M)
             pose = make_transform(np.eye(3), [s.centre_xy[0], s.centre_xy[1], PALLET_HEIGHT_M / 2])
-            out.append(ClutterInstance("pallet", size, to_tuple(pose), (0.55, 0.42, 0.28)))
+            out.append(ClutterInstance("pallet", extent, to_tuple(pose), (0.55, 0.42, 0.28)))
     if rng.random() >= cfg.scene.p_clutter:
         return out
     xs = [s.centre_xy[0] for s in stacks]
@@ -58,7 +58,11 @@ def _clutter(
         r = float(rng.uniform(0.03, 0.15))
         h = float(rng.uniform(0.05, 0.4))
         if shape == "box":
-            size: tuple[float, ...] = (float(rng.uniform(0.05, 0.4)), float(rng.uniform(0.05, 0.4)), h)
+            size: tuple[float, ...] = (
+                float(rng.uniform(0.05, 0.4)),
+                float(rng.uniform(0.05, 0.4)),
+                h,
+            )
             z = h / 2
         elif shape == "sphere":
             size, z = (r,), r
@@ -77,27 +81,46 @@ def _clutter(
     return out
 
 
-def _lights(rng: np.random.Generator, cfg: GeneratorConfig, half: float, height: float) -> list[LightSpec]:
+def _lights(
+    rng: np.random.Generator, cfg: GeneratorConfig, half: float, height: float
+) -> list[LightSpec]:
     lights = []
     n = int(rng.integers(cfg.scene.n_lights_range[0], cfg.scene.n_lights_range[1] + 1))
     for _ in range(n):
-        pos = np.array([rng.uniform(-half, half) * 0.8, rng.uniform(-half, half) * 0.8,
-                        rng.uniform(1.5, height - 0.1)])
+        pos = np.array(
+            [
+                rng.uniform(-half, half) * 0.8,
+                rng.uniform(-half, half) * 0.8,
+                rng.uniform(1.5, height - 0.1),
+            ]
+        )
         warm = rng.uniform(0.0, 1.0)
         color = (1.0, 1.0 - 0.25 * warm, 1.0 - 0.5 * warm)
-        lights.append(LightSpec("point", to_tuple(make_transform(np.eye(3), pos)), color,
-                                float(rng.uniform(6.0, 30.0))))
+        lights.append(
+            LightSpec(
+                "point",
+                to_tuple(make_transform(np.eye(3), pos)),
+                color,
+                float(rng.uniform(6.0, 30.0)),
+            )
+        )
     if rng.random() < cfg.scene.p_directional:
         sun = look_at(rng.normal(0, 1, 3) * [1, 1, 0] + [0, 0, 3], [0, 0, 0])
         pose = sun @ np.diag([1.0, -1.0, -1.0, 1.0])  # pyrender lights shine along -z
-        lights.append(LightSpec("directional", to_tuple(pose), (1.0, 1.0, 1.0),
-                                float(rng.uniform(1.0, 4.0))))
+        lights.append(
+            LightSpec("directional", to_tuple(pose), (1.0, 1.0, 1.0), float(rng.uniform(1.0, 4.0)))
+        )
     return lights
 
 
 def _imu(
-    rng: np.random.Generator, cfg: ImuConfig, world_from_cam: np.ndarray, cam_from_imu: np.ndarray,
-    bias: np.ndarray, gyro_bias: np.ndarray, scale: float,
+    rng: np.random.Generator,
+    cfg: ImuConfig,
+    world_from_cam: np.ndarray,
+    cam_from_imu: np.ndarray,
+    bias: np.ndarray,
+    gyro_bias: np.ndarray,
+    scale: float,
 ) -> ImuReading:
     force = static_specific_force(world_from_cam, cam_from_imu, cfg.gravity)
     acc = (1.0 + scale) * force + bias + rng.normal(0.0, cfg.acc_noise_std, 3)
@@ -106,27 +129,46 @@ def _imu(
 
 
 def sample_scene(
-    model: ObjectModel, cfg: GeneratorConfig, *, seed: int, split: str, scene_index: int,
+    model: ObjectModel,
+    cfg: GeneratorConfig,
+    *,
+    seed: int,
+    split: str,
+    scene_index: int,
     n_views: int | None = None,
 ) -> SceneSpec:
     entropy = scene_seed(seed, split, scene_index)
     rng = np.random.default_rng(np.random.SeedSequence(list(entropy)))
     stacks = sample_stacks(rng, cfg.stack, model.extents)
     materials = tuple(
-        BrickMaterial(int(rng.integers(2**31)),
-                      tuple(float(v) for v in rng.uniform(0.85, 1.15, 3)),  # type: ignore[arg-type]
-                      float(rng.uniform(0.6, 0.95)))
+        BrickMaterial(
+            int(rng.integers(2**31)),
+            tuple(float(v) for v in rng.uniform(0.85, 1.15, 3)),  # type: ignore[arg-type]
+            float(rng.uniform(0.6, 0.95)),
+        )
         for _ in range(cfg.scene.brick_materials)
     )
     bricks = tuple(
-        BrickInstance(to_tuple(b.world_from_obj()), int(rng.integers(len(materials))),
-                      b.stack, b.layer, b.role)
-        for s in stacks for b in s.bricks
+        BrickInstance(
+            to_tuple(b.world_from_obj()),
+            int(rng.integers(len(materials))),
+            b.stack,
+            b.layer,
+            b.role,
+        )
+        for s in stacks
+        for b in s.bricks
     )
     clutter = tuple(_clutter(rng, stacks, cfg))
     half = float(rng.uniform(*cfg.scene.room_half_size_range_m))
-    room = RoomSpec(half, cfg.scene.room_height_m, str(rng.choice(FLOOR_KINDS)),
-                    int(rng.integers(2**31)), str(rng.choice(WALL_KINDS)), int(rng.integers(2**31)))
+    room = RoomSpec(
+        half,
+        cfg.scene.room_height_m,
+        str(rng.choice(FLOOR_KINDS)),
+        int(rng.integers(2**31)),
+        str(rng.choice(WALL_KINDS)),
+        int(rng.integers(2**31)),
+    )
     lights = tuple(_lights(rng, cfg, half, room.height))
     ambient = tuple(float(v) for v in np.full(3, rng.uniform(*cfg.scene.ambient_range)))
 
@@ -141,13 +183,21 @@ def sample_scene(
     scale = float(rng.normal(0.0, cfg.imu.acc_scale_std))
     views = []
     for im_id in range(cfg.camera.views_per_scene if n_views is None else n_views):
-        world_from_cam = sample_camera(rng, cfg.camera, centre, verts,
-                                       room_half_size=half, room_height=room.height)
+        world_from_cam = sample_camera(
+            rng, cfg.camera, centre, verts, room_half_size=half, room_height=room.height
+        )
         imu = _imu(rng, cfg.imu, world_from_cam, cam_from_imu, bias, gyro_bias, scale)
         views.append(ViewSpec(im_id, to_tuple(world_from_cam), imu))
     return SceneSpec(
-        scene_id=scene_index, seed=entropy, intrinsics=intrinsics(cfg.camera),
-        cam_from_imu=to_tuple(cam_from_imu), bricks=bricks, brick_materials=materials,
-        clutter=clutter, room=room, lights=lights, ambient=ambient,  # type: ignore[arg-type]
+        scene_id=scene_index,
+        seed=entropy,
+        intrinsics=intrinsics(cfg.camera),
+        cam_from_imu=to_tuple(cam_from_imu),
+        bricks=bricks,
+        brick_materials=materials,
+        clutter=clutter,
+        room=room,
+        lights=lights,
+        ambient=ambient,  # type: ignore[arg-type]
         views=tuple(views),
     )

@@ -100,7 +100,9 @@ def _irregular(
     if len(layers) >= 2 and rng.random() < cfg.p_missing:
         above = layers[-1]
         below = layers[-2]
-        exposed = [i for i, b in enumerate(below) if not any(_xy_overlap(b, a, size) for a in above)]
+        exposed = [
+            i for i, b in enumerate(below) if not any(_xy_overlap(b, a, size) for a in above)
+        ]
         if exposed:
             n_remove = int(rng.integers(1, min(3, len(exposed)) + 1))
             gone = set(rng.choice(exposed, size=n_remove, replace=False).tolist())
@@ -108,7 +110,9 @@ def _irregular(
     return layers
 
 
-def _xy_overlap(a: tuple[float, float, float], b: tuple[float, float, float], size: np.ndarray) -> bool:
+def _xy_overlap(
+    a: tuple[float, float, float], b: tuple[float, float, float], size: np.ndarray
+) -> bool:
     def half(p: tuple[float, float, float]) -> np.ndarray:
         c, s = abs(np.cos(p[2])), abs(np.sin(p[2]))
         return np.array([c * size[0] + s * size[1], s * size[0] + c * size[1]]) / 2.0
@@ -154,8 +158,13 @@ def sample_stack(
         z = base_z + height / 2.0 + len(layers) * height
         bricks.append(
             PlacedBrick(
-                float(support[0] + off[0]), float(support[1] + off[1]), z, float(yaw),
-                stack_index, -1, "across",
+                float(support[0] + off[0]),
+                float(support[1] + off[1]),
+                z,
+                float(yaw),
+                stack_index,
+                -1,
+                "across",
             )
         )
     return Stack(tuple(bricks), footprint, (0.0, 0.0), on_pallet)
