@@ -97,7 +97,7 @@ def look_at(eye: ArrayLike, target: ArrayLike, *, roll: float = 0.0) -> F64:
     world_up = np.array([0.0, 0.0, 1.0])
     if abs(float(z_axis @ world_up)) > 0.999:  # looking straight down or up
         world_up = np.array([0.0, 1.0, 0.0])
-    x_axis = np.cross(z_axis, -world_up)
+    x_axis = np.cross(z_axis, world_up)
     x_axis /= np.linalg.norm(x_axis)
     y_axis = np.cross(z_axis, x_axis)
     rot = np.stack([x_axis, y_axis, z_axis], axis=1) @ axis_angle([0.0, 0.0, 1.0], roll)

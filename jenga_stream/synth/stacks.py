@@ -66,9 +66,9 @@ def _layout_layers(
     layers = []
     if layout in ("pallet2", "pallet3", "tower"):
         n_len = {"pallet2": 2, "pallet3": 3, "tower": 1}[layout]
-        side = n_len * length + (n_len - 1) * gap
-        n_wid = max(1, int(np.floor((side + gap) / (width + gap))))
-        side = max(side, n_wid * width + (n_wid - 1) * gap)
+        # pitch >= brick + gap in both directions: the joints are never narrower than `gap`
+        side = n_len * (length + gap)
+        n_wid = max(1, int(np.floor(side / (width + gap))))
         first = bool(rng.integers(2))
         for k in range(n_layers):
             along_x = first ^ (k % 2 == 1)
@@ -138,10 +138,11 @@ def sample_stack(
     on_pallet = rng.random() < cfg.p_pallet
     base_z = PALLET_HEIGHT_M if on_pallet else 0.0
     height = float(size[2])
-    # jitter small enough that neighbours never interpenetrate (gap/4 each way)
+    # jitter small enough that neighbours never interpenetrate: a corner moves at most
+    # gap/5 by translation plus gap/5 by yaw, so two neighbours close at most 0.8 gap
     scale = 3.0 if sloppy else 1.0
-    max_xy = min(cfg.jitter_xy_m * scale, gap / 4.0)
-    max_yaw = min(cfg.jitter_yaw_rad * scale, (gap / 4.0) / (float(size[0]) / 2.0))
+    max_xy = min(cfg.jitter_xy_m * scale, gap / 5.0)
+    max_yaw = min(cfg.jitter_yaw_rad * scale, (gap / 5.0) / (float(size[0]) / 2.0))
     bricks = []
     for k, layer in enumerate(layers):
         for x, y, yaw in layer:

@@ -1,0 +1,46 @@
+import numpy as np
+import pytest
+
+from jenga_stream.geometry import (
+    axis_angle,
+    invert,
+    look_at,
+    make_transform,
+    project,
+    rotation_angle,
+    transform_points,
+)
+
+
+def test_invert_round_trip() -> None:
+    t = make_transform(axis_angle([1, 2, 3], 0.7), [0.1, -0.2, 0.3])
+    assert np.allclose(invert(t) @ t, np.eye(4))
+    p = np.array([[0.3, 0.1, -0.5]])
+    assert np.allclose(transform_points(invert(t), transform_points(t, p)), p)
+
+
+def test_project_opencv_pixel_centres() -> None:
+    k = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
+    # the optical axis hits the principal point; +x right, +y down
+    uv = project(k, [[0, 0, 1.0], [0.1, 0, 1.0], [0, 0.1, 2.0]])
+    assert np.allclose(uv, [[320, 240], [380, 240], [320, 270]])
+    with pytest.raises(ValueError, match="behind"):
+        project(k, [[0, 0, -1.0]])
+
+
+def test_look_at_points_optical_axis_at_target_with_world_up_on_top() -> None:
+    eye, target = np.array([1.0, -2.0, 1.5]), np.array([0.1, 0.2, 0.3])
+    world_from_cam = look_at(eye, target)
+    z = world_from_cam[:3, 2]
+    assert np.allclose(z, (target - eye) / np.linalg.norm(target - eye))
+    # image "up" is -y: it must point upwards in the world, and x must be level
+    assert world_from_cam[2, 1] < 0
+    assert abs(world_from_cam[2, 0]) < 1e-12
+    assert np.isclose(np.linalg.det(world_from_cam[:3, :3]), 1.0)
+
+
+def test_look_at_roll_turns_about_optical_axis() -> None:
+    a = look_at([1.0, 1.0, 1.0], [0, 0, 0])
+    b = look_at([1.0, 1.0, 1.0], [0, 0, 0], roll=0.4)
+    assert np.allclose(a[:3, 2], b[:3, 2])
+    assert np.isclose(rotation_angle(a[:3, :3].T @ b[:3, :3]), 0.4)
