@@ -12,7 +12,9 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import time
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,7 +24,8 @@ from jenga_stream.dataset.bop import BopSceneWriter, dump_json, write_models
 from jenga_stream.dataset.coco import CocoSceneWriter
 from jenga_stream.dataset.groundtruth import image_gt, scene_graspable
 from jenga_stream.objects import ObjectModel, cuboid_model, model_from_source
-from jenga_stream.scene import as_matrix, spec_to_json
+from jenga_stream.render.renderer import RenderedView
+from jenga_stream.scene import ViewSpec, as_matrix, spec_to_json
 from jenga_stream.synth.config import GeneratorConfig
 from jenga_stream.synth.sampler import SPLIT_CODES, sample_scene
 
@@ -82,6 +85,8 @@ class GenerateSummary:
 def render_scene(
     renderer: Any, model: ObjectModel, job: GenerateJob, scene_index: int, n_views: int
 ) -> int:
+    """Render one scene and write it. Ground truth and file writing of view i run in a
+    helper thread while view i + 1 renders (encoders and numpy release the GIL)."""
     spec = sample_scene(
         model, job.config, seed=job.seed, split=job.split, scene_index=scene_index, n_views=n_views
     )
@@ -91,11 +96,21 @@ def render_scene(
     (bop.dir / "scene_spec.json").write_text(spec_to_json(spec) + "\n")
     graspable = scene_graspable(spec, model)
     renderer.load(spec, model)
-    for view in spec.views:
-        rendered = renderer.render(as_matrix(view.world_from_cam))
+
+    def finish(view: ViewSpec, rendered: RenderedView) -> None:
         gt = image_gt(spec, view, rendered, model, graspable)
         bop.add(gt)
         coco.add(gt)
+
+    pending: deque[Future[None]] = deque()
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        for view in spec.views:
+            rendered = renderer.render(as_matrix(view.world_from_cam))
+            pending.append(pool.submit(finish, view, rendered))
+            while len(pending) > 1:  # bound memory: at most one view waiting
+                pending.popleft().result()
+        while pending:
+            pending.popleft().result()
     coco.close()
     bop.close()  # last: marks the scene complete
     return len(spec.views)
