@@ -237,3 +237,24 @@ def test_deterministic_and_shards_partition_the_split(tmp_path: Path) -> None:
     assert _annotation_bytes(tmp_path / "s") == a
     other = _annotation_bytes(generate_cli(tmp_path / "c", images=4, views=2, seed=12))
     assert other["test/000000/scene_gt.json"] != a["test/000000/scene_gt.json"]
+
+
+def test_saved_scene_description_regenerates_the_scene(
+    small_dataset: Path, tmp_path: Path, brick
+) -> None:
+    """scene_spec.json alone (no seed, no config) re-renders the same annotations."""
+    from jenga_stream.dataset.generate import write_scene
+    from jenga_stream.render.renderer import SceneRenderer
+    from jenga_stream.scene import load_spec
+
+    scene = scene_dirs(small_dataset / "test")[1]
+    spec = load_spec(scene / "scene_spec.json")
+    renderer = SceneRenderer(spec.intrinsics.width, spec.intrinsics.height)
+    try:
+        write_scene(renderer, brick, spec, tmp_path)
+    finally:
+        renderer.close()
+    for name in ("scene_gt", "scene_gt_info", "scene_camera", "scene_imu", "scene_gt_coco"):
+        assert (tmp_path / scene.name / f"{name}.json").read_bytes() == (
+            scene / f"{name}.json"
+        ).read_bytes()

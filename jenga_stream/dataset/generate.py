@@ -25,7 +25,7 @@ from jenga_stream.dataset.coco import CocoSceneWriter
 from jenga_stream.dataset.groundtruth import image_gt, scene_graspable
 from jenga_stream.objects import ObjectModel, cuboid_model, model_from_source
 from jenga_stream.render.renderer import RenderedView
-from jenga_stream.scene import ViewSpec, as_matrix, spec_to_json
+from jenga_stream.scene import SceneSpec, ViewSpec, as_matrix, spec_to_json
 from jenga_stream.synth.config import GeneratorConfig
 from jenga_stream.synth.sampler import SPLIT_CODES, sample_scene
 
@@ -85,17 +85,27 @@ class GenerateSummary:
 def render_scene(
     renderer: Any, model: ObjectModel, job: GenerateJob, scene_index: int, n_views: int
 ) -> int:
-    """Render one scene and write it. Ground truth and file writing of view i run in a
-    helper thread while view i + 1 renders (encoders and numpy release the GIL)."""
+    """Draw scene ``scene_index`` of the job's split and write it."""
     spec = sample_scene(
         model, job.config, seed=job.seed, split=job.split, scene_index=scene_index, n_views=n_views
     )
-    split_dir = job.out / job.split
-    bop = BopSceneWriter(split_dir, scene_index)
+    return write_scene(renderer, model, spec, job.out / job.split)
+
+
+def write_scene(renderer: Any, model: ObjectModel, spec: SceneSpec, split_dir: Path) -> int:
+    """Render a scene description and write its BOP + COCO files under ``split_dir``.
+
+    Used by :func:`render_scene`, and on its own to re-render a saved
+    ``scene_spec.json`` (audits, or the same scenes with another renderer setting).
+    """
+    bop = BopSceneWriter(split_dir, spec.scene_id)
     coco = CocoSceneWriter(bop.dir, model.name)
     (bop.dir / "scene_spec.json").write_text(spec_to_json(spec) + "\n")
     graspable = scene_graspable(spec, model)
     renderer.load(spec, model)
+
+    # ground truth + files of view i in a helper thread while view i + 1 renders
+    # (the encoders and most numpy calls release the GIL)
 
     def finish(view: ViewSpec, rendered: RenderedView) -> None:
         gt = image_gt(spec, view, rendered, model, graspable)

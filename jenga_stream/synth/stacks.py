@@ -68,7 +68,8 @@ def _layout_layers(
         n_len = {"pallet2": 2, "pallet3": 3, "tower": 1}[layout]
         # pitch >= brick + gap in both directions: the joints are never narrower than `gap`
         side = n_len * (length + gap)
-        n_wid = max(1, int(np.floor(side / (width + gap))))
+        n_wid = max(2, int(np.floor(side / (width + gap))))
+        side = max(side, n_wid * (width + gap))
         first = bool(rng.integers(2))
         for k in range(n_layers):
             along_x = first ^ (k % 2 == 1)
