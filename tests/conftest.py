@@ -15,28 +15,18 @@ def brick() -> ObjectModel:
     return cuboid_model()
 
 
-def generate_cli(out: Path, *extra: str, images: int = 6, views: int = 3, seed: int = 5) -> Path:
-    args = [
-        "generate",
-        "--out",
-        str(out),
-        "--split",
-        "test",
-        "--images",
-        str(images),
-        "--seed",
-        str(seed),
-        "--views-per-scene",
-        str(views),
-        "--no-progress",
-        *extra,
-    ]
+def generate_cli(out: Path, *extra: str, images: int, views: int | None, seed: int = 5) -> Path:
+    """Run ``jenga-stream generate`` in-process; ``views=None`` keeps the default per scene."""
+    args = ["generate", "--out", str(out), "--split", "test"]
+    args += ["--images", str(images), "--seed", str(seed), "--no-progress", *extra]
+    if views is not None:
+        args += ["--views-per-scene", str(views)]
     assert main(args) == 0
     return out
 
 
 @pytest.fixture(scope="session")
 def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A 6-image test split (2 scenes x 3 views), generated through the CLI."""
+    """Exactly the issue's acceptance command: --split test --images 20 --seed 5 (2 x 10 views)."""
     out = tmp_path_factory.mktemp("bop")
-    return generate_cli(out, "--preview", str(out / "preview.png"))
+    return generate_cli(out, "--preview", str(out / "preview.png"), images=20, views=None)

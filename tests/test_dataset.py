@@ -61,7 +61,8 @@ def test_layout_and_bop_field_names(small_dataset: Path) -> None:
             load(scene, "scene_gt"),
             load(scene, "scene_gt_info"),
         )
-        assert sorted(cam) == sorted(gt) == sorted(gti) == ["0", "1", "2"]
+        ids = [str(i) for i in range(10)]
+        assert sorted(cam, key=int) == sorted(gt, key=int) == sorted(gti, key=int) == ids
         for im in cam:
             assert set(cam[im]) == BOP_CAMERA
             assert (scene / "rgb" / f"{int(im):06d}.jpg").is_file()
@@ -129,7 +130,7 @@ def test_depth_at_visible_pixels_is_the_object_surface(small_dataset: Path) -> N
     rng = np.random.default_rng(0)
     checked = 0
     for scene, im, gt_id, g, info, cam in instances(small_dataset):
-        if info["px_count_visib"] < 200 or rng.random() > 0.3:
+        if info["px_count_visib"] < 200 or rng.random() > 0.15:
             continue
         modal = read_mask(scene / "mask_visib" / f"{im:06d}_{gt_id:06d}.png")
         depth = (
@@ -200,7 +201,7 @@ def test_coco_files_load_and_match_the_visible_masks(small_dataset: Path) -> Non
     for scene in scene_dirs(small_dataset / "test"):
         coco = COCO(str(scene / "scene_gt_coco.json"))
         info = load(scene, "scene_gt_info")
-        assert len(coco.getImgIds()) == 3
+        assert len(coco.getImgIds()) == 10
         for ann in coco.loadAnns(coco.getAnnIds()):
             mask = coco.annToMask(ann).astype(bool)
             png = read_mask(scene / "mask_visib" / f"{ann['image_id']:06d}_{ann['gt_id']:06d}.png")
