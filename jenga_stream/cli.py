@@ -116,10 +116,48 @@ def _cmd_preview(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_evaluate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("evaluate", help="score pose hypotheses + selection (Tables I and II)")
+    p.add_argument("--data", type=Path, required=True, help="BOP dataset root")
+    p.add_argument("--split", default="test")
+    p.add_argument(
+        "--predictions",
+        required=True,
+        help="predictions CSV (BOP results columns + extras), or 'gt'",
+    )
+    p.add_argument("--out", type=Path, required=True, help="report directory")
+    p.add_argument("--seed", type=int, default=0, help="random strategy and bootstrap seed")
+    p.add_argument("--bootstrap", type=int, default=1000, help="resamples for the 95%% intervals")
+    p.set_defaults(func=_cmd_evaluate)
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from jenga_stream.evaluation.report import report_dict, tables, write_report
+    from jenga_stream.evaluation.run import evaluate_split
+
+    if not (args.data / args.split).is_dir():
+        raise UserError(f"{args.data / args.split} does not exist")
+    if args.bootstrap < 0:
+        raise UserError("--bootstrap must be >= 0")
+    try:
+        scores, unavailable, meta = evaluate_split(
+            args.data, args.split, args.predictions, seed=args.seed, bootstrap=args.bootstrap
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    text = tables(scores, unavailable)
+    report = report_dict(scores, unavailable, protocol=meta.pop("protocol"), meta=meta)
+    write_report(args.out, report, text, scores)
+    print(text)
+    print(f"report: {args.out / 'report.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jenga-stream", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_generate(sub)
+    _add_evaluate(sub)
     return parser
 
 

@@ -1,0 +1,1 @@
+"""The paper's evaluation protocol: pose errors, matching, AP, selection strategies, tables."""

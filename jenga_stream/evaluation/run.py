@@ -1,0 +1,177 @@
+"""Score every strategy over a split: errors once per image, then each selection.
+
+Per image the ADD-S and MSSD errors of all hypotheses against the graspable GT
+set are computed once (clipped at the largest threshold); each strategy then
+takes its rows. ``oracle_pose_top1`` runs the "ours" selection on GT poses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jenga_stream.dataset.reader import ImageTruth, iter_split
+from jenga_stream.evaluation import errors
+from jenga_stream.evaluation.errors import ErrorModel, load_error_model
+from jenga_stream.evaluation.matching import THRESHOLDS, TOP1_THRESHOLD, match_image
+from jenga_stream.evaluation.predictions import Candidates, read_predictions
+from jenga_stream.evaluation.scores import MethodAccumulator, MethodScores
+from jenga_stream.evaluation.strategies import (
+    EPS_VIS,
+    ORACLE_POSE,
+    STRATEGIES,
+    Context,
+    Strategy,
+    Unavailable,
+    gt_candidates,
+)
+
+
+@dataclass
+class Evaluation:
+    """Accumulates matches per method; ``unavailable`` maps a method to why it was skipped."""
+
+    model: ErrorModel
+    seed: int = 0
+    strategies: dict[str, Strategy] = field(default_factory=lambda: dict(STRATEGIES))
+    oracle_pose: dict[str, Strategy] = field(default_factory=lambda: dict(ORACLE_POSE))
+    accumulators: dict[str, MethodAccumulator] = field(default_factory=dict)
+    unavailable: dict[str, str] = field(default_factory=dict)
+
+    def _errors(self, c: Candidates, truth: ImageTruth) -> tuple[np.ndarray, np.ndarray]:
+        q = np.flatnonzero(truth.graspable)
+        cap = float(THRESHOLDS[-1]) * self.model.diameter
+        r_g, t_g = truth.rotations[q], truth.translations[q]
+        e_adds = errors.adds(self.model, c.rotations, c.translations, r_g, t_g, cap=cap)
+        e_mssd = np.minimum(errors.mssd(self.model, c.rotations, c.translations, r_g, t_g), cap)
+        return e_adds, e_mssd
+
+    def _score(
+        self,
+        name: str,
+        strategy: Strategy,
+        c: Candidates,
+        e: tuple[np.ndarray, np.ndarray],
+        ctx: Context,
+    ) -> None:
+        if name in self.unavailable:
+            return
+        try:
+            idx = strategy(c, ctx)
+        except Unavailable as exc:
+            self.unavailable[name] = str(exc)
+            self.accumulators.pop(name, None)
+            return
+        match = match_image(e[0][idx], e[1][idx], self.model.diameter)
+        self.accumulators.setdefault(name, MethodAccumulator()).update(match)
+
+    def update(self, truth: ImageTruth, candidates: Candidates) -> None:
+        rng = np.random.default_rng([self.seed, truth.scene_id, truth.im_id])
+        ctx = Context(truth=truth, rng=rng, diameter=self.model.diameter)
+        e = self._errors(candidates, truth)
+        for name, strategy in self.strategies.items():
+            self._score(name, strategy, candidates, e, ctx)
+        if self.oracle_pose:
+            gt = gt_candidates(truth)
+            e_gt = self._errors(gt, truth)
+            for name, strategy in self.oracle_pose.items():
+                self._score(name, strategy, gt, e_gt, ctx)
+
+    def compute(self, *, bootstrap: int = 1000) -> dict[str, MethodScores]:
+        return {
+            n: a.compute(bootstrap=bootstrap, seed=self.seed) for n, a in self.accumulators.items()
+        }
+
+
+def evaluate_images(
+    model: ErrorModel,
+    images: Iterable[tuple[ImageTruth, Candidates]],
+    *,
+    seed: int = 0,
+    bootstrap: int = 1000,
+) -> tuple[dict[str, MethodScores], dict[str, str]]:
+    ev = Evaluation(model, seed=seed)
+    for truth, candidates in images:
+        ev.update(truth, candidates)
+    return ev.compute(bootstrap=bootstrap), dict(ev.unavailable)
+
+
+def protocol(seed: int, n_points: int, bootstrap: int) -> dict[str, Any]:
+    """Every choice the numbers depend on, for the report."""
+    return {
+        "thresholds_x_diameter": [float(t) for t in THRESHOLDS],
+        "precision": "micro over the split: sum TP / sum selected; 0 if nothing is selected",
+        "matching": "one Hungarian assignment per error type per image on errors clipped at "
+        "0.5 diameter; matched pair with error < threshold is TP, every other selection FP",
+        "gt_set": "graspable bricks of the image (scene_gt_info 'graspable'), paper's rule",
+        "ap": "mean precision over thresholds; map = mean(ap_adds, ap_mssd)",
+        "recall": "sum TP / sum |graspable|, mean over thresholds and both errors",
+        "coverage": "fraction of images with at least one selected candidate",
+        "top1_success": f"first-ranked candidate within {TOP1_THRESHOLD} x diameter MSSD of a "
+        "graspable brick; no candidate = failure",
+        "adds_points": f"{n_points} surface samples closed under the symmetries (seeded)",
+        "mssd": "max over mesh vertices, min over models_info symmetries",
+        "eps_vis": EPS_VIS,
+        "ours": "visibility filter (visib_ratio >= eps_vis), rank by height, top-k",
+        "vision_only": "highest visib_ratio among those >= eps_vis",
+        "inertial_only": "highest height (height_mm column, else up_cam . t from scene_imu.json)",
+        "random": "one candidate drawn uniformly, rng seeded by (seed, scene_id, im_id)",
+        "oracle_pose_top1": "ours_top1 on GT poses of visible bricks, visib_ratio = visib_fract",
+        "oracle_selection": "candidates whose brick (gt_id, else nearest GT origin within 0.25 d) "
+        "is graspable",
+        "bootstrap": f"{bootstrap} resamples of images, percentile 95% interval",
+        "seed": seed,
+    }
+
+
+def evaluate_split(
+    data: Path,
+    split: str,
+    predictions: str,
+    *,
+    seed: int = 0,
+    bootstrap: int = 1000,
+    n_points: int = 1000,
+) -> tuple[dict[str, MethodScores], dict[str, str], dict[str, Any]]:
+    """Score a predictions CSV (or ``"gt"``: every GT pose as a prediction) on a BOP split.
+
+    Returns the scores, the methods that could not run (with why), and the
+    report metadata (protocol, counts, inputs).
+    """
+    model = load_error_model(data / "models", n_points=n_points)
+    truths = list(iter_split(data / split))
+    if predictions == "gt":
+        pred = None
+        images = [(t, gt_candidates(t, visible_only=False)) for t in truths]
+    else:
+        pred = read_predictions(Path(predictions))
+        keys = {t.key for t in truths}
+        if pred.by_image and not keys & set(pred.by_image):
+            raise ValueError(
+                f"{predictions} refers to no image of {data / split} "
+                "(scene/im ids differ): wrong split?"
+            )
+        images = [(t, pred.get(t.key)) for t in truths]
+    scores, unavailable = evaluate_images(model, images, seed=seed, bootstrap=bootstrap)
+    stray = 0 if pred is None else len(set(pred.by_image) - {t.key for t in truths})
+    meta = {
+        "dataset": {
+            "data": str(data),
+            "split": split,
+            "n_images": len(truths),
+            "n_graspable": int(sum(t.graspable.sum() for t in truths)),
+            "n_bricks": int(sum(len(t.graspable) for t in truths)),
+        },
+        "predictions": {
+            "source": predictions,
+            "columns": list(pred.columns) if pred else ["gt_id", "visib_ratio"],
+            "n_rows": sum(len(c) for _, c in images),
+            "images_not_in_split": stray,
+        },
+    }
+    meta["protocol"] = protocol(seed, len(model.points), bootstrap)
+    return scores, unavailable, meta

@@ -1,0 +1,143 @@
+"""Selection strategies, replayable over per-candidate attributes (no networks re-run).
+
+A strategy maps one image's :class:`Candidates` to the indices it selects, best
+first (the order decides top-1 success). Strategies that need an attribute the
+predictions file lacks raise :class:`Unavailable`.
+
+Heights: the ``height_mm`` column when present; otherwise ``up_cam . t`` with
+the up-vector from the dataset's accelerometer reading (``scene_imu.json``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+from numpy.typing import NDArray
+
+from jenga_stream.dataset.reader import ImageTruth
+from jenga_stream.evaluation.predictions import Candidates
+
+Index = NDArray[np.int64]
+EPS_VIS = 0.8  # the paper's visibility threshold
+
+
+class Unavailable(Exception):
+    """The strategy needs something the predictions (or the dataset) do not have."""
+
+
+@dataclass(frozen=True)
+class Context:
+    truth: ImageTruth
+    rng: np.random.Generator
+    diameter: float
+
+
+Strategy = Callable[[Candidates, Context], Index]
+
+
+def _rank(values: np.ndarray) -> Index:
+    """Indices by value, descending; ties keep file order."""
+    return np.argsort(-np.asarray(values, dtype=np.float64), kind="stable").astype(np.int64)
+
+
+def heights(c: Candidates, ctx: Context) -> np.ndarray:
+    if "height_mm" in c.attrs and not np.isnan(c.attrs["height_mm"]).any():
+        return c.attrs["height_mm"] / 1000.0
+    if ctx.truth.up_cam is None:
+        raise Unavailable("no height_mm column and no IMU reading in the dataset")
+    return c.translations @ ctx.truth.up_cam
+
+
+def visibility(c: Candidates) -> np.ndarray:
+    if "visib_ratio" not in c.attrs or np.isnan(c.attrs["visib_ratio"]).any():
+        raise Unavailable("needs the visib_ratio column")
+    return c.attrs["visib_ratio"]
+
+
+def all_poses(c: Candidates, ctx: Context) -> Index:
+    return _rank(c.scores)
+
+
+def random_choice(c: Candidates, ctx: Context) -> Index:
+    if len(c) == 0:
+        return np.zeros(0, np.int64)
+    return np.array([ctx.rng.integers(len(c))], dtype=np.int64)
+
+
+def confidence(c: Candidates, ctx: Context) -> Index:
+    return _rank(c.scores)[:1]
+
+
+def inertial_only(c: Candidates, ctx: Context) -> Index:
+    return _rank(heights(c, ctx))[:1] if len(c) else np.zeros(0, np.int64)
+
+
+def vision_only(c: Candidates, ctx: Context, *, eps_vis: float = EPS_VIS) -> Index:
+    r = visibility(c)
+    order = _rank(r)
+    return order[r[order] >= eps_vis][:1]
+
+
+def ours(c: Candidates, ctx: Context, *, k: int = 1, eps_vis: float = EPS_VIS) -> Index:
+    """Visibility filter, then rank by height, then top-k."""
+    if len(c) == 0:
+        return np.zeros(0, np.int64)
+    r, h = visibility(c), heights(c, ctx)
+    order = _rank(h)
+    return order[r[order] >= eps_vis][:k]
+
+
+def associated_gt(c: Candidates, ctx: Context) -> Index:
+    """Each candidate's GT brick: the ``gt_id`` column, else the nearest GT origin
+    within a quarter diameter (-1 when none)."""
+    if "gt_id" in c.attrs:
+        return c.attrs["gt_id"].astype(np.int64)
+    t_g = ctx.truth.translations
+    if len(c) == 0 or len(t_g) == 0:
+        return np.full(len(c), -1, np.int64)
+    dist = np.linalg.norm(c.translations[:, None] - t_g[None], axis=-1)
+    nearest = dist.argmin(axis=1)
+    return np.where(dist.min(axis=1) < 0.25 * ctx.diameter, nearest, -1).astype(np.int64)
+
+
+def oracle_selection(c: Candidates, ctx: Context) -> Index:
+    """GT selection: the candidates that belong to a graspable brick, by score."""
+    gt = associated_gt(c, ctx)
+    order = _rank(c.scores)
+    keep = np.array([g >= 0 and bool(ctx.truth.graspable[g]) for g in gt[order]], dtype=bool)
+    return order[keep] if len(order) else order
+
+
+#: The report's methods, in the paper's table order. ``oracle_pose_*`` run the
+#: same selection on GT poses (see :func:`gt_candidates`).
+STRATEGIES: dict[str, Strategy] = {
+    "all_poses": all_poses,
+    "random": random_choice,
+    "confidence": confidence,
+    "inertial_only": inertial_only,
+    "vision_only": vision_only,
+    "ours_top1": partial(ours, k=1),
+    "ours_top2": partial(ours, k=2),
+    "ours_top3": partial(ours, k=3),
+    "oracle_selection": oracle_selection,
+}
+ORACLE_POSE = {"oracle_pose_top1": partial(ours, k=1)}
+
+
+def gt_candidates(truth: ImageTruth, *, visible_only: bool = True) -> Candidates:
+    """GT poses as candidates: visibility = GT visib_fract, score = visib_fract, gt_id.
+
+    ``visible_only`` drops bricks with no visible pixel (a detector cannot see them).
+    """
+    keep = (
+        np.flatnonzero(truth.visib_fract > 0) if visible_only else np.arange(len(truth.graspable))
+    )
+    return Candidates(
+        truth.rotations[keep],
+        truth.translations[keep],
+        truth.visib_fract[keep].copy(),
+        {"visib_ratio": truth.visib_fract[keep].copy(), "gt_id": keep.astype(np.float64)},
+    )
