@@ -38,9 +38,13 @@ class Context:
 Strategy = Callable[[Candidates, Context], Index]
 
 
-def _rank(values: np.ndarray) -> Index:
-    """Indices by value, descending; ties keep file order."""
-    return np.argsort(-np.asarray(values, dtype=np.float64), kind="stable").astype(np.int64)
+def _rank(values: np.ndarray, c: Candidates) -> Index:
+    """Indices by value, descending; ties broken by the pose (x, y, z), never by file
+    order, so that no score depends on the order of the rows."""
+    t = c.translations
+    return np.lexsort((t[:, 2], t[:, 1], t[:, 0], -np.asarray(values, dtype=np.float64))).astype(
+        np.int64
+    )
 
 
 def heights(c: Candidates, ctx: Context) -> np.ndarray:
@@ -58,26 +62,28 @@ def visibility(c: Candidates) -> np.ndarray:
 
 
 def all_poses(c: Candidates, ctx: Context) -> Index:
-    return _rank(c.scores)
+    return _rank(c.scores, c)
 
 
 def random_choice(c: Candidates, ctx: Context) -> Index:
+    """One candidate uniformly at random (drawn in pose order: row order does not matter)."""
     if len(c) == 0:
         return np.zeros(0, np.int64)
-    return np.array([ctx.rng.integers(len(c))], dtype=np.int64)
+    canonical = _rank(np.zeros(len(c)), c)
+    return canonical[[ctx.rng.integers(len(c))]]
 
 
 def confidence(c: Candidates, ctx: Context) -> Index:
-    return _rank(c.scores)[:1]
+    return _rank(c.scores, c)[:1]
 
 
 def inertial_only(c: Candidates, ctx: Context) -> Index:
-    return _rank(heights(c, ctx))[:1] if len(c) else np.zeros(0, np.int64)
+    return _rank(heights(c, ctx), c)[:1] if len(c) else np.zeros(0, np.int64)
 
 
 def vision_only(c: Candidates, ctx: Context, *, eps_vis: float = EPS_VIS) -> Index:
     r = visibility(c)
-    order = _rank(r)
+    order = _rank(r, c)
     return order[r[order] >= eps_vis][:1]
 
 
@@ -86,7 +92,7 @@ def ours(c: Candidates, ctx: Context, *, k: int = 1, eps_vis: float = EPS_VIS) -
     if len(c) == 0:
         return np.zeros(0, np.int64)
     r, h = visibility(c), heights(c, ctx)
-    order = _rank(h)
+    order = _rank(h, c)
     return order[r[order] >= eps_vis][:k]
 
 
@@ -106,7 +112,7 @@ def associated_gt(c: Candidates, ctx: Context) -> Index:
 def oracle_selection(c: Candidates, ctx: Context) -> Index:
     """GT selection: the candidates that belong to a graspable brick, by score."""
     gt = associated_gt(c, ctx)
-    order = _rank(c.scores)
+    order = _rank(c.scores, c)
     keep = np.array([g >= 0 and bool(ctx.truth.graspable[g]) for g in gt[order]], dtype=bool)
     return order[keep] if len(order) else order
 

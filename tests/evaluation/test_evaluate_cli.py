@@ -1,0 +1,125 @@
+"""`jenga-stream evaluate` on a generated split: the GT sanity runs and the report."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jenga_stream.cli import main
+from jenga_stream.dataset.reader import iter_split
+from jenga_stream.evaluation.predictions import Candidates, write_predictions
+
+REQUIRED = {"ap_adds", "ap_mssd", "map", "coverage", "recall", "top1_success", "n_images"}
+
+
+def test_gt_predictions_sanity(small_dataset: Path, tmp_path: Path, capsys) -> None:
+    out = tmp_path / "report"
+    assert (
+        main(
+            [
+                "evaluate",
+                "--data",
+                str(small_dataset),
+                "--split",
+                "test",
+                "--predictions",
+                "gt",
+                "--out",
+                str(out),
+                "--bootstrap",
+                "200",
+            ]
+        )
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "Table I" in text and "Table II" in text and "0.84" in text  # paper reference column
+    report = json.loads((out / "report.json").read_text())
+    methods = report["methods"]
+    for name in (
+        "all_poses",
+        "random",
+        "confidence",
+        "inertial_only",
+        "vision_only",
+        "ours_top1",
+        "ours_top2",
+        "ours_top3",
+        "oracle_pose_top1",
+    ):
+        assert set(methods[name]) >= REQUIRED, name
+        assert methods[name]["n_images"] == 20
+    # GT poses with GT selection: every selection is a graspable brick at its exact pose
+    assert methods["oracle_selection"]["map"] == pytest.approx(1.0)
+    # GT poses of all bricks, no selection: precision = fraction of graspable bricks
+    truths = list(iter_split(small_dataset / "test"))
+    fraction = sum(t.graspable.sum() for t in truths) / sum(len(t.graspable) for t in truths)
+    assert methods["all_poses"]["precision_adds"] == pytest.approx([fraction] * 10)
+    assert methods["all_poses"]["ap_mssd"] == pytest.approx(fraction)
+    assert methods["all_poses"]["recall"] == pytest.approx(1.0)
+    assert "protocol" in report and report["protocol"]["thresholds_x_diameter"][-1] == 0.5
+    for key in ("ci95", "paper"):
+        assert key in methods["ours_top1"]
+    assert (out / "precision_adds.png").stat().st_size > 1000
+    assert (out / "precision_mssd.png").is_file()
+
+
+def test_bop_only_predictions_score_what_they_can(small_dataset: Path, tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    rows = []
+    for t in iter_split(small_dataset / "test"):
+        keep = np.flatnonzero(t.visib_fract > 0.1)
+        c = Candidates(
+            t.rotations[keep],
+            t.translations[keep] + rng.normal(0, 0.005, (len(keep), 3)),
+            rng.uniform(0, 1, len(keep)),
+        )
+        rows.append(((t.scene_id, t.im_id), c, 0.1))
+    pred = tmp_path / "p.csv"
+    write_predictions(pred, rows)
+    out = tmp_path / "r"
+    assert (
+        main(
+            [
+                "evaluate",
+                "--data",
+                str(small_dataset),
+                "--predictions",
+                str(pred),
+                "--out",
+                str(out),
+                "--bootstrap",
+                "0",
+            ]
+        )
+        == 0
+    )
+    report = json.loads((out / "report.json").read_text())
+    for name in ("all_poses", "random", "confidence", "inertial_only", "oracle_pose_top1"):
+        assert name in report["methods"]
+    for name in ("vision_only", "ours_top1"):
+        assert "visib_ratio" in report["unavailable"][name]
+    # heights came from the dataset's IMU: the highest brick is graspable more often than chance
+    assert report["methods"]["inertial_only"]["map"] > report["methods"]["random"]["map"]
+
+
+def test_wrong_split_predictions_are_refused(small_dataset: Path, tmp_path: Path, capsys) -> None:
+    pred = tmp_path / "p.csv"
+    write_predictions(pred, [((77, 0), Candidates.empty(), 0.0)])
+    pred.write_text(pred.read_text() + "77,0,1,0.5,1 0 0 0 1 0 0 0 1,0 0 1000,0.1\n")
+    assert (
+        main(
+            [
+                "evaluate",
+                "--data",
+                str(small_dataset),
+                "--predictions",
+                str(pred),
+                "--out",
+                str(tmp_path / "r"),
+            ]
+        )
+        == 2
+    )
+    assert "refers to no image" in capsys.readouterr().err
