@@ -45,7 +45,7 @@ def test_ap_over_three_images_by_hand() -> None:
     assert s.precision_adds == pytest.approx([0] + [1 / 3] * 3 + [2 / 3] * 6)
     assert s.ap_adds == pytest.approx(0.5) and s.map == pytest.approx(0.5)
     assert s.coverage == pytest.approx(2 / 3)
-    # top-1: image 1's first candidate is within 0.1 d (0.07); image 2's is not (0.22); image 3 has none
+    # top-1: image 1's first candidate is within 0.1 d (0.07), image 2's not (0.22), image 3: none
     assert s.top1_success == pytest.approx(1 / 3)
     # recall: TP sums per threshold 0,1,1,1,2,2,2,2,2,2 over sum |Q| = 6 -> mean 15/10/6 = 0.25
     assert s.recall == pytest.approx(0.25)
