@@ -25,6 +25,8 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 F64 = NDArray[np.float64]
+#: ADD/ADD-S model points: 500 surface samples (about 15 mm apart on the NF brick).
+DEFAULT_POINTS = 500
 
 
 @dataclass(frozen=True)
@@ -88,8 +90,14 @@ def adds(model: ErrorModel, r_e: F64, t_e: F64, r_g: F64, t_g: F64, *, cap: floa
         return out
     a, b = _rel(r_e, t_e, r_g, t_g)
     a, b = a[todo[:, 0], todo[:, 1]], b[todo[:, 0], todo[:, 1]]
-    query = np.einsum("kij,nj->kni", a, model.points) + b[:, None, :]
-    dist, _ = model._tree.query(query.reshape(-1, 3), workers=-1)
+    query = (np.einsum("kij,nj->kni", a, model.points) + b[:, None, :]).reshape(-1, 3)
+    # exact in two passes: a bounded search (fast) and an unbounded one for the few
+    # points with no neighbour within the bound
+    bound = float(cap) if np.isfinite(cap) else np.inf
+    dist, _ = model._tree.query(query, workers=-1, distance_upper_bound=bound)
+    far = ~np.isfinite(dist)
+    if far.any():
+        dist[far], _ = model._tree.query(query[far], workers=-1)
     values = dist.reshape(len(todo), -1).mean(axis=1)
     out[todo[:, 0], todo[:, 1]] = np.minimum(values, cap)
     return out
@@ -122,7 +130,7 @@ def mspd(model: ErrorModel, k: F64, r_e: F64, t_e: F64, r_g: F64, t_g: F64) -> F
 
 
 def load_error_model(
-    models_dir: Path, *, obj_id: int = 1, n_points: int = 1000, seed: int = 0
+    models_dir: Path, *, obj_id: int = 1, n_points: int = DEFAULT_POINTS, seed: int = 0
 ) -> ErrorModel:
     """The error model of a BOP dataset: its PLY (mm) and ``models_info.json`` symmetries.
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from jenga_stream.dataset.reader import ImageTruth, iter_split
 from jenga_stream.evaluation import errors
-from jenga_stream.evaluation.errors import ErrorModel, load_error_model
+from jenga_stream.evaluation.errors import DEFAULT_POINTS, ErrorModel, load_error_model
 from jenga_stream.evaluation.matching import THRESHOLDS, TOP1_THRESHOLD, match_image
 from jenga_stream.evaluation.predictions import Candidates, read_predictions
 from jenga_stream.evaluation.scores import MethodAccumulator, MethodScores
@@ -42,44 +42,43 @@ class Evaluation:
     accumulators: dict[str, MethodAccumulator] = field(default_factory=dict)
     unavailable: dict[str, str] = field(default_factory=dict)
 
-    def _errors(self, c: Candidates, truth: ImageTruth) -> tuple[np.ndarray, np.ndarray]:
+    def _select(
+        self, strategies: dict[str, Strategy], c: Candidates, ctx: Context
+    ) -> dict[str, np.ndarray]:
+        chosen = {}
+        for name, strategy in strategies.items():
+            if name in self.unavailable:
+                continue
+            try:
+                chosen[name] = strategy(c, ctx)
+            except Unavailable as exc:
+                self.unavailable[name] = str(exc)
+                self.accumulators.pop(name, None)
+        return chosen
+
+    def _score(self, chosen: dict[str, np.ndarray], c: Candidates, truth: ImageTruth) -> None:
+        """Errors only for the rows some strategy selected, then one match per strategy."""
+        if not chosen:
+            return
+        rows = np.unique(np.concatenate([*chosen.values(), np.zeros(0, np.int64)]))
         q = np.flatnonzero(truth.graspable)
         cap = float(THRESHOLDS[-1]) * self.model.diameter
+        r_e, t_e = c.rotations[rows], c.translations[rows]
         r_g, t_g = truth.rotations[q], truth.translations[q]
-        e_adds = errors.adds(self.model, c.rotations, c.translations, r_g, t_g, cap=cap)
-        e_mssd = np.minimum(errors.mssd(self.model, c.rotations, c.translations, r_g, t_g), cap)
-        return e_adds, e_mssd
-
-    def _score(
-        self,
-        name: str,
-        strategy: Strategy,
-        c: Candidates,
-        e: tuple[np.ndarray, np.ndarray],
-        ctx: Context,
-    ) -> None:
-        if name in self.unavailable:
-            return
-        try:
-            idx = strategy(c, ctx)
-        except Unavailable as exc:
-            self.unavailable[name] = str(exc)
-            self.accumulators.pop(name, None)
-            return
-        match = match_image(e[0][idx], e[1][idx], self.model.diameter)
-        self.accumulators.setdefault(name, MethodAccumulator()).update(match)
+        e_adds = errors.adds(self.model, r_e, t_e, r_g, t_g, cap=cap)
+        e_mssd = np.minimum(errors.mssd(self.model, r_e, t_e, r_g, t_g), cap)
+        for name, idx in chosen.items():
+            pos = np.searchsorted(rows, idx)
+            match = match_image(e_adds[pos], e_mssd[pos], self.model.diameter)
+            self.accumulators.setdefault(name, MethodAccumulator()).update(match)
 
     def update(self, truth: ImageTruth, candidates: Candidates) -> None:
         rng = np.random.default_rng([self.seed, truth.scene_id, truth.im_id])
         ctx = Context(truth=truth, rng=rng, diameter=self.model.diameter)
-        e = self._errors(candidates, truth)
-        for name, strategy in self.strategies.items():
-            self._score(name, strategy, candidates, e, ctx)
+        self._score(self._select(self.strategies, candidates, ctx), candidates, truth)
         if self.oracle_pose:
             gt = gt_candidates(truth)
-            e_gt = self._errors(gt, truth)
-            for name, strategy in self.oracle_pose.items():
-                self._score(name, strategy, gt, e_gt, ctx)
+            self._score(self._select(self.oracle_pose, gt, ctx), gt, truth)
 
     def compute(self, *, bootstrap: int = 1000) -> dict[str, MethodScores]:
         return {
@@ -135,7 +134,7 @@ def evaluate_split(
     *,
     seed: int = 0,
     bootstrap: int = 1000,
-    n_points: int = 1000,
+    n_points: int = DEFAULT_POINTS,
 ) -> tuple[dict[str, MethodScores], dict[str, str], dict[str, Any]]:
     """Score a predictions CSV (or ``"gt"``: every GT pose as a prediction) on a BOP split.
 
