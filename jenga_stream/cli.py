@@ -153,11 +153,82 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train a network on a generated dataset")
+    nets = p.add_subparsers(dest="network", required=True)
+    d = nets.add_parser("detector", help="the CenterNet-style brick detector")
+    d.add_argument(
+        "--data", type=Path, required=True, help="dataset root with train and val splits"
+    )
+    d.add_argument("--out", type=Path, required=True, help="weights file to write (.pt)")
+    d.add_argument("--epochs", type=int, default=None)
+    d.add_argument("--max-train-images", type=int, default=None)
+    d.add_argument("--no-progress", action="store_true")
+    d.set_defaults(func=_cmd_train_detector)
+
+    e = sub.add_parser("evaluate-detector", help="COCO AP of the detector on a split")
+    e.add_argument("--data", type=Path, required=True)
+    e.add_argument("--split", default="test")
+    e.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    e.add_argument("--weights", type=Path, default=None, help="default: the shipped weights")
+    e.add_argument("--fp32", action="store_true", help="eager fp32 instead of bf16 autocast")
+    e.set_defaults(func=_cmd_evaluate_detector)
+
+
+def _cmd_train_detector(args: argparse.Namespace) -> int:
+    from jenga_stream.detector.config import DetectorConfig
+    from jenga_stream.detector.train import train_detector, with_epochs
+
+    cfg = DetectorConfig()
+    if args.epochs is not None:
+        if args.epochs < 1:
+            raise UserError("--epochs must be at least 1")
+        cfg = with_epochs(cfg, args.epochs)
+    try:
+        result = train_detector(
+            args.data,
+            args.out,
+            cfg,
+            progress=not args.no_progress,
+            max_train_images=args.max_train_images,
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    print(f"best val AP {result['best_val_ap']:.3f}; weights {result['weights']}")
+    return 0
+
+
+def _cmd_evaluate_detector(args: argparse.Namespace) -> int:
+    import json
+
+    from jenga_stream.detector.data import load_rgb, read_split
+    from jenga_stream.detector.evaluate import coco_scores
+    from jenga_stream.detector.infer import Detector
+
+    split_dir = args.data / args.split
+    if not split_dir.is_dir():
+        raise UserError(f"{split_dir} does not exist")
+    try:
+        det = Detector(args.weights, bf16=not args.fp32)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    items = read_split(split_dir)
+    scores = coco_scores(
+        lambda it: det.raw(load_rgb(it.path)), items, score_threshold=det.score_threshold
+    )
+    result = {**scores, "weights": det.weights_id, "data": str(split_dir)}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps(result, indent=1))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jenga-stream", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     _add_generate(sub)
     _add_evaluate(sub)
+    _add_train(sub)
     return parser
 
 

@@ -1,0 +1,57 @@
+"""Detector hyper-parameters: one frozen tree, saved beside every checkpoint."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    input_width: int = 384  # the network sees the frame resized to this (aspect kept 4:3)
+    input_height: int = 288
+    stride: int = 4  # output heatmap stride w.r.t. the network input
+    widths: tuple[int, ...] = (16, 32, 48, 64, 96)  # stem (s2), s4, s8, s16, s32
+    blocks: tuple[int, ...] = (1, 1, 2, 2)  # residual blocks at s4 .. s32
+    neck: int = 48
+    head: int = 48
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    epochs: int = 24
+    batch_size: int = 16
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 200
+    min_visib: float = 0.1  # GT boxes below this visible fraction are ignore regions
+    scale_range: tuple[float, float] = (0.7, 1.35)
+    p_flip: float = 0.5
+    p_blur: float = 0.3
+    noise_std: float = 6.0  # uint8 units, upper bound of a random per-image level
+    colour_jitter: float = 0.3
+    wh_weight: float = 0.1
+    offset_weight: float = 1.0
+    bf16: bool = True
+    seed: int = 0
+    checkpoint_every: int = 1  # epochs
+    val_images: int = 200  # val images scored after each epoch (AP50 for model selection)
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> DetectorConfig:
+        m: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in d["model"].items()
+        }
+        t: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in d["train"].items()
+        }
+        return DetectorConfig(ModelConfig(**m), TrainConfig(**t))

@@ -1,0 +1,94 @@
+"""The shipped detector: load weights (``weights_only=True``), frame in, Detections out."""
+
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from jenga_stream.detections import Detections
+from jenga_stream.detector.config import DetectorConfig
+from jenga_stream.detector.data import resize_for_network
+from jenga_stream.detector.model import CenterNet
+from jenga_stream.detector.postprocess import decode
+
+WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "detector.pt"
+
+
+def file_id(path: Path) -> str:
+    """Short content hash identifying a weights file in every output."""
+    return f"{path.stem}-{hashlib.sha256(path.read_bytes()).hexdigest()[:12]}"
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise FileNotFoundError(f"detector weights {path} do not exist")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # a truncated/corrupt file or a pickle with code
+        raise ValueError(f"{path} is not a jenga-stream weights file ({exc})") from None
+    if not isinstance(blob, dict) or "state_dict" not in blob or "config" not in blob:
+        raise ValueError(f"{path} is not a jenga-stream weights file (no state_dict/config)")
+    return blob
+
+
+def to_tensor(net_rgb: np.ndarray) -> torch.Tensor:
+    return torch.from_numpy(net_rgb).permute(2, 0, 1).float().div_(255.0)
+
+
+class Detector:
+    """``Detector()(rgb)`` -> boxes in the image's pixels. ``bf16`` uses AMX autocast +
+    channels_last (the fast variant on these CPUs)."""
+
+    def __init__(
+        self,
+        weights: Path | None = None,
+        *,
+        bf16: bool = True,
+        score_threshold: float | None = None,
+    ) -> None:
+        path = WEIGHTS if weights is None else Path(weights)
+        blob = load_checkpoint(path)
+        self.config = DetectorConfig.from_dict(blob["config"])
+        self.meta: dict[str, Any] = dict(blob.get("meta", {}))
+        self.weights_id = file_id(path)
+        self.model = CenterNet(self.config.model)
+        self.model.load_state_dict(blob["state_dict"])
+        self.model.eval()
+        self.bf16 = bf16
+        if bf16:
+            self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        self.score_threshold = (
+            float(self.meta.get("score_threshold", 0.3))
+            if score_threshold is None
+            else score_threshold
+        )
+
+    @torch.inference_mode()
+    def raw(self, rgb: np.ndarray, *, min_score: float = 0.05) -> Detections:
+        """Every decoded peak above ``min_score`` (for AP evaluation)."""
+        net, sx, sy = resize_for_network(rgb, self.config.model)
+        x = to_tensor(net)[None]
+        if self.bf16:
+            x = x.contiguous(memory_format=torch.channels_last)
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                out = self.model(x)
+        else:
+            out = self.model(x)
+        o = {k: v[0].float().numpy() for k, v in out.items()}
+        return decode(
+            o["heatmap"],
+            o["size"],
+            o["offset"],
+            stride=self.config.model.stride,
+            scale_x=sx,
+            scale_y=sy,
+            min_score=min_score,
+        )
+
+    def __call__(self, rgb: np.ndarray) -> Detections:
+        """Detections at the operating threshold."""
+        return self.raw(rgb, min_score=self.score_threshold)

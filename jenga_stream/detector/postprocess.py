@@ -1,0 +1,91 @@
+"""Decode network outputs to boxes (numpy), and class-agnostic NMS."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from jenga_stream.detections import Detections
+
+F32 = NDArray[np.float32]
+
+
+def peaks(heat: np.ndarray, k: int) -> tuple[NDArray[np.int64], NDArray[np.int64], F32]:
+    """Top-``k`` local maxima (3x3) of a (h, w) score map: rows, cols, scores (descending)."""
+    h, w = heat.shape
+    padded = np.pad(heat, 1, constant_values=-np.inf)
+    neighbourhood = np.max(
+        np.stack([padded[dy : dy + h, dx : dx + w] for dy in range(3) for dx in range(3)]), axis=0
+    )
+    is_peak = heat >= neighbourhood
+    flat = np.flatnonzero(is_peak)
+    scores = heat.ravel()[flat]
+    order = np.argsort(-scores, kind="stable")[:k]
+    flat = flat[order]
+    return (
+        (flat // w).astype(np.int64),
+        (flat % w).astype(np.int64),
+        scores[order].astype(np.float32),
+    )
+
+
+def iou_matrix(a: np.ndarray, b: np.ndarray) -> F32:
+    """IoU of (N, 4) and (M, 4) xyxy boxes."""
+    lt = np.maximum(a[:, None, :2], b[None, :, :2])
+    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.clip(rb - lt, 0, None).prod(axis=-1)
+    area_a = (a[:, 2:] - a[:, :2]).clip(0).prod(axis=-1)
+    area_b = (b[:, 2:] - b[:, :2]).clip(0).prod(axis=-1)
+    union = area_a[:, None] + area_b[None] - inter
+    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0).astype(np.float32)
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> NDArray[np.int64]:
+    """Greedy NMS: indices kept, by descending score."""
+    order = np.argsort(-scores, kind="stable")
+    keep: list[int] = []
+    suppressed = np.zeros(len(order), bool)
+    iou = iou_matrix(boxes[order], boxes[order])
+    for i in range(len(order)):
+        if suppressed[i]:
+            continue
+        keep.append(int(order[i]))
+        suppressed |= iou[i] > iou_threshold
+    return np.asarray(keep, np.int64)
+
+
+def decode(
+    heat_logit: np.ndarray,
+    size: np.ndarray,
+    offset: np.ndarray,
+    *,
+    stride: int,
+    scale_x: float,
+    scale_y: float,
+    k: int = 100,
+    min_score: float = 0.05,
+    nms_iou: float = 0.7,
+) -> Detections:
+    """(1|h|w) logits, (2, h, w) size and offset (grid units) -> boxes in image pixels.
+
+    ``scale_x/y``: image pixels per network-input pixel.
+    """
+    heat = 1.0 / (1.0 + np.exp(-np.asarray(heat_logit, np.float32).reshape(heat_logit.shape[-2:])))
+    rows, cols, scores = peaks(heat, k)
+    keep = scores >= min_score
+    rows, cols, scores = rows[keep], cols[keep], scores[keep]
+    cx = (cols + offset[0, rows, cols]) * stride
+    cy = (rows + offset[1, rows, cols]) * stride
+    w = np.maximum(size[0, rows, cols], 0) * stride
+    h = np.maximum(size[1, rows, cols], 0) * stride
+    xyxy = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1) * [
+        scale_x,
+        scale_y,
+        scale_x,
+        scale_y,
+    ]
+    xyxy = xyxy.astype(np.float32)
+    if len(xyxy) and nms_iou < 1.0:
+        kept = nms(xyxy, scores, nms_iou)
+        xyxy, scores = xyxy[kept], scores[kept]
+    return Detections(xyxy.reshape(-1, 4), scores.astype(np.float32))

@@ -1,0 +1,289 @@
+"""Train the detector: in-RAM images, on-the-fly augmentation, bf16 autocast, resumable.
+
+Files (for ``--out PATH``, e.g. ``jenga_stream/weights/detector.pt``):
+    PATH                best weights by val AP (state dict + config + metadata)
+    PATH.json           the same metadata, human-readable
+    PATH.ckpt           last checkpoint (model, optimiser, epoch) - resume point
+    PATH.log.jsonl      one line per epoch: losses, val metrics, seconds
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from jenga_stream.detections import Detections
+from jenga_stream.detector.config import DetectorConfig
+from jenga_stream.detector.data import ImageBoxes, augment, load_rgb, read_split, resize_for_network
+from jenga_stream.detector.evaluate import coco_scores
+from jenga_stream.detector.model import CenterNet
+from jenga_stream.detector.postprocess import decode
+from jenga_stream.detector.targets import make_targets
+
+
+def focal_loss(logit: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """CenterNet's penalty-reduced focal loss, normalised by the number of centres."""
+    p = torch.sigmoid(logit).clamp(1e-4, 1 - 1e-4)
+    pos = target.eq(1).float()
+    pos_loss = torch.log(p) * (1 - p) ** 2 * pos
+    neg_loss = torch.log(1 - p) * p**2 * (1 - target) ** 4 * (1 - pos) * weight
+    return -(pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1.0)
+
+
+class Samples(torch.utils.data.Dataset):
+    """Augmented samples; sample i of epoch e is drawn from rng (seed, e, i): reproducible
+    whatever the number of loader workers."""
+
+    def __init__(
+        self, images: list[np.ndarray], items: list[ImageBoxes], cfg: DetectorConfig
+    ) -> None:
+        self.images, self.items, self.cfg, self.epoch = images, items, cfg, 0
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, i: int) -> tuple[np.ndarray, Any]:
+        m = self.cfg.model
+        rng = np.random.default_rng([self.cfg.train.seed, self.epoch, i])
+        img, boxes, ignore = augment(rng, self.images[i], self.items[i], m, self.cfg.train)
+        return img, make_targets(
+            boxes, ignore, m.input_width // m.stride, m.input_height // m.stride, m.stride
+        )
+
+
+def _worker_init(_: int) -> None:
+    import cv2
+
+    cv2.setNumThreads(1)  # the loader worker shares 2 cores with the training threads
+
+
+def _collate(samples: list[tuple[np.ndarray, Any]]) -> dict[str, torch.Tensor]:
+    xs, heat, weight, rows = [], [], [], []
+    for b, (img, t) in enumerate(samples):
+        xs.append(torch.from_numpy(img).permute(2, 0, 1))
+        heat.append(torch.from_numpy(t.heatmap))
+        weight.append(torch.from_numpy(t.weight))
+        for k in range(len(t.index)):
+            rows.append((b, t.index[k], *t.size[k], *t.offset[k]))
+    reg = torch.tensor(rows, dtype=torch.float32).reshape(-1, 6)
+    return {
+        "x": torch.stack(xs).float().div_(255.0).contiguous(memory_format=torch.channels_last),
+        "heat": torch.stack(heat),
+        "weight": torch.stack(weight),
+        "reg": reg,
+    }
+
+
+def _loss(
+    out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor], cfg: DetectorConfig
+) -> tuple[torch.Tensor, dict[str, float]]:
+    hm = focal_loss(out["heatmap"].float(), batch["heat"], batch["weight"])
+    reg = batch["reg"]
+    b, cell = reg[:, 0].long(), reg[:, 1].long()
+    n = max(len(reg), 1)
+    size = out["size"].float().flatten(2)[b, :, cell]
+    offset = out["offset"].float().flatten(2)[b, :, cell]
+    l_size = F.l1_loss(size, reg[:, 2:4], reduction="sum") / n
+    l_off = F.l1_loss(offset, reg[:, 4:6], reduction="sum") / n
+    total = hm + cfg.train.wh_weight * l_size + cfg.train.offset_weight * l_off
+    return total, {"heatmap": hm.item(), "size": l_size.item(), "offset": l_off.item()}
+
+
+def _lr(step: int, total: int, cfg: DetectorConfig) -> float:
+    t = cfg.train
+    if step < t.warmup_steps:
+        return t.lr * (step + 1) / t.warmup_steps
+    progress = (step - t.warmup_steps) / max(1, total - t.warmup_steps)
+    return t.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0))))
+
+
+@torch.inference_mode()
+def _validate(
+    model: CenterNet, images: list[np.ndarray], items: list[ImageBoxes], cfg: DetectorConfig
+) -> dict[str, Any]:
+    model.eval()
+    lookup = {it.key: img for it, img in zip(items, images, strict=True)}
+
+    def detect(item: ImageBoxes) -> Detections:
+        net, sx, sy = resize_for_network(lookup[item.key], cfg.model)
+        x = torch.from_numpy(net).permute(2, 0, 1).float().div(255.0)[None]
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
+            o = model(x.contiguous(memory_format=torch.channels_last))
+        o = {k: v[0].float().numpy() for k, v in o.items()}
+        return decode(
+            o["heatmap"], o["size"], o["offset"], stride=cfg.model.stride, scale_x=sx, scale_y=sy
+        )
+
+    scores = coco_scores(detect, items, min_visib=cfg.train.min_visib)
+    model.train()
+    return scores
+
+
+def _dataset_record(split_dir: Path, n: int) -> dict[str, Any]:
+    gen = split_dir / "generation_config.json"
+    record: dict[str, Any] = {"dir": str(split_dir), "images_used": n}
+    if gen.is_file():
+        g = json.loads(gen.read_text())
+        record.update(
+            split=g.get("split"),
+            seed=g.get("seed"),
+            images=g.get("images"),
+            jenga_stream_version=g.get("jenga_stream_version"),
+        )
+    return record
+
+
+def train_detector(
+    data: Path,
+    out: Path,
+    cfg: DetectorConfig | None = None,
+    *,
+    progress: bool = True,
+    max_train_images: int | None = None,
+) -> dict[str, Any]:
+    cfg = cfg or DetectorConfig()
+    torch.manual_seed(cfg.train.seed)
+    ckpt_path, log_path = (
+        out.with_suffix(out.suffix + ".ckpt"),
+        out.with_suffix(out.suffix + ".log.jsonl"),
+    )
+    items = read_split(data / "train", limit=max_train_images)
+    val_items = read_split(data / "val", limit=cfg.train.val_images)
+    if not items or not val_items:
+        raise FileNotFoundError(f"{data} needs train and val splits (jenga-stream generate)")
+    images = [load_rgb(it.path) for it in _progress(items, progress, "load train")]
+    val_images = [load_rgb(it.path) for it in val_items]
+    model = CenterNet(cfg.model).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+    opt = torch.optim.AdamW(
+        model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay
+    )
+    steps_per_epoch = len(items) // cfg.train.batch_size
+    total = steps_per_epoch * cfg.train.epochs
+    epoch, step, best = 0, 0, -1.0
+    if ckpt_path.is_file():
+        state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+        if state["config"] != cfg.to_dict():
+            raise ValueError(
+                f"{ckpt_path} was made with another config; delete it or use another --out"
+            )
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optim"])
+        epoch, step, best = int(state["epoch"]), int(state["step"]), float(state["best"])
+        print(f"resuming from {ckpt_path} at epoch {epoch}")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    model.train()
+    samples = Samples(images, items, cfg)
+    while epoch < cfg.train.epochs:
+        samples.epoch = epoch
+        gen = torch.Generator().manual_seed(cfg.train.seed * 1000 + epoch)
+        loader = torch.utils.data.DataLoader(
+            samples,
+            batch_size=cfg.train.batch_size,
+            shuffle=True,
+            drop_last=True,
+            generator=gen,
+            collate_fn=_collate,
+            num_workers=1,
+            prefetch_factor=4,
+            worker_init_fn=_worker_init,
+        )
+        start, sums, count = time.perf_counter(), {"loss": 0.0}, 0
+        bar = _bar(steps_per_epoch, progress, f"epoch {epoch + 1}/{cfg.train.epochs}")
+        for batch in loader:
+            for g in opt.param_groups:
+                g["lr"] = _lr(step, total, cfg)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
+                outputs = model(batch["x"])
+            loss, parts = _loss(outputs, batch, cfg)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
+            opt.step()
+            step += 1
+            count += 1
+            sums["loss"] += loss.item()
+            for k, v in parts.items():
+                sums[k] = sums.get(k, 0.0) + v
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(loss=f"{sums['loss'] / count:.3f}")
+        if bar is not None:
+            bar.close()
+        epoch += 1
+        val = _validate(model, val_images, val_items, cfg)
+        record = {
+            "epoch": epoch,
+            "step": step,
+            "lr": _lr(step, total, cfg),
+            **{k: v / max(count, 1) for k, v in sums.items()},
+            "val": val,
+            "seconds": time.perf_counter() - start,
+        }
+        with log_path.open("a") as fh:
+            fh.write(json.dumps(record) + "\n")
+        print(
+            f"epoch {epoch}: loss {record['loss']:.3f} val AP {val['ap']:.3f} "
+            f"AP50 {val['ap50']:.3f} recall50_graspable {val['recall50_graspable']:.3f} "
+            f"({record['seconds']:.0f} s)"
+        )
+        if val["ap"] > best:
+            best = float(val["ap"])
+            meta = {
+                "epoch": epoch,
+                "val": val,
+                "train_data": _dataset_record(data / "train", len(items)),
+                "val_data": _dataset_record(data / "val", len(val_items)),
+                "score_threshold": 0.3,
+                "trained_with": "jenga-stream train detector",
+            }
+            _save_weights(out, model, cfg, meta)
+        torch.save(
+            {
+                "model": model.state_dict(),
+                "optim": opt.state_dict(),
+                "epoch": epoch,
+                "step": step,
+                "best": best,
+                "config": cfg.to_dict(),
+            },
+            ckpt_path,
+        )
+    return {"best_val_ap": best, "weights": str(out)}
+
+
+def _save_weights(out: Path, model: CenterNet, cfg: DetectorConfig, meta: dict[str, Any]) -> None:
+    state = {k: v.detach().clone().contiguous() for k, v in model.state_dict().items()}
+    tmp = out.with_suffix(out.suffix + ".tmp")
+    torch.save({"state_dict": state, "config": cfg.to_dict(), "meta": meta}, tmp)
+    tmp.replace(out)
+    out.with_suffix(out.suffix + ".json").write_text(
+        json.dumps({"config": cfg.to_dict(), **meta}, indent=1) + "\n"
+    )
+
+
+def _bar(total: int, enabled: bool, desc: str) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", leave=False)
+
+
+def _progress(items: list[ImageBoxes], enabled: bool, desc: str) -> Any:
+    if not enabled:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, desc=desc, unit="img", leave=False)
+
+
+def with_epochs(cfg: DetectorConfig, epochs: int) -> DetectorConfig:
+    return replace(cfg, train=replace(cfg.train, epochs=epochs))
