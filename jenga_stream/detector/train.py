@@ -151,6 +151,9 @@ def train_detector(
 ) -> dict[str, Any]:
     cfg = cfg or DetectorConfig()
     torch.manual_seed(cfg.train.seed)
+    import cv2
+
+    cv2.setNumThreads(0)  # OpenCV's thread pool deadlocks forked loader workers
     ckpt_path, log_path = (
         out.with_suffix(out.suffix + ".ckpt"),
         out.with_suffix(out.suffix + ".log.jsonl"),
