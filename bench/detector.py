@@ -1,0 +1,55 @@
+"""Detector latency per 640x480 frame (resize + network + decoding), eager fp32 vs the
+shipped bf16 variant (AMX autocast + channels_last), side by side in one run.
+
+    python bench/detector.py [--frames 100] [--weights PATH]
+
+Frames are rendered test-split images when --data is given, else random noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np
+import torch
+
+from jenga_stream.detector.infer import Detector
+
+
+def frames(data: Path | None, n: int) -> list[np.ndarray]:
+    if data is not None:
+        from jenga_stream.detector.data import load_rgb, read_split
+
+        return [load_rgb(it.path) for it in read_split(data, limit=n)]
+    rng = np.random.default_rng(0)
+    return [rng.integers(0, 256, (480, 640, 3), dtype=np.uint8) for _ in range(n)]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=100)
+    parser.add_argument("--weights", type=Path, default=None)
+    parser.add_argument("--data", type=Path, default=None, help="a BOP split directory")
+    args = parser.parse_args()
+    imgs = frames(args.data, args.frames)
+    print(f"# torch {torch.__version__}, {torch.get_num_threads()} threads, {len(imgs)} frames 640x480")
+    for name, bf16 in (("eager fp32", False), ("bf16 channels_last (shipped)", True)):
+        det = Detector(args.weights, bf16=bf16)
+        for img in imgs[:5]:
+            det(img)  # warm-up
+        ms = []
+        for img in imgs:
+            t = time.perf_counter()
+            det(img)
+            ms.append(1000 * (time.perf_counter() - t))
+        p50, p90 = np.percentile(ms, [50, 90])
+        print(f"{name:<30} p50 {p50:6.1f} ms   p90 {p90:6.1f} ms   ({det.weights_id})")
+
+
+if __name__ == "__main__":
+    main()
