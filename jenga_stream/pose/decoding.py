@@ -1,0 +1,104 @@
+"""Code image -> 2D-3D correspondences -> RANSAC PnP -> pose refined on the inliers.
+
+RoI convention: a square box ``(x0, y0, side)`` in continuous image coordinates
+(pixel k spans [k, k + 1]); an output map of ``n x n`` cells covers it, cell
+(i, j) centred at (x0 + (j + 0.5) side / n, y0 + (i + 0.5) side / n). OpenCV
+pixel-centre coordinates are those minus 0.5 (the half-pixel offset).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from jenga_stream.geometry import make_transform
+from jenga_stream.pose.encoding import SurfaceCode
+
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RoI:
+    x0: float
+    y0: float
+    side: float
+
+    def cell_centres(self, n: int) -> F64:
+        """(n, n, 2) OpenCV pixel coordinates (u, v) of the cell centres."""
+        c = (np.arange(n) + 0.5) * self.side / n - 0.5
+        u, v = np.meshgrid(self.x0 + c, self.y0 + c)
+        return np.stack([u, v], axis=-1)
+
+    @staticmethod
+    def around(xyxy: np.ndarray, *, pad: float = 1.2) -> RoI:
+        """The square RoI of a box (ZebraPose: side = pad x the longer box side)."""
+        x0, y0, x1, y1 = (float(v) for v in xyxy)
+        side = max(x1 - x0, y1 - y0, 2.0) * pad
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        return RoI(cx - side / 2, cy - side / 2, side)
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    cam_from_obj: F64  # 4x4, metres
+    n_correspondences: int
+    n_inliers: int
+    ok: bool
+
+    @property
+    def confidence(self) -> float:
+        return self.n_inliers / self.n_correspondences if self.n_correspondences else 0.0
+
+
+def correspondences(
+    mask: np.ndarray, codes: np.ndarray, roi: RoI, code: SurfaceCode
+) -> tuple[F64, F64]:
+    """Masked cells -> (image points (P, 2), model points (P, 3))."""
+    n = mask.shape[0]
+    uv = roi.cell_centres(n)[mask]
+    return uv, code.centres[codes[mask]]
+
+
+def solve_pnp(
+    image_points: F64,
+    model_points: F64,
+    camera_matrix: F64,
+    *,
+    max_points: int = 400,
+    reprojection_px: float = 3.0,
+    iterations: int = 100,
+    seed: int = 0,
+) -> PoseEstimate:
+    n = len(image_points)
+    fail = PoseEstimate(np.eye(4), n, 0, False)
+    if n < 6:
+        return fail
+    if n > max_points:  # RANSAC cost is linear in points; a spread subsample loses little
+        pick = np.random.default_rng(seed).choice(n, max_points, replace=False)
+        image_points, model_points = image_points[pick], model_points[pick]
+    obj = np.ascontiguousarray(model_points, np.float64)
+    img = np.ascontiguousarray(image_points, np.float64)
+    k = np.asarray(camera_matrix, np.float64)
+    ok, rvec, tvec, inliers = cv2.solvePnPRansac(
+        obj,
+        img,
+        k,
+        None,
+        flags=cv2.SOLVEPNP_EPNP,
+        reprojectionError=reprojection_px,
+        iterationsCount=iterations,
+        confidence=0.999,
+    )
+    if not ok or inliers is None or len(inliers) < 6:
+        return fail
+    inl = inliers.ravel()
+    rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], k, None, rvec, tvec)
+    if not np.isfinite(tvec).all() or float(tvec[2, 0]) <= 0:
+        return fail
+    # inliers of the refined pose over the points used
+    proj, _ = cv2.projectPoints(obj, rvec, tvec, k, None)
+    n_in = int((np.linalg.norm(proj.reshape(-1, 2) - img, axis=1) < reprojection_px).sum())
+    return PoseEstimate(make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel()), len(obj), n_in, True)

@@ -1,0 +1,107 @@
+"""Surface code, symmetry canonicalisation, ray casting and the PnP round trip."""
+
+import numpy as np
+import pytest
+
+from jenga_stream.geometry import (
+    axis_angle,
+    invert,
+    look_at,
+    make_transform,
+    project,
+    rotation_angle,
+    transform_points,
+)
+from jenga_stream.pose.decoding import RoI, correspondences, solve_pnp
+from jenga_stream.pose.encoding import SurfaceCode
+from jenga_stream.pose.raycast import ConvexShape, surface_points
+from jenga_stream.pose.symmetry import canonical_pose, canonical_rotation
+
+K = np.array([[615.0, 0, 320], [0, 615.0, 240], [0, 0, 1]])
+BITS = (
+    17  # the shipped code length: decoding bias < 0.1 deg at a 64 x 64 code map (d = 16: 0.13 deg)
+)
+
+
+@pytest.fixture(scope="module")
+def code(brick) -> SurfaceCode:
+    return SurfaceCode.build(brick.sample_surface(2 * 2**BITS), BITS)
+
+
+@pytest.fixture(scope="module")
+def shape(brick) -> ConvexShape:
+    return ConvexShape.from_mesh(brick.mesh)
+
+
+def depth_inside(shape: ConvexShape, pts: np.ndarray) -> np.ndarray:
+    """Distance from points inside a convex shape to its surface (negative outside)."""
+    return (shape.offsets[None] - pts @ shape.normals.T).min(axis=1)
+
+
+def test_encoding_is_balanced_and_every_code_is_on_the_surface(code, shape) -> None:
+    counts = np.bincount(code.sample_codes, minlength=2**BITS)
+    assert counts.min() >= 1 and counts.max() - counts.min() <= 1
+    assert np.abs(depth_inside(shape, code.centres)).max() < 0.5e-3  # within 0.5 mm
+    # the first split halves the brick: bit 0 separates two compact halves
+    top = code.to_bits(code.sample_codes)[:, 0].astype(bool)
+    assert abs(top.mean() - 0.5) < 1e-9
+    assert np.linalg.norm(code.samples[top].mean(0) - code.samples[~top].mean(0)) > 0.08
+    assert (code.from_bits(code.to_bits(code.sample_codes)) == code.sample_codes).all()
+
+
+def test_round_trip_arrays(code) -> None:
+    back = SurfaceCode.from_arrays(code.arrays())
+    assert back.bits == BITS and np.array_equal(back.centres, code.centres)
+
+
+def random_pose(rng: np.random.Generator) -> np.ndarray:
+    eye = rng.normal(size=3)
+    eye = eye / np.linalg.norm(eye) * rng.uniform(0.6, 1.5)
+    eye[2] = abs(eye[2]) + 0.2
+    return invert(look_at(eye, rng.normal(0, 0.02, 3), roll=rng.uniform(-np.pi, np.pi)))
+
+
+def gt_code_image(code, shape, brick, cam_from_obj, n=64):
+    uv = project(K, transform_points(cam_from_obj, brick.vertices))
+    roi = RoI.around(np.array([*uv.min(0) + 0.5, *uv.max(0) + 0.5]))
+    pts, hit = surface_points(shape, cam_from_obj, K, roi.cell_centres(n).reshape(-1, 2))
+    codes = np.zeros(n * n, np.int64)
+    codes[hit] = code.code_of(pts[hit])
+    return roi, hit.reshape(n, n), codes.reshape(n, n)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_gt_code_image_decodes_to_the_gt_pose(code, shape, brick, seed: int) -> None:
+    cam_from_obj = random_pose(np.random.default_rng(seed))
+    roi, mask, codes = gt_code_image(code, shape, brick, cam_from_obj)
+    img, obj = correspondences(mask, codes, roi, code)
+    est = solve_pnp(img, obj, K, max_points=len(img))
+    assert est.ok and est.confidence > 0.95
+    assert np.linalg.norm(est.cam_from_obj[:3, 3] - cam_from_obj[:3, 3]) < 1e-3
+    assert np.degrees(rotation_angle(est.cam_from_obj[:3, :3].T @ cam_from_obj[:3, :3])) < 0.1
+
+
+def test_raycast_points_lie_on_the_surface_and_reproject(shape, brick) -> None:
+    cam_from_obj = random_pose(np.random.default_rng(7))
+    uv = np.random.default_rng(0).uniform([200, 150], [440, 330], size=(2000, 2))
+    pts, hit = surface_points(shape, cam_from_obj, K, uv)
+    assert hit.sum() > 50
+    assert np.abs(depth_inside(shape, pts[hit])).max() < 1e-9
+    assert np.allclose(project(K, transform_points(cam_from_obj, pts[hit])), uv[hit], atol=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_canonicalisation_idempotent_and_shared_by_all_symmetric_poses(brick, seed: int) -> None:
+    syms = np.stack(brick.symmetries)
+    rng = np.random.default_rng(seed)
+    rotations = [axis_angle(rng.normal(size=3), rng.uniform(0, np.pi))]
+    rotations += [axis_angle([0, 0, 1], np.pi / 2), axis_angle([1, 0, 0], np.pi / 2)]  # exact ties
+    for r in rotations:
+        pose = make_transform(r, [0.1, 0.0, 1.0])
+        canon = canonical_pose(pose, syms)
+        assert np.allclose(canonical_pose(canon, syms), canon)
+        for s in syms:
+            assert np.allclose(canonical_pose(pose @ s, syms), canon, atol=1e-9)
+        # the chosen equivalent is the one with the smallest rotation angle
+        angles = [rotation_angle(r @ s[:3, :3]) for s in syms]
+        assert rotation_angle(canonical_rotation(r, syms)[0]) == pytest.approx(min(angles))
