@@ -37,7 +37,8 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=None, help="a BOP split directory")
     args = parser.parse_args()
     imgs = frames(args.data, args.frames)
-    print(f"# torch {torch.__version__}, {torch.get_num_threads()} threads, {len(imgs)} frames 640x480")
+    threads = torch.get_num_threads()
+    print(f"# torch {torch.__version__}, {threads} threads, {len(imgs)} frames 640x480")
     for name, bf16 in (("eager fp32", False), ("bf16 channels_last (shipped)", True)):
         det = Detector(args.weights, bf16=bf16)
         for img in imgs[:5]:
