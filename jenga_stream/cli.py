@@ -166,6 +166,25 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     d.add_argument("--no-progress", action="store_true")
     d.set_defaults(func=_cmd_train_detector)
 
+    q = nets.add_parser("pose", help="the ZebraPose-style RoI pose network")
+    q.add_argument(
+        "--data", type=Path, required=True, help="dataset root with train and val splits"
+    )
+    q.add_argument("--out", type=Path, required=True, help="weights file to write (.pt)")
+    q.add_argument("--epochs", type=int, default=None)
+    q.add_argument("--max-instances", type=int, default=None)
+    q.add_argument("--no-progress", action="store_true")
+    q.set_defaults(func=_cmd_train_pose)
+
+    v = sub.add_parser("evaluate-pose", help="pose accuracy per brick (GT or detector boxes)")
+    v.add_argument("--data", type=Path, required=True)
+    v.add_argument("--split", default="test")
+    v.add_argument("--boxes", choices=("gt", "detector"), default="gt")
+    v.add_argument("--out", type=Path, required=True, help="JSON file to write")
+    v.add_argument("--weights", type=Path, default=None, help="default: the shipped pose weights")
+    v.add_argument("--limit", type=int, default=None, help="evaluate the first N bricks only")
+    v.set_defaults(func=_cmd_evaluate_pose)
+
     e = sub.add_parser("evaluate-detector", help="COCO AP of the detector on a split")
     e.add_argument("--data", type=Path, required=True)
     e.add_argument("--split", default="test")
@@ -195,6 +214,55 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(str(exc)) from None
     print(f"best val AP {result['best_val_ap']:.3f}; weights {result['weights']}")
+    return 0
+
+
+def _cmd_train_pose(args: argparse.Namespace) -> int:
+    from dataclasses import replace as _replace
+
+    from jenga_stream.pose.config import PoseConfig
+    from jenga_stream.pose.train import train_pose
+
+    cfg = PoseConfig()
+    if args.epochs is not None:
+        if args.epochs < 1:
+            raise UserError("--epochs must be at least 1")
+        cfg = _replace(cfg, train=_replace(cfg.train, epochs=args.epochs))
+    try:
+        result = train_pose(
+            args.data,
+            args.out,
+            cfg,
+            max_instances=args.max_instances,
+            progress=not args.no_progress,
+        )
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    print(f"best val score {result['best']:.3f}; weights {result['weights']}")
+    return 0
+
+
+def _cmd_evaluate_pose(args: argparse.Namespace) -> int:
+    import json
+
+    from jenga_stream.pose.evaluate import evaluate_pose
+    from jenga_stream.pose.infer import PoseEstimator
+
+    if not (args.data / args.split).is_dir():
+        raise UserError(f"{args.data / args.split} does not exist")
+    try:
+        estimator = PoseEstimator(args.weights)
+        detect = None
+        if args.boxes == "detector":
+            from jenga_stream.detector.infer import Detector
+
+            detect = Detector()
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    result = evaluate_pose(args.data, args.split, estimator, detect, limit=args.limit)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps(result, indent=1))
     return 0
 
 

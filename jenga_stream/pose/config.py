@@ -1,0 +1,57 @@
+"""Pose network hyper-parameters: one frozen tree, saved with the weights."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class PoseModelConfig:
+    input_size: int = 128  # square RoI crop fed to the network
+    output_size: int = 64  # code / mask map (half resolution, as ZebraPose)
+    bits: int = (
+        17  # code length: decoding bias < 0.1 deg at 64 x 64 (d = 16: 0.13 deg, d = 10: 1.2 deg)
+    )
+    widths: tuple[int, ...] = (16, 32, 64, 96, 128)  # encoder at strides 2, 4, 8, 16, 32
+    samples_per_code: int = 2  # surface samples per leaf group when building the code
+
+
+@dataclass(frozen=True)
+class PoseTrainConfig:
+    epochs: int = 30
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    warmup_steps: int = 300
+    min_visib: float = 0.1  # instances seen less than this are not trained on
+    # dynamic zoom-in: RoI side = pad x box side, centre shifted by up to shift x side
+    pad_range: tuple[float, float] = (1.1, 1.5)
+    shift: float = 0.1
+    colour_jitter: float = 0.3
+    p_blur: float = 0.3
+    noise_std: float = 6.0
+    hier_sigma: float = 0.5  # ZebraPose hierarchical bit weights: exp(sigma * min(e, 0.5 - e))
+    mask_weight: float = 1.0
+    bf16: bool = True
+    seed: int = 0
+    val_instances: int = 400
+
+
+@dataclass(frozen=True)
+class PoseConfig:
+    model: PoseModelConfig = field(default_factory=PoseModelConfig)
+    train: PoseTrainConfig = field(default_factory=PoseTrainConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @staticmethod
+    def from_dict(d: dict[str, Any]) -> PoseConfig:
+        m: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in d["model"].items()
+        }
+        t: dict[str, Any] = {
+            k: tuple(v) if isinstance(v, list) else v for k, v in d["train"].items()
+        }
+        return PoseConfig(PoseModelConfig(**m), PoseTrainConfig(**t))

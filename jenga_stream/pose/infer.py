@@ -1,0 +1,143 @@
+"""The pose stage: boxes -> RoI crops -> network -> code images and masks -> PnP poses."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from jenga_stream.detections import Detections
+from jenga_stream.detector.infer import file_id
+from jenga_stream.pose.config import PoseConfig
+from jenga_stream.pose.decoding import RoI, solve_pnp
+from jenga_stream.pose.model import RoiUNet
+from jenga_stream.pose.samples import crop
+
+WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "pose.pt"
+
+
+@dataclass(frozen=True)
+class Poses:
+    """Stage-2 output for N boxes (struct of arrays)."""
+
+    cam_from_obj: NDArray[np.float64]  # (N, 4, 4) metres
+    ok: NDArray[np.bool_]  # (N,) PnP succeeded
+    n_inliers: NDArray[np.int64]  # (N,)
+    confidence: NDArray[np.float64]  # (N,) inlier ratio
+    masks: NDArray[np.bool_]  # (N, H, W) visible mask in the full image
+    codes: NDArray[np.int32]  # (N, n, n) code image, -1 outside the predicted mask
+    rois: tuple[RoI, ...]
+    timings_ms: dict[str, float]
+
+    def __len__(self) -> int:
+        return len(self.ok)
+
+
+def load_pose_checkpoint(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise FileNotFoundError(f"pose weights {path} do not exist")
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise ValueError(f"{path} is not a jenga-stream weights file ({exc})") from None
+    if not isinstance(blob, dict) or not {"state_dict", "config", "code_centres"} <= set(blob):
+        raise ValueError(f"{path} is not a jenga-stream pose weights file")
+    return blob
+
+
+class PoseEstimator:
+    def __init__(
+        self, weights: Path | None = None, *, bf16: bool = True, max_points: int = 200
+    ) -> None:
+        path = WEIGHTS if weights is None else Path(weights)
+        blob = load_pose_checkpoint(path)
+        self.config = PoseConfig.from_dict(blob["config"])
+        self.meta: dict[str, Any] = dict(blob.get("meta", {}))
+        self.centres = blob["code_centres"].double().numpy()
+        self.weights_id = file_id(path)
+        self.model = RoiUNet(self.config.model)
+        self.model.load_state_dict(blob["state_dict"])
+        self.model.eval()
+        self.bf16 = bf16
+        if bf16:
+            self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        self.max_points = max_points
+
+    @torch.inference_mode()
+    def network(self, rgb: np.ndarray, rois: list[RoI]) -> tuple[np.ndarray, np.ndarray]:
+        """(mask probabilities (N, n, n), codes (N, n, n)) for the RoIs."""
+        m = self.config.model
+        if not rois:
+            return np.zeros((0, m.output_size, m.output_size)), np.zeros(
+                (0, m.output_size, m.output_size), np.int64
+            )
+        x = torch.from_numpy(np.stack([crop(rgb, r, m.input_size) for r in rois])).permute(
+            0, 3, 1, 2
+        )
+        x = x.float().div_(255.0)
+        if self.bf16:
+            with torch.autocast("cpu", dtype=torch.bfloat16):
+                logits = self.model(x.contiguous(memory_format=torch.channels_last)).float()
+        else:
+            logits = self.model(x)
+        prob = torch.sigmoid(logits[:, 0]).numpy()
+        bits = (logits[:, 1:] > 0).numpy().astype(np.int64)
+        weights = 2 ** np.arange(m.bits - 1, -1, -1)
+        codes = np.einsum("nbhw,b->nhw", bits, weights)
+        return prob, codes
+
+    def __call__(self, rgb: np.ndarray, camera_matrix: np.ndarray, boxes: Detections) -> Poses:
+        h, w = rgb.shape[:2]
+        n_out = self.config.model.output_size
+        rois = [RoI.around(b) for b in boxes.xyxy]
+        t0 = time.perf_counter()
+        prob, codes = self.network(rgb, rois)
+        t1 = time.perf_counter()
+        poses, ok, inl, conf = [], [], [], []
+        masks = np.zeros((len(rois), h, w), bool)
+        code_img = np.full((len(rois), n_out, n_out), -1, np.int32)
+        for i, roi in enumerate(rois):
+            sel = prob[i] > 0.5
+            code_img[i][sel] = codes[i][sel]
+            uv = roi.cell_centres(n_out)[sel]
+            est = solve_pnp(
+                uv, self.centres[codes[i][sel]], camera_matrix, max_points=self.max_points
+            )
+            poses.append(est.cam_from_obj)
+            ok.append(est.ok)
+            inl.append(est.n_inliers)
+            conf.append(est.confidence)
+            masks[i] = paste_mask(prob[i], roi, w, h)
+        t2 = time.perf_counter()
+        return Poses(
+            np.stack(poses) if poses else np.zeros((0, 4, 4)),
+            np.array(ok, bool),
+            np.array(inl, np.int64),
+            np.array(conf, np.float64),
+            masks,
+            code_img,
+            tuple(rois),
+            {"network": 1000 * (t1 - t0), "pnp_and_masks": 1000 * (t2 - t1)},
+        )
+
+
+def paste_mask(prob: np.ndarray, roi: RoI, width: int, height: int) -> NDArray[np.bool_]:
+    """An n x n RoI probability map back into the image: bilinear, threshold 0.5."""
+    n = prob.shape[0]
+    a = roi.side / n  # image px per cell; cell centre c -> image u = x0 + (c + 0.5) a - 0.5
+    m = np.array([[a, 0.0, roi.x0 + 0.5 * a - 0.5], [0.0, a, roi.y0 + 0.5 * a - 0.5]])
+    full = cv2.warpAffine(
+        prob.astype(np.float32),
+        m,
+        (width, height),
+        flags=cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=0,
+    )
+    return full > 0.5
