@@ -44,7 +44,7 @@ def test_cells_then_paste_round_trips_a_mask() -> None:
 
 
 def test_training_targets_on_a_rendered_image(small_dataset: Path, brick) -> None:
-    inst = [i for i in read_instances(small_dataset / "test", min_visib=0.9, limit=200)][0]
+    inst = read_instances(small_dataset / "test", min_visib=0.9, limit=1)[0]
     code = SurfaceCode.build(brick.sample_surface(2 * 2**10), 10)
     shape = ConvexShape.from_mesh(brick.mesh)
     syms = np.stack(brick.symmetries)
