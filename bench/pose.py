@@ -1,0 +1,63 @@
+"""Pose stage cost: network and PnP separately, for 1 and 40 RoIs a frame, eager fp32
+against the bf16 (AMX autocast + channels_last) variant, side by side in one run.
+
+    python bench/pose.py --data DATA/test [--weights PATH] [--frames 10]
+
+RoIs are the GT visible boxes of a rendered split (repeated to reach 40).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np
+
+from jenga_stream.detections import Detections
+from jenga_stream.detector.data import load_rgb
+from jenga_stream.pose.infer import PoseEstimator
+from jenga_stream.pose.samples import read_instances
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, required=True, help="a BOP split directory")
+    parser.add_argument("--weights", type=Path, default=None)
+    parser.add_argument("--frames", type=int, default=10)
+    args = parser.parse_args()
+    by_image: dict[tuple[int, int], list] = {}
+    for inst in read_instances(args.data, min_visib=0.1):
+        by_image.setdefault(inst.key, []).append(inst)
+        if len(by_image) > args.frames:
+            break
+    frames = list(by_image.values())[: args.frames]
+    print(f"# {len(frames)} frames; RoIs from GT visible boxes")
+    for name, bf16 in (("eager fp32", False), ("bf16 channels_last", True)):
+        est = PoseEstimator(args.weights, bf16=bf16)
+        for n_roi in (1, 40):
+            net, pnp = [], []
+            for insts in frames:
+                rgb = load_rgb(insts[0].rgb_path)
+                boxes = np.stack([insts[i % len(insts)].box for i in range(n_roi)]).astype(
+                    np.float32
+                )
+                dets = Detections(boxes, np.ones(n_roi, np.float32))
+                est(rgb, insts[0].camera_matrix, dets)  # warm-up on this shape
+                t = time.perf_counter()
+                out = est(rgb, insts[0].camera_matrix, dets)
+                _ = time.perf_counter() - t
+                net.append(out.timings_ms["network"])
+                pnp.append(out.timings_ms["pnp_and_masks"])
+            n50, p50 = np.percentile(net, 50), np.percentile(pnp, 50)
+            print(
+                f"{name:<20} {n_roi:>2} RoIs: network p50 {n50:7.1f} ms ({n50 / n_roi:5.2f}/RoI)  "
+                f"PnP+mask p50 {p50:7.1f} ms ({p50 / n_roi:5.2f}/RoI)  total {n50 + p50:7.1f} ms"
+            )
+
+
+if __name__ == "__main__":
+    main()
