@@ -52,6 +52,14 @@ class ErrorModel:
     def centroid(self) -> F64:
         return self.points.mean(axis=0)
 
+    @cached_property
+    def box_centre(self) -> F64:
+        return (self.points.min(axis=0) + self.points.max(axis=0)) / 2
+
+    @cached_property
+    def box_half(self) -> F64:
+        return (self.points.max(axis=0) - self.points.min(axis=0)) / 2
+
 
 def symmetric_points(samples: F64, symmetries: F64) -> F64:
     """Close a point sample under the symmetry group: every S x for S in the group."""
@@ -76,8 +84,9 @@ def add(model: ErrorModel, r_e: F64, t_e: F64, r_g: F64, t_g: F64) -> F64:
 def adds(model: ErrorModel, r_e: F64, t_e: F64, r_g: F64, t_g: F64, *, cap: float = np.inf) -> F64:
     """ADD-S; pairs whose lower bound already reaches ``cap`` get ``cap`` (not computed).
 
-    Bound: mean_x min_y |e(x) - g(y)| >= |R_e m + t_e - t_g| - r (Jensen, triangle
-    inequality), with m the centroid and r the radius of the point set.
+    Bounds: mean_x min_y |e(x) - g(y)| >= |R_e m + t_e - t_g| - r (Jensen, triangle
+    inequality; m the centroid and r the radius of the point set), and >= the mean
+    distance of the e(x) to the bounding box of the GT points.
     """
     n_e, n_g = len(t_e), len(t_g)
     out = np.full((n_e, n_g), float(cap))
@@ -90,7 +99,16 @@ def adds(model: ErrorModel, r_e: F64, t_e: F64, r_g: F64, t_g: F64, *, cap: floa
         return out
     a, b = _rel(r_e, t_e, r_g, t_g)
     a, b = a[todo[:, 0], todo[:, 1]], b[todo[:, 0], todo[:, 1]]
-    query = (np.einsum("kij,nj->kni", a, model.points) + b[:, None, :]).reshape(-1, 3)
+    query = (
+        np.matmul(model.points[None], a.transpose(0, 2, 1)) + b[:, None, :]
+    )  # (K, N, 3), GT frame
+    # second bound: a point's nearest neighbour is at least as far as the points' bounding box
+    outside = np.maximum(np.abs(query - model.box_centre) - model.box_half, 0.0)
+    box_lower = np.sqrt(np.einsum("kni,kni->kn", outside, outside)).mean(axis=1)
+    near = box_lower < cap
+    todo, query = todo[near], query[near].reshape(-1, 3)
+    if len(todo) == 0:
+        return out
     # exact in two passes: a bounded search (fast) and an unbounded one for the few
     # points with no neighbour within the bound
     bound = float(cap) if np.isfinite(cap) else np.inf
