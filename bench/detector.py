@@ -39,7 +39,7 @@ def main() -> None:
     imgs = frames(args.data, args.frames)
     threads = torch.get_num_threads()
     print(f"# torch {torch.__version__}, {threads} threads, {len(imgs)} frames 640x480")
-    for name, bf16 in (("eager fp32", False), ("bf16 channels_last (shipped)", True)):
+    for name, bf16 in (("eager fp32", False), ("bf16+BN folded (shipped)", True)):
         det = Detector(args.weights, bf16=bf16)
         for img in imgs[:5]:
             det(img)  # warm-up

@@ -12,7 +12,7 @@ import torch
 from jenga_stream.detections import Detections
 from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.detector.data import resize_for_network
-from jenga_stream.detector.model import CenterNet
+from jenga_stream.detector.model import CenterNet, fuse_batchnorm
 from jenga_stream.detector.postprocess import decode
 
 WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "detector.pt"
@@ -40,8 +40,8 @@ def to_tensor(net_rgb: np.ndarray) -> torch.Tensor:
 
 
 class Detector:
-    """``Detector()(rgb)`` -> boxes in the image's pixels. ``bf16`` uses AMX autocast +
-    channels_last (the fast variant on these CPUs)."""
+    """``Detector()(rgb)`` -> boxes in the image's pixels. ``bf16=True`` (default) is the
+    fast variant on these CPUs; ``bf16=False`` the plain eager fp32 model."""
 
     def __init__(
         self,
@@ -55,12 +55,16 @@ class Detector:
         self.config = DetectorConfig.from_dict(blob["config"])
         self.meta: dict[str, Any] = dict(blob.get("meta", {}))
         self.weights_id = file_id(path)
-        self.model = CenterNet(self.config.model)
-        self.model.load_state_dict(blob["state_dict"])
-        self.model.eval()
+        model = CenterNet(self.config.model)
+        model.load_state_dict(blob["state_dict"])
+        self.model = model.eval()
         self.bf16 = bf16
         if bf16:
-            self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+            # the fast variant: BN folded into the convs, bf16 weights cast once (autocast
+            # would re-cast them every frame), NHWC for the AMX kernels
+            self.model = fuse_batchnorm(self.model).to(  # type: ignore[call-overload]
+                dtype=torch.bfloat16, memory_format=torch.channels_last
+            )
         self.score_threshold = (
             float(self.meta.get("score_threshold", 0.3))
             if score_threshold is None
@@ -73,9 +77,7 @@ class Detector:
         net, sx, sy = resize_for_network(rgb, self.config.model)
         x = to_tensor(net)[None]
         if self.bf16:
-            x = x.contiguous(memory_format=torch.channels_last)
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                out = self.model(x)
+            out = self.model(x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last))
         else:
             out = self.model(x)
         o = {k: v[0].float().numpy() for k, v in out.items()}

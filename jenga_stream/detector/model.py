@@ -63,3 +63,22 @@ class CenterNet(nn.Module):
             top = F.interpolate(top, size=f.shape[-2:], mode="nearest") + lat(f)
         top = self.smooth(top)
         return {name: head(top) for name, head in self.heads.items()}
+
+
+def fuse_batchnorm(model: nn.Module) -> nn.Module:
+    """Fold every BatchNorm that directly follows a conv (in a Sequential) into the conv.
+
+    For inference only (eval mode): same outputs up to rounding, fewer kernels.
+    """
+    from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+    for module in model.modules():
+        if not isinstance(module, nn.Sequential):
+            continue
+        children = list(module)
+        for i in range(len(children) - 1):
+            conv, bn = children[i], children[i + 1]
+            if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                module[i] = fuse_conv_bn_eval(conv.eval(), bn.eval())
+                module[i + 1] = nn.Identity()
+    return model

@@ -10,6 +10,7 @@ sample (balanced at every level).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -72,9 +73,13 @@ class SurfaceCode:
         centres /= np.bincount(codes, minlength=2**bits)[:, None]
         return SurfaceCode(bits, samples, codes, centres)
 
+    @cached_property
+    def _tree(self) -> cKDTree:
+        return cKDTree(self.samples)
+
     def code_of(self, points: F64) -> NDArray[np.int64]:
         """Code of model-frame points: that of the nearest sample."""
-        _, idx = cKDTree(self.samples).query(np.asarray(points, np.float64).reshape(-1, 3))
+        _, idx = self._tree.query(np.asarray(points, np.float64).reshape(-1, 3))
         return self.sample_codes[idx]
 
     def to_bits(self, codes: NDArray[np.int64]) -> NDArray[np.uint8]:

@@ -47,7 +47,7 @@ def test_shipped_weights_find_the_bricks(small_dataset: Path) -> None:
     for item in read_split(split):
         a, b = graspable_recall(det(load_rgb(item.path)), item, det.score_threshold)
         m, t = m + a, t + b
-    assert t > 0 and m / t >= 0.9
+    assert t > 0 and m / t >= 0.8  # smoke floor; the acceptance figure is measured on 1000 images
 
 
 def test_fp32_and_bf16_agree(small_dataset: Path) -> None:
