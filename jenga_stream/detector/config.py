@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from jenga_stream.weights_io import tuples
+
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -48,10 +50,4 @@ class DetectorConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> DetectorConfig:
-        m: dict[str, Any] = {
-            k: tuple(v) if isinstance(v, list) else v for k, v in d["model"].items()
-        }
-        t: dict[str, Any] = {
-            k: tuple(v) if isinstance(v, list) else v for k, v in d["train"].items()
-        }
-        return DetectorConfig(ModelConfig(**m), TrainConfig(**t))
+        return DetectorConfig(ModelConfig(**tuples(d["model"])), TrainConfig(**tuples(d["train"])))

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -14,25 +13,9 @@ from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.detector.data import resize_for_network
 from jenga_stream.detector.model import CenterNet, fuse_batchnorm
 from jenga_stream.detector.postprocess import decode
+from jenga_stream.weights_io import file_id, load_weights
 
 WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "detector.pt"
-
-
-def file_id(path: Path) -> str:
-    """Short content hash identifying a weights file in every output."""
-    return f"{path.stem}-{hashlib.sha256(path.read_bytes()).hexdigest()[:12]}"
-
-
-def load_checkpoint(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise FileNotFoundError(f"detector weights {path} do not exist")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # a truncated/corrupt file or a pickle with code
-        raise ValueError(f"{path} is not a jenga-stream weights file ({exc})") from None
-    if not isinstance(blob, dict) or "state_dict" not in blob or "config" not in blob:
-        raise ValueError(f"{path} is not a jenga-stream weights file (no state_dict/config)")
-    return blob
 
 
 def to_tensor(net_rgb: np.ndarray) -> torch.Tensor:
@@ -51,7 +34,7 @@ class Detector:
         score_threshold: float | None = None,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
-        blob = load_checkpoint(path)
+        blob = load_weights(path, "detector")
         self.config = DetectorConfig.from_dict(blob["config"])
         self.meta: dict[str, Any] = dict(blob.get("meta", {}))
         self.weights_id = file_id(path)

@@ -27,6 +27,7 @@ from jenga_stream.detector.evaluate import coco_scores
 from jenga_stream.detector.model import CenterNet
 from jenga_stream.detector.postprocess import decode
 from jenga_stream.detector.targets import make_targets
+from jenga_stream.weights_io import save_weights, split_record
 
 
 def focal_loss(logit: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
@@ -125,20 +126,6 @@ def _validate(
     scores = coco_scores(detect, items, min_visib=cfg.train.min_visib)
     model.train()
     return scores
-
-
-def _dataset_record(split_dir: Path, n: int) -> dict[str, Any]:
-    gen = split_dir / "generation_config.json"
-    record: dict[str, Any] = {"dir": str(split_dir), "images_used": n}
-    if gen.is_file():
-        g = json.loads(gen.read_text())
-        record.update(
-            split=g.get("split"),
-            seed=g.get("seed"),
-            images=g.get("images"),
-            jenga_stream_version=g.get("jenga_stream_version"),
-        )
-    return record
 
 
 def train_detector(
@@ -242,12 +229,12 @@ def train_detector(
             meta = {
                 "epoch": epoch,
                 "val": val,
-                "train_data": _dataset_record(data / "train", len(items)),
-                "val_data": _dataset_record(data / "val", len(val_items)),
+                "train_data": split_record(data / "train", len(items)),
+                "val_data": split_record(data / "val", len(val_items)),
                 "score_threshold": 0.3,
                 "trained_with": "jenga-stream train detector",
             }
-            _save_weights(out, model, cfg, meta)
+            save_weights(out, model, cfg.to_dict(), meta)
         torch.save(
             {
                 "model": model.state_dict(),
@@ -260,16 +247,6 @@ def train_detector(
             ckpt_path,
         )
     return {"best_val_ap": best, "weights": str(out)}
-
-
-def _save_weights(out: Path, model: CenterNet, cfg: DetectorConfig, meta: dict[str, Any]) -> None:
-    state = {k: v.detach().clone().contiguous() for k, v in model.state_dict().items()}
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    torch.save({"state_dict": state, "config": cfg.to_dict(), "meta": meta}, tmp)
-    tmp.replace(out)
-    out.with_suffix(out.suffix + ".json").write_text(
-        json.dumps({"config": cfg.to_dict(), **meta}, indent=1) + "\n"
-    )
 
 
 def _bar(total: int, enabled: bool, desc: str) -> Any:

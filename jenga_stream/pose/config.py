@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from jenga_stream.weights_io import tuples
+
 
 @dataclass(frozen=True)
 class PoseModelConfig:
@@ -48,10 +50,6 @@ class PoseConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> PoseConfig:
-        m: dict[str, Any] = {
-            k: tuple(v) if isinstance(v, list) else v for k, v in d["model"].items()
-        }
-        t: dict[str, Any] = {
-            k: tuple(v) if isinstance(v, list) else v for k, v in d["train"].items()
-        }
-        return PoseConfig(PoseModelConfig(**m), PoseTrainConfig(**t))
+        return PoseConfig(
+            PoseModelConfig(**tuples(d["model"])), PoseTrainConfig(**tuples(d["train"]))
+        )

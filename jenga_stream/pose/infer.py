@@ -13,11 +13,11 @@ import torch
 from numpy.typing import NDArray
 
 from jenga_stream.detections import Detections
-from jenga_stream.detector.infer import file_id
 from jenga_stream.pose.config import PoseConfig
 from jenga_stream.pose.decoding import RoI, solve_pnp
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.samples import crop
+from jenga_stream.weights_io import file_id, load_weights
 
 WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "pose.pt"
 
@@ -39,24 +39,12 @@ class Poses:
         return len(self.ok)
 
 
-def load_pose_checkpoint(path: Path) -> dict[str, Any]:
-    if not path.is_file():
-        raise FileNotFoundError(f"pose weights {path} do not exist")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise ValueError(f"{path} is not a jenga-stream weights file ({exc})") from None
-    if not isinstance(blob, dict) or not {"state_dict", "config", "code_centres"} <= set(blob):
-        raise ValueError(f"{path} is not a jenga-stream pose weights file")
-    return blob
-
-
 class PoseEstimator:
     def __init__(
         self, weights: Path | None = None, *, bf16: bool = True, max_points: int = 200
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
-        blob = load_pose_checkpoint(path)
+        blob = load_weights(path, "pose", required=("code_centres",))
         self.config = PoseConfig.from_dict(blob["config"])
         self.meta: dict[str, Any] = dict(blob.get("meta", {}))
         self.centres = blob["code_centres"].double().numpy()

@@ -27,6 +27,7 @@ from jenga_stream.pose.encoding import SurfaceCode
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.raycast import ConvexShape
 from jenga_stream.pose.samples import Instance, read_instances, training_sample
+from jenga_stream.weights_io import save_weights, split_record
 
 
 class PoseSamples(torch.utils.data.Dataset):
@@ -203,19 +204,15 @@ def train_pose(
         score = val["mask_iou"] + val["bit_accuracy_top8"]
         if score > best:
             best = score
-            save_weights(
-                out,
-                model,
-                cfg,
-                code,
-                {
-                    "epoch": epoch,
-                    "val": val,
-                    "object": source,
-                    "train_data": _record(data / "train", len(train_inst)),
-                    "val_data": _record(data / "val", len(val_inst)),
-                },
-            )
+            meta = {
+                "epoch": epoch,
+                "val": val,
+                "object": source,
+                "train_data": split_record(data / "train", len(train_inst)),
+                "val_data": split_record(data / "val", len(val_inst)),
+            }
+            centres = torch.from_numpy(code.centres.astype(np.float32))
+            save_weights(out, model, cfg.to_dict(), meta, code_centres=centres)
         torch.save(
             {
                 "model": model.state_dict(),
@@ -253,30 +250,3 @@ def validate(model: RoiUNet, samples: PoseSamples, cfg: PoseConfig) -> dict[str,
         cells += float(valid.sum()) * 8
     model.train()
     return {"mask_iou": inter / max(union, 1.0), "bit_accuracy_top8": correct / max(cells, 1.0)}
-
-
-def save_weights(
-    out: Path, model: RoiUNet, cfg: PoseConfig, code: SurfaceCode, meta: dict[str, Any]
-) -> None:
-    state = {k: v.detach().clone().contiguous() for k, v in model.state_dict().items()}
-    blob = {
-        "state_dict": state,
-        "config": cfg.to_dict(),
-        "meta": meta,
-        "code_centres": torch.from_numpy(code.centres.astype(np.float32)),
-    }
-    tmp = out.with_suffix(out.suffix + ".tmp")
-    torch.save(blob, tmp)
-    tmp.replace(out)
-    out.with_suffix(out.suffix + ".json").write_text(
-        json.dumps({"config": cfg.to_dict(), **meta}, indent=1) + "\n"
-    )
-
-
-def _record(split_dir: Path, n: int) -> dict[str, Any]:
-    gen = split_dir / "generation_config.json"
-    rec: dict[str, Any] = {"dir": str(split_dir), "instances_used": n}
-    if gen.is_file():
-        g = json.loads(gen.read_text())
-        rec.update(split=g.get("split"), seed=g.get("seed"), images=g.get("images"))
-    return rec

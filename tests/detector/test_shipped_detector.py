@@ -8,8 +8,9 @@ import torch
 
 from jenga_stream.detector.data import load_rgb, read_split
 from jenga_stream.detector.evaluate import graspable_recall
-from jenga_stream.detector.infer import WEIGHTS, Detector, load_checkpoint
+from jenga_stream.detector.infer import WEIGHTS, Detector
 from jenga_stream.detector.postprocess import iou_matrix
+from jenga_stream.weights_io import load_weights
 
 
 def visible_recall(det: Detector, split_dir: Path, min_visib: float = 0.5) -> float:
@@ -24,7 +25,7 @@ def visible_recall(det: Detector, split_dir: Path, min_visib: float = 0.5) -> fl
 
 
 def test_weights_ship_with_config_and_training_record() -> None:
-    blob = load_checkpoint(WEIGHTS)  # weights_only=True inside
+    blob = load_weights(WEIGHTS, "detector")  # weights_only=True inside
     assert WEIGHTS.stat().st_size < 8_000_000
     meta = blob["meta"]
     assert meta["train_data"]["split"] == "train" and meta["train_data"]["images"] >= 1000
