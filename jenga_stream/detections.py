@@ -10,9 +10,13 @@ from numpy.typing import NDArray
 
 @dataclass(frozen=True)
 class Detections:
-    """``xyxy`` (N, 4) float pixel coordinates, OpenCV convention: a box covering pixels
-    x0..x1-1 has x0 = left edge of pixel x0 (= x0 - 0.5 in pixel-centre coordinates is
-    NOT used here: boxes are in the COCO convention, [x0, x1) in pixel units); ``scores`` (N,)."""
+    """Boxes and confidences of one frame (in no particular order).
+
+    Convention: ``xyxy`` (N, 4) in continuous image coordinates, where pixel k
+    spans [k, k + 1) (COCO boxes: a box over pixel columns a..b has x0 = a,
+    x1 = b + 1). Subtract 0.5 for OpenCV pixel-centre coordinates.
+    ``scores`` (N,) in [0, 1].
+    """
 
     xyxy: NDArray[np.float32]
     scores: NDArray[np.float32]
