@@ -13,6 +13,7 @@ import torch
 from numpy.typing import NDArray
 
 from jenga_stream.detections import Detections
+from jenga_stream.detector.model import fuse_batchnorm
 from jenga_stream.pose.config import PoseConfig
 from jenga_stream.pose.decoding import RoI, solve_pnp
 from jenga_stream.pose.model import RoiUNet
@@ -49,12 +50,14 @@ class PoseEstimator:
         self.meta: dict[str, Any] = dict(blob.get("meta", {}))
         self.centres = blob["code_centres"].double().numpy()
         self.weights_id = file_id(path)
-        self.model = RoiUNet(self.config.model)
-        self.model.load_state_dict(blob["state_dict"])
-        self.model.eval()
+        model = RoiUNet(self.config.model)
+        model.load_state_dict(blob["state_dict"])
+        self.model: torch.nn.Module = model.eval()
         self.bf16 = bf16
-        if bf16:
-            self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
+        if bf16:  # the fast variant: BN folded, bf16 weights cast once, NHWC (as the detector)
+            self.model = fuse_batchnorm(self.model).to(  # type: ignore[call-overload]
+                dtype=torch.bfloat16, memory_format=torch.channels_last
+            )
         self.max_points = max_points
 
     @torch.inference_mode()
@@ -70,8 +73,8 @@ class PoseEstimator:
         )
         x = x.float().div_(255.0)
         if self.bf16:
-            with torch.autocast("cpu", dtype=torch.bfloat16):
-                logits = self.model(x.contiguous(memory_format=torch.channels_last)).float()
+            x = x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+            logits = self.model(x).float()
         else:
             logits = self.model(x)
         prob = torch.sigmoid(logits[:, 0]).numpy()
@@ -116,16 +119,26 @@ class PoseEstimator:
 
 
 def paste_mask(prob: np.ndarray, roi: RoI, width: int, height: int) -> NDArray[np.bool_]:
-    """An n x n RoI probability map back into the image: bilinear, threshold 0.5."""
+    """An n x n RoI probability map back into the image: bilinear, threshold 0.5.
+
+    Only the RoI's window of the image is resampled (the rest stays False).
+    """
     n = prob.shape[0]
     a = roi.side / n  # image px per cell; cell centre c -> image u = x0 + (c + 0.5) a - 0.5
-    m = np.array([[a, 0.0, roi.x0 + 0.5 * a - 0.5], [0.0, a, roi.y0 + 0.5 * a - 0.5]])
-    full = cv2.warpAffine(
+    out = np.zeros((height, width), bool)
+    xa, ya = max(int(np.floor(roi.x0)), 0), max(int(np.floor(roi.y0)), 0)
+    xb = min(int(np.ceil(roi.x0 + roi.side)), width)
+    yb = min(int(np.ceil(roi.y0 + roi.side)), height)
+    if xa >= xb or ya >= yb:
+        return out
+    m = np.array([[a, 0.0, roi.x0 + 0.5 * a - 0.5 - xa], [0.0, a, roi.y0 + 0.5 * a - 0.5 - ya]])
+    window = cv2.warpAffine(
         prob.astype(np.float32),
         m,
-        (width, height),
+        (xb - xa, yb - ya),
         flags=cv2.INTER_LINEAR,
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=0,
     )
-    return full > 0.5
+    out[ya:yb, xa:xb] = window > 0.5
+    return out
