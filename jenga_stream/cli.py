@@ -153,28 +153,34 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_parser(
+    nets: argparse._SubParsersAction, name: str, help_text: str, func: object
+) -> argparse.ArgumentParser:
+    """The arguments every ``train <network>`` command shares."""
+    p = nets.add_parser(name, help=help_text)
+    p.add_argument(
+        "--data", type=Path, required=True, help="dataset root with train and val splits"
+    )
+    p.add_argument("--out", type=Path, required=True, help="weights file to write (.pt)")
+    p.add_argument("--epochs", type=int, default=None)
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=func)
+    return p
+
+
+def _epochs(args: argparse.Namespace) -> int | None:
+    if args.epochs is not None and args.epochs < 1:
+        raise UserError("--epochs must be at least 1")
+    return args.epochs
+
+
 def _add_train(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train", help="train a network on a generated dataset")
     nets = p.add_subparsers(dest="network", required=True)
-    d = nets.add_parser("detector", help="the CenterNet-style brick detector")
-    d.add_argument(
-        "--data", type=Path, required=True, help="dataset root with train and val splits"
-    )
-    d.add_argument("--out", type=Path, required=True, help="weights file to write (.pt)")
-    d.add_argument("--epochs", type=int, default=None)
+    d = _train_parser(nets, "detector", "the CenterNet-style brick detector", _cmd_train_detector)
     d.add_argument("--max-train-images", type=int, default=None)
-    d.add_argument("--no-progress", action="store_true")
-    d.set_defaults(func=_cmd_train_detector)
-
-    q = nets.add_parser("pose", help="the ZebraPose-style RoI pose network")
-    q.add_argument(
-        "--data", type=Path, required=True, help="dataset root with train and val splits"
-    )
-    q.add_argument("--out", type=Path, required=True, help="weights file to write (.pt)")
-    q.add_argument("--epochs", type=int, default=None)
+    q = _train_parser(nets, "pose", "the ZebraPose-style RoI pose network", _cmd_train_pose)
     q.add_argument("--max-instances", type=int, default=None)
-    q.add_argument("--no-progress", action="store_true")
-    q.set_defaults(func=_cmd_train_pose)
 
     v = sub.add_parser("evaluate-pose", help="pose accuracy per brick (GT or detector boxes)")
     v.add_argument("--data", type=Path, required=True)
@@ -199,10 +205,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     from jenga_stream.detector.train import train_detector, with_epochs
 
     cfg = DetectorConfig()
-    if args.epochs is not None:
-        if args.epochs < 1:
-            raise UserError("--epochs must be at least 1")
-        cfg = with_epochs(cfg, args.epochs)
+    if (epochs := _epochs(args)) is not None:
+        cfg = with_epochs(cfg, epochs)
     try:
         result = train_detector(
             args.data,
@@ -224,10 +228,8 @@ def _cmd_train_pose(args: argparse.Namespace) -> int:
     from jenga_stream.pose.train import train_pose
 
     cfg = PoseConfig()
-    if args.epochs is not None:
-        if args.epochs < 1:
-            raise UserError("--epochs must be at least 1")
-        cfg = _replace(cfg, train=_replace(cfg.train, epochs=args.epochs))
+    if (epochs := _epochs(args)) is not None:
+        cfg = _replace(cfg, train=_replace(cfg.train, epochs=epochs))
     try:
         result = train_pose(
             args.data,

@@ -10,29 +10,19 @@ from jenga_stream.cli import main
 from jenga_stream.dataset.reader import iter_split
 from jenga_stream.evaluation.predictions import Candidates, write_predictions
 
+
+def evaluate(data: Path, predictions: str, out: Path, *extra: str) -> int:
+    """``jenga-stream evaluate`` in-process; returns the exit status."""
+    args = ["evaluate", "--data", str(data), "--predictions", predictions, "--out", str(out)]
+    return main([*args, *extra])
+
+
 REQUIRED = {"ap_adds", "ap_mssd", "map", "coverage", "recall", "top1_success", "n_images"}
 
 
 def test_gt_predictions_sanity(small_dataset: Path, tmp_path: Path, capsys) -> None:
     out = tmp_path / "report"
-    assert (
-        main(
-            [
-                "evaluate",
-                "--data",
-                str(small_dataset),
-                "--split",
-                "test",
-                "--predictions",
-                "gt",
-                "--out",
-                str(out),
-                "--bootstrap",
-                "200",
-            ]
-        )
-        == 0
-    )
+    assert evaluate(small_dataset, "gt", out, "--split", "test", "--bootstrap", "200") == 0
     text = capsys.readouterr().out
     assert "Table I" in text and "Table II" in text and "0.84" in text  # paper reference column
     report = json.loads((out / "report.json").read_text())
@@ -79,22 +69,7 @@ def test_bop_only_predictions_score_what_they_can(small_dataset: Path, tmp_path:
     pred = tmp_path / "p.csv"
     write_predictions(pred, rows)
     out = tmp_path / "r"
-    assert (
-        main(
-            [
-                "evaluate",
-                "--data",
-                str(small_dataset),
-                "--predictions",
-                str(pred),
-                "--out",
-                str(out),
-                "--bootstrap",
-                "0",
-            ]
-        )
-        == 0
-    )
+    assert evaluate(small_dataset, str(pred), out, "--bootstrap", "0") == 0
     report = json.loads((out / "report.json").read_text())
     for name in ("all_poses", "random", "confidence", "inertial_only", "oracle_pose_top1"):
         assert name in report["methods"]
@@ -108,18 +83,5 @@ def test_wrong_split_predictions_are_refused(small_dataset: Path, tmp_path: Path
     pred = tmp_path / "p.csv"
     write_predictions(pred, [((77, 0), Candidates.empty(), 0.0)])
     pred.write_text(pred.read_text() + "77,0,1,0.5,1 0 0 0 1 0 0 0 1,0 0 1000,0.1\n")
-    assert (
-        main(
-            [
-                "evaluate",
-                "--data",
-                str(small_dataset),
-                "--predictions",
-                str(pred),
-                "--out",
-                str(tmp_path / "r"),
-            ]
-        )
-        == 2
-    )
+    assert evaluate(small_dataset, str(pred), tmp_path / "r") == 2
     assert "refers to no image" in capsys.readouterr().err
