@@ -153,6 +153,63 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_predict(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("predict", help="run the pipeline over a BOP split -> predictions CSV")
+    p.add_argument("--data", type=Path, required=True, help="BOP dataset root")
+    p.add_argument("--split", default="test")
+    p.add_argument("--out", type=Path, required=True, help="predictions CSV to write")
+    p.add_argument("--limit", type=int, default=None, help="the first N images only")
+    p.add_argument("--detector-weights", type=Path, default=None)
+    p.add_argument("--pose-weights", type=Path, default=None)
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_cmd_predict)
+
+    s = sub.add_parser("sweep", help="choose the selection composition/thresholds by mAP")
+    s.add_argument("--data", type=Path, required=True, help="BOP dataset root")
+    s.add_argument("--split", default="val")
+    s.add_argument("--predictions", type=Path, required=True, help="CSV from `predict`")
+    s.add_argument("--out", type=Path, required=True, help="directory for sweep.md/.csv/.png")
+    s.set_defaults(func=_cmd_sweep)
+
+
+def _cmd_predict(args: argparse.Namespace) -> int:
+    from jenga_stream.detector.infer import Detector
+    from jenga_stream.pipeline import Pipeline
+    from jenga_stream.pose.infer import PoseEstimator
+    from jenga_stream.predict import predict_split
+
+    split_dir = args.data / args.split
+    if not split_dir.is_dir():
+        raise UserError(f"{split_dir} does not exist")
+    try:
+        pipeline = Pipeline(Detector(args.detector_weights), PoseEstimator(args.pose_weights))
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    summary = predict_split(
+        split_dir, args.out, pipeline, limit=args.limit, progress=not args.no_progress
+    )
+    print(
+        f"wrote {summary['rows']} hypotheses for {summary['images']} images to {args.out} "
+        f"({summary['ms_per_frame_p50']:.0f} ms/frame p50; weights {pipeline.versions})"
+    )
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from jenga_stream.evaluation.sweep import sweep, write_sweep
+
+    if not (args.data / args.split).is_dir():
+        raise UserError(f"{args.data / args.split} does not exist")
+    try:
+        results = sweep(args.data, args.split, args.predictions)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    chosen = write_sweep(args.out, results)
+    print((args.out / "sweep.md").read_text())
+    print(f"best: {chosen['label']} (mAP {chosen['map']:.3f}, coverage {chosen['coverage']:.3f})")
+    return 0
+
+
 def _train_parser(
     nets: argparse._SubParsersAction, name: str, help_text: str, func: object
 ) -> argparse.ArgumentParser:
@@ -298,6 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     _add_generate(sub)
     _add_evaluate(sub)
+    _add_predict(sub)
     _add_train(sub)
     return parser
 

@@ -56,18 +56,22 @@ def rule(missing: np.ndarray) -> np.ndarray:
     return (count >= 4) | ((count == 3) & three_ok)
 
 
-def graspability(world_from_objs: np.ndarray, corners: np.ndarray) -> Graspability:
-    """Apply the rule to N bricks given their ``world_from_obj`` (N, 4, 4)."""
-    poses = np.asarray(world_from_objs, dtype=np.float64).reshape(-1, 4, 4)
-    n = len(poses)
+def missing_neighbours(
+    lo: np.ndarray, hi: np.ndarray, *, touch_tol: float = TOUCH_TOL_M
+) -> np.ndarray:
+    """The (N, 6) missing-neighbour table of N axis-aligned boxes ``(lo, hi)``.
+
+    Direction d of box i has a neighbour when box i shifted by its own size
+    along d overlaps another box by more than ``touch_tol`` on every axis.
+    """
+    n = len(lo)
+    missing = np.ones((n, 6), dtype=bool)
     if n == 0:
-        return Graspability(np.zeros(0, bool), np.zeros((0, 6), bool))
-    lo, hi = aabbs(poses, corners)
+        return missing
     centre, size = (lo + hi) / 2.0, hi - lo
     tree = cKDTree(centre)
     # any box overlapping a shifted box has its centre within this radius of it
     radius = float(np.linalg.norm(size, axis=1).max())
-    missing = np.ones((n, 6), dtype=bool)
     for d, unit in enumerate(_UNIT):
         shift = size * unit
         s_lo, s_hi = lo + shift, hi + shift
@@ -76,6 +80,15 @@ def graspability(world_from_objs: np.ndarray, corners: np.ndarray) -> Graspabili
             if others.size == 0:
                 continue
             overlap = np.minimum(s_hi[i], hi[others]) - np.maximum(s_lo[i], lo[others])
-            if np.any(np.all(overlap > TOUCH_TOL_M, axis=1)):
+            if np.any(np.all(overlap > touch_tol, axis=1)):
                 missing[i, d] = False
+    return missing
+
+
+def graspability(world_from_objs: np.ndarray, corners: np.ndarray) -> Graspability:
+    """Apply the rule to N bricks given their ``world_from_obj`` (N, 4, 4)."""
+    poses = np.asarray(world_from_objs, dtype=np.float64).reshape(-1, 4, 4)
+    if len(poses) == 0:
+        return Graspability(np.zeros(0, bool), np.zeros((0, 6), bool))
+    missing = missing_neighbours(*aabbs(poses, corners))
     return Graspability(rule(missing), missing)

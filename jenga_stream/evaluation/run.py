@@ -8,7 +8,8 @@ takes its rows. ``oracle_pose_top1`` runs the "ours" selection on GT poses.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,8 @@ from jenga_stream.evaluation.strategies import (
     Unavailable,
     gt_candidates,
 )
+from jenga_stream.selection.filters import ObjectBox
+from jenga_stream.selection.select import SelectionConfig
 
 
 @dataclass
@@ -41,6 +44,10 @@ class Evaluation:
     oracle_pose: dict[str, Strategy] = field(default_factory=lambda: dict(ORACLE_POSE))
     accumulators: dict[str, MethodAccumulator] = field(default_factory=dict)
     unavailable: dict[str, str] = field(default_factory=dict)
+
+    @cached_property
+    def box(self) -> ObjectBox:
+        return ObjectBox.from_vertices(self.model.vertices)
 
     def _select(
         self, strategies: dict[str, Strategy], c: Candidates, ctx: Context
@@ -74,7 +81,7 @@ class Evaluation:
 
     def update(self, truth: ImageTruth, candidates: Candidates) -> None:
         rng = np.random.default_rng([self.seed, truth.scene_id, truth.im_id])
-        ctx = Context(truth=truth, rng=rng, diameter=self.model.diameter)
+        ctx = Context(truth=truth, rng=rng, diameter=self.model.diameter, box=self.box)
         self._score(self._select(self.strategies, candidates, ctx), candidates, truth)
         if self.oracle_pose:
             gt = gt_candidates(truth)
@@ -115,7 +122,8 @@ def protocol(seed: int, n_points: int, bootstrap: int) -> dict[str, Any]:
         "adds_points": f"{n_points} surface samples closed under the symmetries (seeded)",
         "mssd": "max over mesh vertices, min over models_info symmetries",
         "eps_vis": EPS_VIS,
-        "ours": "visibility filter (visib_ratio >= eps_vis), rank by height, top-k",
+        "ours": "the pipeline's selection (jenga_stream.selection.select), default config "
+        f"{asdict(SelectionConfig())}, top-k",
         "vision_only": "highest visib_ratio among those >= eps_vis",
         "inertial_only": "highest height (height_mm column, else up_cam . t from scene_imu.json)",
         "random": "one candidate drawn uniformly, rng seeded by (seed, scene_id, im_id)",

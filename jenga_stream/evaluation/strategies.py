@@ -5,13 +5,17 @@ first (the order decides top-1 success). Strategies that need an attribute the
 predictions file lacks raise :class:`Unavailable`.
 
 Heights: the ``height_mm`` column when present; otherwise ``up_cam . t`` with
-the up-vector from the dataset's accelerometer reading (``scene_imu.json``).
+the up-vector from the ``up_x, up_y, up_z`` columns (the gravity estimate the
+pipeline used) or else the dataset's accelerometer reading (``scene_imu.json``).
+
+``ours_top{k}`` is :func:`jenga_stream.selection.select.select` with the
+pipeline's default :class:`SelectionConfig` — the same code the pipeline runs.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import partial
 
 import numpy as np
@@ -19,6 +23,8 @@ from numpy.typing import NDArray
 
 from jenga_stream.dataset.reader import ImageTruth
 from jenga_stream.evaluation.predictions import Candidates
+from jenga_stream.selection.filters import ObjectBox
+from jenga_stream.selection.select import SelectionConfig, rank, select
 
 Index = NDArray[np.int64]
 EPS_VIS = 0.8  # the paper's visibility threshold
@@ -33,26 +39,34 @@ class Context:
     truth: ImageTruth
     rng: np.random.Generator
     diameter: float
+    box: ObjectBox
 
 
 Strategy = Callable[[Candidates, Context], Index]
 
 
 def _rank(values: np.ndarray, c: Candidates) -> Index:
-    """Indices by value, descending; ties broken by the pose (x, y, z), never by file
-    order, so that no score depends on the order of the rows."""
-    t = c.translations
-    return np.lexsort((t[:, 2], t[:, 1], t[:, 0], -np.asarray(values, dtype=np.float64))).astype(
-        np.int64
-    )
+    return rank(values, c.translations)
+
+
+UP_COLUMNS = ("up_x", "up_y", "up_z")
+
+
+def up_vector(c: Candidates, ctx: Context) -> np.ndarray | None:
+    """The up-vector the predictions were made with, else the dataset's IMU reading."""
+    if len(c) and all(k in c.attrs for k in UP_COLUMNS):
+        up = np.array([c.attrs[k][0] for k in UP_COLUMNS])
+        return up if np.all(np.isfinite(up)) else None
+    return ctx.truth.up_cam
 
 
 def heights(c: Candidates, ctx: Context) -> np.ndarray:
     if "height_mm" in c.attrs and not np.isnan(c.attrs["height_mm"]).any():
         return c.attrs["height_mm"] / 1000.0
-    if ctx.truth.up_cam is None:
+    up = up_vector(c, ctx)
+    if up is None:
         raise Unavailable("no height_mm column and no IMU reading in the dataset")
-    return c.translations @ ctx.truth.up_cam
+    return c.translations @ up
 
 
 def visibility(c: Candidates) -> np.ndarray:
@@ -87,13 +101,26 @@ def vision_only(c: Candidates, ctx: Context, *, eps_vis: float = EPS_VIS) -> Ind
     return order[r[order] >= eps_vis][:1]
 
 
-def ours(c: Candidates, ctx: Context, *, k: int = 1, eps_vis: float = EPS_VIS) -> Index:
-    """Visibility filter, then rank by height, then top-k."""
+def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None = None) -> Index:
+    """The pipeline's selection (default composition unless ``cfg``), top-k."""
+    cfg = replace(cfg or SelectionConfig(), k=k)
     if len(c) == 0:
         return np.zeros(0, np.int64)
-    r, h = visibility(c), heights(c, ctx)
-    order = _rank(h, c)
-    return order[r[order] >= eps_vis][:k]
+    up = up_vector(c, ctx)
+    if up is None and any(s in ("top_layer", "structural", "height_topk") for s in cfg.steps):
+        raise Unavailable("needs gravity: up_x/up_y/up_z columns or the dataset's IMU")
+    r = visibility(c) if "vision" in cfg.steps else np.ones(len(c))
+    h = heights(c, ctx)
+    return select(
+        c.rotations,
+        c.translations,
+        r,
+        up,
+        ctx.box,
+        cfg,
+        confidence=c.attrs.get("pose_conf"),
+        heights=h,
+    ).picks
 
 
 def associated_gt(c: Candidates, ctx: Context) -> Index:

@@ -21,9 +21,12 @@ class PoseModelConfig:
 
 @dataclass(frozen=True)
 class PoseTrainConfig:
-    epochs: int = 30
+    # 8 x 24K crops ~ 75 min on 2 cores; each epoch draws a fresh random subset of the
+    # train instances so that a short schedule still sees every scene
+    epochs: int = 8
+    samples_per_epoch: int = 24000
     batch_size: int = 32
-    lr: float = 1e-3
+    lr: float = 2e-3
     weight_decay: float = 1e-4
     warmup_steps: int = 300
     min_visib: float = 0.1  # instances seen less than this are not trained on

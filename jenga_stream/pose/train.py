@@ -127,7 +127,8 @@ def train_pose(
     opt = torch.optim.AdamW(
         model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay
     )
-    steps_per_epoch = len(train_inst) // cfg.train.batch_size
+    per_epoch = min(cfg.train.samples_per_epoch, len(train_inst))
+    steps_per_epoch = per_epoch // cfg.train.batch_size
     total = steps_per_epoch * cfg.train.epochs
     ckpt, log = out.with_suffix(out.suffix + ".ckpt"), out.with_suffix(out.suffix + ".log.jsonl")
     epoch, step, best = 0, 0, -1.0
@@ -153,11 +154,14 @@ def train_pose(
         loader = torch.utils.data.DataLoader(
             samples,
             batch_size=cfg.train.batch_size,
-            shuffle=True,
+            sampler=torch.utils.data.RandomSampler(
+                samples,
+                num_samples=per_epoch,
+                generator=torch.Generator().manual_seed(cfg.train.seed * 1000 + epoch),
+            ),
             drop_last=True,
             num_workers=1,
             prefetch_factor=4,
-            generator=torch.Generator().manual_seed(cfg.train.seed * 1000 + epoch),
         )
         model.train()
         start, sums, count = time.perf_counter(), {"mask": 0.0, "bits": 0.0}, 0

@@ -1,0 +1,154 @@
+"""Choose the selection's composition and thresholds on a split, by measured mAP.
+
+Every :class:`SelectionConfig` of a grid is replayed over a predictions file
+(no network re-run: the file holds poses, visibility ratios, pose confidences
+and the gravity estimate) and scored with the evaluation protocol at top-1.
+The best by mAP (ties: coverage, then the simpler composition) is reported;
+the project's default config is the one this chose on the val split.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import asdict
+from functools import partial
+from itertools import product
+from pathlib import Path
+from typing import Any
+
+from jenga_stream.dataset.reader import iter_split
+from jenga_stream.evaluation.errors import load_error_model
+from jenga_stream.evaluation.predictions import read_predictions
+from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.scores import MethodScores
+from jenga_stream.evaluation.strategies import Strategy, ours
+from jenga_stream.selection.select import SelectionConfig
+
+COMPOSITIONS: tuple[tuple[str, ...], ...] = (
+    ("vision",),
+    ("height_topk", "vision"),  # the paper, literally
+    ("vision", "top_layer"),
+    ("structural",),
+    ("vision", "structural"),
+    ("vision", "top_layer", "structural"),
+    ("confidence", "vision", "structural"),
+)
+
+
+def grid() -> list[SelectionConfig]:
+    """The configurations tried: each composition over the thresholds it uses."""
+    out: list[SelectionConfig] = []
+    for steps in COMPOSITIONS:
+        eps = (0.5, 0.6, 0.7, 0.8, 0.9) if "vision" in steps else (0.8,)
+        tols = (0.01, 0.02, 0.04) if "structural" in steps else (0.02,)
+        support = (True, False) if "structural" in steps else (True,)
+        conf = (0.3, 0.5, 0.7) if "confidence" in steps else (0.0,)
+        for e, tol, sup, c in product(eps, tols, support, conf):
+            out.append(
+                SelectionConfig(
+                    steps=steps, eps_vis=e, struct_tol_m=tol, assume_support=sup, min_pose_conf=c
+                )
+            )
+    return out
+
+
+def label(cfg: SelectionConfig) -> str:
+    parts = ["+".join(cfg.steps)]
+    if "vision" in cfg.steps:
+        parts.append(f"eps={cfg.eps_vis:g}")
+    if "structural" in cfg.steps:
+        parts.append(f"tol={cfg.struct_tol_m * 1000:g}mm")
+        parts.append("support" if cfg.assume_support else "no-support")
+    if "confidence" in cfg.steps:
+        parts.append(f"conf>={cfg.min_pose_conf:g}")
+    return " ".join(parts)
+
+
+def sweep(
+    data: Path, split: str, predictions: Path, configs: list[SelectionConfig] | None = None
+) -> list[tuple[SelectionConfig, MethodScores]]:
+    configs = configs if configs is not None else grid()
+    model = load_error_model(data / "models")
+    strategies: dict[str, Strategy] = {
+        str(i): partial(ours, k=1, cfg=c) for i, c in enumerate(configs)
+    }
+    ev = Evaluation(model, strategies=strategies, oracle_pose={})
+    pred = read_predictions(predictions)
+    for truth in iter_split(data / split):
+        ev.update(truth, pred.get(truth.key))
+    scores = ev.compute(bootstrap=0)
+    if ev.unavailable:
+        raise ValueError(f"the predictions cannot replay the selection: {ev.unavailable}")
+    return [(c, scores[str(i)]) for i, c in enumerate(configs)]
+
+
+def best(
+    results: list[tuple[SelectionConfig, MethodScores]],
+) -> tuple[SelectionConfig, MethodScores]:
+    return max(results, key=lambda r: (round(r[1].map, 4), r[1].coverage, -len(r[0].steps)))
+
+
+def write_sweep(
+    out_dir: Path, results: list[tuple[SelectionConfig, MethodScores]]
+) -> dict[str, Any]:
+    """sweep.csv, sweep.md (sorted by mAP), sweep.png, best.json."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = sorted(results, key=lambda r: -r[1].map)
+    with (out_dir / "sweep.csv").open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["config", "ap_adds", "ap_mssd", "map", "coverage", "recall", "top1_success"])
+        for c, s in rows:
+            w.writerow(
+                [
+                    label(c),
+                    *(
+                        f"{v:.4f}"
+                        for v in (s.ap_adds, s.ap_mssd, s.map, s.coverage, s.recall, s.top1_success)
+                    ),
+                ]
+            )
+    lines = [
+        "| configuration (top-1) | AP_ADD-S | AP_MSSD | mAP | coverage | top-1 success |",
+        "|---|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {label(c)} | {s.ap_adds:.3f} | {s.ap_mssd:.3f} | {s.map:.3f} | {s.coverage:.3f} | "
+        f"{s.top1_success:.3f} |"
+        for c, s in rows
+    ]
+    (out_dir / "sweep.md").write_text("\n".join(lines) + "\n")
+    _plot(out_dir / "sweep.png", results)
+    cfg, sc = best(results)
+    chosen = {"config": asdict(cfg), "label": label(cfg), "map": sc.map, "coverage": sc.coverage}
+    (out_dir / "best.json").write_text(json.dumps(chosen, indent=1) + "\n")
+    return chosen
+
+
+def _plot(path: Path, results: list[tuple[SelectionConfig, MethodScores]]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    series: dict[str, list[tuple[float, float]]] = {}
+    for c, s in results:
+        if "vision" not in c.steps:
+            continue
+        key = label(c).split(" eps=")[0] + " " + " ".join(label(c).split(" ")[2:])
+        series.setdefault(key.strip(), []).append((c.eps_vis, s.map))
+    for key, pts in sorted(series.items()):
+        pts.sort()
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=key)
+    for c, s in results:
+        if "vision" not in c.steps:
+            ax.axhline(s.map, ls=":", lw=1, color="grey")
+    ax.set_xlabel("eps_vis (visibility threshold)")
+    ax.set_ylabel("mAP (top-1)")
+    ax.set_title("selection sweep (dotted: compositions without the vision filter)")
+    ax.legend(fontsize=6, loc="lower left")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

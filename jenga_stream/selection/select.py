@@ -1,0 +1,169 @@
+"""Compose the filters, rank, keep the top k and say why every other candidate lost.
+
+A composition is an ordered tuple of steps. Every filter's mask is computed
+over all candidates (kept in :attr:`Selection.masks`); the steps then remove
+candidates in order, and a rejected candidate's reason is the first step that
+removed it. Survivors are ranked by height (by visibility ratio when gravity is
+unavailable) and the first k are the picks.
+
+Steps:
+    ``confidence``   pose confidence (PnP inlier ratio) >= ``min_pose_conf``
+    ``vision``       visibility ratio >= ``eps_vis``                  -> "occluded"
+    ``top_layer``    height within ``layer_tol`` x layer height of the top -> "low_layer"
+    ``structural``   the graspability rule on the estimated poses     -> "blocked"
+    ``height_topk``  keep the ``prefilter_k`` highest (the paper's literal order:
+                     top-k by height first, then the vision filter)   -> "not_top_k"
+
+Steps that need gravity are skipped, and listed in ``unavailable``, when
+``up_cam`` is None; the result's ``mode`` is then ``"vision_only"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from jenga_stream.selection import filters
+from jenga_stream.selection.filters import ObjectBox
+
+F64 = NDArray[np.float64]
+Index = NDArray[np.int64]
+
+STEPS = ("confidence", "vision", "top_layer", "structural", "height_topk")
+NEEDS_GRAVITY = frozenset({"top_layer", "structural", "height_topk"})
+REASONS = {
+    "confidence": "uncertain_pose",
+    "vision": "occluded",
+    "top_layer": "low_layer",
+    "structural": "blocked",
+    "height_topk": "not_top_k",
+}
+NO_POSE, NOT_TOP_K, PICKED = "no_pose", "not_top_k", ""
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """The default composition and thresholds: chosen on the val split (docs/benchmark.md)."""
+
+    steps: tuple[str, ...] = ("vision", "structural")
+    eps_vis: float = 0.8
+    layer_tol: float = 0.5
+    struct_tol_m: float = 0.02
+    assume_support: bool = True
+    min_pose_conf: float = 0.0
+    prefilter_k: int = 3
+    k: int = 1
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.steps if s not in STEPS]
+        if unknown:
+            raise ValueError(f"unknown selection step(s) {unknown}; choose from {STEPS}")
+        if self.k < 1 or self.prefilter_k < 1:
+            raise ValueError("k and prefilter_k must be at least 1")
+
+
+@dataclass(frozen=True)
+class Selection:
+    picks: Index  # ranked candidate indices, best first
+    reasons: tuple[str, ...]  # per candidate: "" for a pick, else the reason code
+    masks: Mapping[str, NDArray[np.bool_]]  # each computed filter's mask over all candidates
+    heights: F64  # (N,) metres, NaN without gravity
+    missing: NDArray[np.bool_] | None  # (N, 6) structural table, None if not computed
+    unavailable: tuple[str, ...]  # steps skipped, each "step: why"
+    mode: str  # "full" or "vision_only"
+    config: SelectionConfig = field(repr=False)
+
+
+def rank(values: np.ndarray, translations: np.ndarray) -> Index:
+    """Indices by value, descending; ties broken by the pose (x, y, z), never by input
+    order, so that no result depends on the order of the candidates."""
+    t = np.asarray(translations).reshape(-1, 3)
+    v = np.nan_to_num(np.asarray(values, dtype=np.float64), nan=-np.inf)
+    return np.lexsort((t[:, 2], t[:, 1], t[:, 0], -v)).astype(np.int64)
+
+
+def select(
+    rotations: np.ndarray,
+    translations: np.ndarray,
+    ratios: np.ndarray,
+    up_cam: np.ndarray | None,
+    box: ObjectBox,
+    cfg: SelectionConfig,
+    *,
+    valid: np.ndarray | None = None,
+    confidence: np.ndarray | None = None,
+    heights: np.ndarray | None = None,
+) -> Selection:
+    """Select among N candidates (camera frame, metres).
+
+    ``valid``: which candidates have a pose (default: all finite); the others are
+    rejected as "no_pose". ``heights`` overrides ``up_cam . t`` (e.g. a file's
+    height column).
+    """
+    rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    t = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
+    n = len(t)
+    ok: NDArray[np.bool_] = np.asarray(
+        np.isfinite(t).all(axis=1) & np.isfinite(rot).all(axis=(1, 2)), dtype=bool
+    )
+    if valid is not None:
+        ok &= np.asarray(valid, dtype=bool)
+    have_gravity = up_cam is not None and bool(np.all(np.isfinite(up_cam)))
+    if heights is not None:
+        h = np.asarray(heights, dtype=np.float64).copy()
+    elif have_gravity:
+        h = filters.heights(t, np.asarray(up_cam))
+    else:
+        h = np.full(n, np.nan)
+    masks: dict[str, NDArray[np.bool_]] = {}
+    missing = None
+    unavailable = []
+    reasons = [PICKED if ok[i] else NO_POSE for i in range(n)]
+    alive = ok.copy()
+    for step in cfg.steps:
+        if step in NEEDS_GRAVITY and not have_gravity:
+            unavailable.append(f"{step}: no valid gravity estimate")
+            continue
+        if step == "confidence":
+            conf = np.ones(n) if confidence is None else np.asarray(confidence)
+            mask = filters.pose_confidence(conf, cfg.min_pose_conf)
+        elif step == "vision":
+            mask = filters.vision(ratios, cfg.eps_vis)
+        elif step == "top_layer":
+            mask = filters.top_layer(rot, h, np.asarray(up_cam), box, cfg.layer_tol, ok)
+        elif step == "structural":
+            mask, missing = filters.structural(
+                rot,
+                t,
+                np.asarray(up_cam),
+                box,
+                ok,
+                tol_m=cfg.struct_tol_m,
+                assume_support=cfg.assume_support,
+            )
+        else:  # height_topk: the k highest of those still alive
+            order = rank(h, t)
+            mask = np.zeros(n, dtype=bool)
+            mask[order[alive[order]][: cfg.prefilter_k]] = True
+        masks[step] = mask
+        for i in np.flatnonzero(alive & ~mask):
+            reasons[i] = REASONS[step]
+        alive &= mask
+    order = rank(h if have_gravity or heights is not None else ratios, t)
+    survivors = order[alive[order]]
+    picks = survivors[: cfg.k]
+    for i in survivors[cfg.k :]:
+        reasons[i] = NOT_TOP_K
+    return Selection(
+        picks=picks.astype(np.int64),
+        reasons=tuple(reasons),
+        masks=masks,
+        heights=h,
+        missing=missing,
+        unavailable=tuple(unavailable),
+        mode="full" if have_gravity else "vision_only",
+        config=cfg,
+    )

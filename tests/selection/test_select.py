@@ -1,0 +1,120 @@
+"""Composition, ranking, top-k and reason codes of the selection."""
+
+import numpy as np
+import pytest
+from stack_helpers import BOX, cameras, in_camera, stack_3x3x2, up_from_imu
+
+from jenga_stream.selection.select import SelectionConfig, select
+
+TOP_CORNERS = [9, 11, 15, 17]
+
+
+@pytest.fixture
+def scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    world, _ = stack_3x3x2()
+    world = world.copy()
+    world[TOP_CORNERS[1], 2, 3] += 0.01  # one corner sits a little higher: the best pick
+    world_from_cam = cameras()[1]
+    est = in_camera(world_from_cam, world)
+    ratios = np.where(np.arange(18) >= 9, 0.95, 0.3)  # the lower layer is mostly hidden
+    return est, ratios, up_from_imu(world_from_cam)
+
+
+def run(est, ratios, up, **kw):
+    return select(est[:, :3, :3], est[:, :3, 3], ratios, up, BOX, SelectionConfig(**kw))
+
+
+def test_default_picks_the_highest_graspable_and_explains_the_rest(scene) -> None:
+    est, ratios, up = scene
+    ratios = ratios.copy()
+    ratios[TOP_CORNERS[2]] = 0.5  # a top corner partly occluded
+    s = run(est, ratios, up, steps=("vision", "structural"), k=1)
+    assert s.picks.tolist() == [TOP_CORNERS[1]]
+    assert s.mode == "full" and s.unavailable == ()
+    assert s.reasons[TOP_CORNERS[1]] == ""
+    assert s.reasons[TOP_CORNERS[2]] == "occluded"
+    assert s.reasons[TOP_CORNERS[0]] == "not_top_k"
+    assert s.reasons[13] == "blocked"  # top middle
+    assert all(s.reasons[i] == "occluded" for i in range(9))  # vision runs first
+    assert set(s.masks) == {"vision", "structural"}
+    assert s.masks["structural"][TOP_CORNERS].all() and not s.masks["structural"][13]
+    # top-3: the three unoccluded top corners, highest first
+    s3 = run(est, ratios, up, steps=("vision", "structural"), k=3)
+    assert s3.picks[0] == TOP_CORNERS[1]
+    assert sorted(s3.picks.tolist()) == sorted([TOP_CORNERS[i] for i in (0, 1, 3)])
+
+
+def test_the_order_of_the_candidates_does_not_matter(scene) -> None:
+    est, ratios, up = scene
+    a = run(est, ratios, up, steps=("vision", "structural"), k=3)
+    perm = np.random.default_rng(0).permutation(18)
+    b = run(est[perm], ratios[perm], up, steps=("vision", "structural"), k=3)
+    assert perm[b.picks].tolist() == a.picks.tolist()
+
+
+def test_without_gravity_the_height_steps_say_so_and_vision_still_runs(scene) -> None:
+    est, ratios, _ = scene
+    ratios = ratios.copy()
+    ratios[4] = 0.99  # the most visible brick is in the lower layer
+    s = run(est, ratios, None, steps=("vision", "top_layer", "structural"), k=1)
+    assert s.mode == "vision_only"
+    assert [u.split(":")[0] for u in s.unavailable] == ["top_layer", "structural"]
+    assert set(s.masks) == {"vision"}
+    assert np.isnan(s.heights).all()
+    assert s.picks.tolist() == [4]  # ranked by visibility
+
+
+def test_paper_literal_order_can_return_nothing(scene) -> None:
+    est, ratios, up = scene
+    ratios = ratios.copy()
+    ratios[TOP_CORNERS[1]] = 0.4  # the highest brick is occluded
+    literal = run(est, ratios, up, steps=("height_topk", "vision"), prefilter_k=1)
+    assert literal.picks.size == 0
+    assert literal.reasons[TOP_CORNERS[1]] == "occluded"
+    assert literal.reasons[TOP_CORNERS[0]] == "not_top_k"
+    filtered = run(est, ratios, up, steps=("vision",))
+    assert filtered.picks.size == 1 and filtered.picks[0] != TOP_CORNERS[1]
+
+
+def test_top_layer_and_confidence_steps(scene) -> None:
+    est, ratios, up = scene
+    ratios = np.full(18, 0.95)
+    s = run(est, ratios, up, steps=("top_layer",), k=18)
+    assert sorted(s.picks.tolist()) == list(range(9, 18))
+    assert all(s.reasons[i] == "low_layer" for i in range(9))
+    conf = np.linspace(0, 1, 18)
+    c = select(
+        est[:, :3, :3],
+        est[:, :3, 3],
+        ratios,
+        up,
+        BOX,
+        SelectionConfig(steps=("confidence",), min_pose_conf=0.5, k=18),
+        confidence=conf,
+    )
+    assert set(c.picks.tolist()) == set(np.flatnonzero(conf >= 0.5).tolist())
+    assert c.reasons[0] == "uncertain_pose"
+
+
+def test_invalid_poses_are_no_pose_and_never_picked(scene) -> None:
+    est, ratios, up = scene
+    est = est.copy()
+    est[TOP_CORNERS[1], :3, 3] = np.nan
+    valid = np.ones(18, bool)
+    valid[TOP_CORNERS[3]] = False
+    s = select(
+        est[:, :3, :3],
+        est[:, :3, 3],
+        ratios,
+        up,
+        BOX,
+        SelectionConfig(steps=("vision", "structural"), k=4),
+        valid=valid,
+    )
+    assert s.reasons[TOP_CORNERS[1]] == "no_pose" and s.reasons[TOP_CORNERS[3]] == "no_pose"
+    assert TOP_CORNERS[1] not in s.picks and TOP_CORNERS[3] not in s.picks
+
+
+def test_unknown_step_is_refused() -> None:
+    with pytest.raises(ValueError, match="unknown selection step"):
+        SelectionConfig(steps=("vision", "magic"))
