@@ -108,3 +108,46 @@ def rotation_angle(rotation: ArrayLike) -> float:
     """Angle in radians of a 3x3 rotation."""
     r = np.asarray(rotation, dtype=np.float64)
     return float(np.arccos(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)))
+
+
+def quat_xyzw(rotation: ArrayLike) -> F64:
+    """Unit quaternion (x, y, z, w) — the ROS / Foxglove / Rerun order — of a rotation matrix."""
+    r = np.asarray(rotation, dtype=np.float64)[:3, :3]
+    tr = float(np.trace(r))
+    if tr > 0:
+        s = np.sqrt(tr + 1.0) * 2
+        q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, s / 4]
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2
+        q = [s / 4, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
+    elif r[1, 1] > r[2, 2]:
+        s = np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2
+        q = [(r[0, 1] + r[1, 0]) / s, s / 4, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
+    else:
+        s = np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2
+        q = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, s / 4, (r[1, 0] - r[0, 1]) / s]
+    out = np.asarray(q, dtype=np.float64)
+    return out / np.linalg.norm(out)
+
+
+def matrix_from_quat_xyzw(q: ArrayLike) -> F64:
+    """Rotation matrix of a quaternion given as (x, y, z, w)."""
+    x, y, z, w = np.asarray(q, dtype=np.float64) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def world_from_camera_rotation(up_cam: ArrayLike) -> F64:
+    """A gravity-aligned ``world_from_cam`` rotation (world z = up) for display: world x is
+    the camera's x axis made horizontal (or its z axis when x points along gravity)."""
+    z = np.asarray(up_cam, dtype=np.float64) / np.linalg.norm(up_cam)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    if np.linalg.norm(x) < 1e-3:
+        x = np.array([0.0, 0.0, 1.0]) - z[2] * z
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z])

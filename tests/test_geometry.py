@@ -44,3 +44,27 @@ def test_look_at_roll_turns_about_optical_axis() -> None:
     b = look_at([1.0, 1.0, 1.0], [0, 0, 0], roll=0.4)
     assert np.allclose(a[:3, 2], b[:3, 2])
     assert np.isclose(rotation_angle(a[:3, :3].T @ b[:3, :3]), 0.4)
+
+
+def test_quaternion_xyzw_round_trip_and_order() -> None:
+    from jenga_stream.geometry import axis_angle, matrix_from_quat_xyzw, quat_xyzw
+
+    # 90 deg about z: (0, 0, sin 45, cos 45) in x, y, z, w order
+    assert np.allclose(quat_xyzw(axis_angle([0, 0, 1], np.pi / 2)), [0, 0, 2**-0.5, 2**-0.5])
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        axis = rng.normal(size=3)
+        r = axis_angle(axis / np.linalg.norm(axis), rng.uniform(0, np.pi))
+        assert np.allclose(matrix_from_quat_xyzw(quat_xyzw(r)), r, atol=1e-9)
+
+
+def test_gravity_aligned_display_frame() -> None:
+    from jenga_stream.geometry import world_from_camera_rotation
+
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        up = rng.normal(size=3)
+        up /= np.linalg.norm(up)
+        r = world_from_camera_rotation(up)
+        assert np.allclose(r @ r.T, np.eye(3), atol=1e-12) and np.linalg.det(r) > 0
+        assert np.allclose(r @ up, [0, 0, 1], atol=1e-12)

@@ -21,9 +21,9 @@ class PoseModelConfig:
 
 @dataclass(frozen=True)
 class PoseTrainConfig:
-    # 8 x 24K crops ~ 75 min on 2 cores; each epoch draws a fresh random subset of the
-    # train instances so that a short schedule still sees every scene
-    epochs: int = 8
+    # 14 x 24K crops ~ 90 min on 2 cores (~64 crops/s); each epoch draws a fresh random
+    # subset of the train instances, so a short schedule still sees every scene
+    epochs: int = 14
     samples_per_epoch: int = 24000
     batch_size: int = 32
     lr: float = 2e-3

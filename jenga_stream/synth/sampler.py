@@ -28,7 +28,7 @@ from jenga_stream.synth.config import GeneratorConfig, ImuConfig
 from jenga_stream.synth.stacks import PALLET_HEIGHT_M, PALLET_MARGIN_M, Stack, sample_stacks
 from jenga_stream.textures import FLOOR_KINDS, WALL_KINDS
 
-SPLIT_CODES = {"train": 1, "val": 2, "test": 3}
+SPLIT_CODES = {"train": 1, "val": 2, "test": 3, "live": 4}  # live: the streaming source
 CLUTTER_SHAPES = ("box", "cylinder", "sphere", "capsule", "cone")
 
 

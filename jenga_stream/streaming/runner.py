@@ -1,0 +1,194 @@
+"""The runner: frame by frame — IMU into the gravity filter, the pipeline, the sinks.
+
+Sinks get every frame (with its result, or None when the frame was skipped)
+and diagnostics; they are closed on every exit path — end of stream, Ctrl-C,
+SIGTERM, an exception — so their files are always finalised. Live sources
+drop frames themselves (they render the newest due frame) and report the
+count as ``dropped``.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any, Protocol
+
+import numpy as np
+
+from jenga_stream.gravity import GravityEstimate, GravityFilter
+from jenga_stream.pipeline import FrameResult, Pipeline
+from jenga_stream.streaming.frames import CameraFrame
+
+
+class Sink(Protocol):
+    def write(
+        self,
+        frame: CameraFrame,
+        result: FrameResult | None,
+        gravity: GravityEstimate | None,
+        timings_ms: Mapping[str, float],
+    ) -> None: ...
+
+    def diagnostic(self, t_ns: int, level: str, text: str) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class Stop(Exception):
+    """Raised from the SIGTERM handler to end the run cleanly."""
+
+
+@dataclass
+class RunSummary:
+    frames: int = 0  # frames processed by the pipeline
+    skipped: int = 0  # frames the pipeline could not process (counted, logged)
+    dropped: int = 0  # frames a live source skipped to keep up
+    frames_with_picks: int = 0
+    picks: int = 0
+    gravity_valid: int = 0
+    stage_ms: dict[str, list[float]] = field(default_factory=dict)
+    diagnostics: list[str] = field(default_factory=list)
+    interrupted: str = ""
+    wall_s: float = 0.0
+
+    def add_timings(self, timings: Mapping[str, float]) -> None:
+        for k, v in timings.items():
+            self.stage_ms.setdefault(k, []).append(float(v))
+
+    def text(self) -> str:
+        lines = [
+            f"frames {self.frames} processed, {self.skipped} skipped, {self.dropped} dropped"
+            + (f" (stopped: {self.interrupted})" if self.interrupted else ""),
+            f"picks {self.picks} in {self.frames_with_picks} frames; gravity valid in "
+            f"{self.gravity_valid}/{self.frames} frames",
+        ]
+        if self.stage_ms:
+            stages = ", ".join(
+                f"{k} {np.median(v):.1f}" for k, v in self.stage_ms.items() if len(v)
+            )
+            lines.append(f"ms per stage (p50): {stages}")
+        if self.frames and self.wall_s:
+            lines.append(f"{self.frames / self.wall_s:.2f} frames/s over {self.wall_s:.1f} s")
+        for d in self.diagnostics[:10]:
+            lines.append(f"  ! {d}")
+        if len(self.diagnostics) > 10:
+            lines.append(f"  ! ... and {len(self.diagnostics) - 10} more diagnostics")
+        return "\n".join(lines)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "frames": self.frames,
+            "skipped": self.skipped,
+            "dropped": self.dropped,
+            "frames_with_picks": self.frames_with_picks,
+            "picks": self.picks,
+            "gravity_valid": self.gravity_valid,
+            "ms_p50": {k: float(np.median(v)) for k, v in self.stage_ms.items() if len(v)},
+            "diagnostics": list(self.diagnostics),
+            "interrupted": self.interrupted,
+        }
+
+
+def _raise_stop(signum: int, _frame: FrameType | None) -> None:
+    raise Stop(signal.Signals(signum).name)
+
+
+class Runner:
+    def __init__(
+        self,
+        source: Iterable[CameraFrame],
+        pipeline: Pipeline,
+        sinks: list[Sink],
+        gravity: GravityFilter | None = None,
+        *,
+        progress: bool = True,
+    ) -> None:
+        self.source, self.pipeline, self.sinks = source, pipeline, sinks
+        self.gravity = gravity or GravityFilter()
+        self.progress = progress
+        self.summary = RunSummary()
+
+    def _diagnose(self, t_ns: int, level: str, text: str) -> None:
+        self.summary.diagnostics.append(text)
+        for s in self.sinks:
+            s.diagnostic(t_ns, level, text)
+
+    def step(self, frame: CameraFrame) -> FrameResult | None:
+        """One frame through gravity, pipeline and sinks."""
+        t0 = time.perf_counter()
+        imu = frame.imu
+        self.gravity.update(imu.t_ns, imu.acc, imu.gyro)
+        g = self.gravity.estimate(frame.t_ns, frame.cam_from_imu)
+        t_gravity = 1000 * (time.perf_counter() - t0)
+        for note in frame.notes:
+            self._diagnose(frame.t_ns, "warning", f"frame {frame.index}: {note}")
+        result: FrameResult | None = None
+        timings: dict[str, float] = {"gravity": t_gravity}
+        try:
+            result = self.pipeline(frame.rgb, frame.camera_matrix, g)
+        except ValueError as exc:  # a frame the pipeline refuses: skip it, say why
+            self.summary.skipped += 1
+            self._diagnose(frame.t_ns, "error", f"frame {frame.index} skipped: {exc}")
+        if result is not None:
+            timings.update(result.timings_ms)
+            self.summary.frames += 1
+            self.summary.gravity_valid += int(g.valid)
+            n = len(result.selection.picks)
+            self.summary.picks += n
+            self.summary.frames_with_picks += int(n > 0)
+        t1 = time.perf_counter()
+        for s in self.sinks:
+            s.write(frame, result, g, timings)
+        timings["sinks"] = 1000 * (time.perf_counter() - t1)
+        self.summary.add_timings(timings)
+        return result
+
+    def run(self, max_frames: int | None = None) -> RunSummary:
+        previous = None
+        if sys.platform != "win32":
+            try:
+                previous = signal.signal(signal.SIGTERM, _raise_stop)
+            except ValueError:  # not the main thread: no handler, the caller owns signals
+                previous = None
+        start = time.perf_counter()
+        try:
+            for frame in self.source:
+                self.step(frame)
+                done = self.summary.frames + self.summary.skipped
+                if self.progress and done % 10 == 0:
+                    print(
+                        f"  {done} frames, {self.summary.picks} picks, "
+                        f"{np.median(self.summary.stage_ms.get('total', [0])):.0f} ms/frame",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                if max_frames is not None and done >= max_frames:
+                    break
+        except KeyboardInterrupt:
+            self.summary.interrupted = "SIGINT"
+        except Stop as exc:
+            self.summary.interrupted = str(exc)
+        finally:
+            self.summary.wall_s = time.perf_counter() - start
+            self.summary.dropped = int(getattr(self.source, "dropped", 0))
+            self._close()
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
+        return self.summary
+
+    def _close(self) -> None:
+        errors = []
+        for s in self.sinks:
+            try:
+                s.close()
+            except Exception as exc:  # finalise every sink even if one fails
+                errors.append(f"{type(s).__name__}: {exc}")
+        close = getattr(self.source, "close", None)
+        if callable(close):
+            close()
+        if errors:
+            raise RuntimeError("sinks failed to close: " + "; ".join(errors))

@@ -1,0 +1,454 @@
+"""The annotated output MCAP, in Foxglove schemas (protobuf), for review in Foxglove or Rerun.
+
+Topics (frame ids: ``camera`` = colour optical frame, ``world`` = gravity-aligned,
+z up, origin at the camera; quaternions x, y, z, w):
+
+    /camera/image            foxglove.CompressedImage   the input frame (JPEG)
+    /camera/calibration      foxglove.CameraCalibration K of the frame
+    /pipeline/annotations    foxglove.ImageAnnotations  boxes coloured by fate + labels
+    /pipeline/masks          foxglove.CompressedImage   visible masks coloured by fate (PNG)
+    /pipeline/codes          foxglove.CompressedImage   mosaic of the surface-code images (PNG)
+    /tf                      foxglove.FrameTransforms   world <- camera (from gravity)
+    /pipeline/scene          foxglove.SceneUpdate       a cube per pose hypothesis, arrows at picks
+    /pipeline/picks          foxglove.PosesInFrame      the picks, ranked, in the camera frame
+    /pipeline/result         JSON                       the whole per-frame result
+    /diagnostics             foxglove.Log               faults and notes
+    metadata "jenga-stream"  configuration and weights versions
+
+Chunks are zstd-compressed and closed at least every ``flush_s`` seconds of
+wall time (and at ``chunk_size`` bytes), so a writer killed mid-run leaves every
+chunk older than about ``flush_s`` recoverable (see docs/streaming.md).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from jenga_stream.geometry import quat_xyzw, world_from_camera_rotation
+from jenga_stream.gravity import GravityEstimate
+from jenga_stream.pipeline import FrameResult
+from jenga_stream.streaming.frames import CameraFrame
+from recorders.style import FATE_LABELS, code_colours, fate_colour
+
+RESULT_SCHEMA = {
+    "title": "jenga.FrameResult",
+    "type": "object",
+    "properties": {
+        "t_ns": {"type": "integer"},
+        "frame": {"type": "integer"},
+        "detections": {"type": "array"},
+        "picks": {"type": "array"},
+        "gravity": {"type": "object"},
+        "timings_ms": {"type": "object"},
+    },
+}
+
+
+def _ts(t_ns: int) -> Any:
+    from foxglove.messages import Timestamp
+
+    return Timestamp(int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
+
+
+def _colour(rgb: tuple[int, int, int], a: float = 1.0) -> Any:
+    from foxglove.messages import Color
+
+    return Color(r=rgb[0] / 255, g=rgb[1] / 255, b=rgb[2] / 255, a=a)
+
+
+def _pose(t: np.ndarray) -> Any:
+    from foxglove.messages import Pose, Quaternion, Vector3
+
+    q = quat_xyzw(t[:3, :3])
+    return Pose(
+        position=Vector3(x=float(t[0, 3]), y=float(t[1, 3]), z=float(t[2, 3])),
+        orientation=Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
+    )
+
+
+def result_record(
+    frame: CameraFrame,
+    result: FrameResult | None,
+    gravity: GravityEstimate | None,
+    timings: Mapping[str, float],
+) -> dict[str, Any]:
+    """The per-frame result as plain JSON (metres, radians, ns; matrices row-major)."""
+    rec: dict[str, Any] = {
+        "t_ns": int(frame.t_ns),
+        "frame": int(frame.index),
+        "skipped": result is None,
+    }
+    if gravity is not None:
+        rec["gravity"] = {
+            "up_cam": [float(v) for v in gravity.up_cam],
+            "valid": bool(gravity.valid),
+            "sigma_deg": float(np.rad2deg(gravity.sigma_rad)),
+            "reason": gravity.reason,
+        }
+    rec["timings_ms"] = {k: round(float(v), 3) for k, v in timings.items()}
+    if result is None:
+        return rec
+    sel, p = result.selection, result.poses
+    dets = []
+    for i in range(len(result)):
+        dets.append(
+            {
+                "box_xyxy": [round(float(v), 2) for v in result.detections.xyxy[i]],
+                "score": round(float(result.detections.scores[i]), 4),
+                "pose_ok": bool(p.ok[i]),
+                "cam_from_obj": [round(float(v), 6) for v in p.cam_from_obj[i].ravel()],
+                "pose_confidence": round(float(p.confidence[i]), 4),
+                "visib_ratio": None
+                if not np.isfinite(result.visib_ratio[i])
+                else round(float(result.visib_ratio[i]), 4),
+                "height_m": None
+                if not np.isfinite(sel.heights[i])
+                else round(float(sel.heights[i]), 4),
+                "reason": sel.reasons[i],
+                "filters": {k: bool(v[i]) for k, v in sel.masks.items()},
+            }
+        )
+    rec["detections"] = dets
+    rec["picks"] = [
+        {
+            "rank": pk.rank,
+            "index": pk.index,
+            "cam_from_obj": [round(float(v), 6) for v in pk.cam_from_obj.ravel()],
+            "height_m": pk.height_m,
+            "visib_ratio": pk.visib_ratio,
+            "score": pk.score,
+            "mode": pk.mode,
+        }
+        for pk in result.picks
+    ]
+    rec["mode"] = sel.mode
+    rec["unavailable"] = list(sel.unavailable)
+    return rec
+
+
+def mask_image(result: FrameResult) -> np.ndarray:
+    """Visible masks painted in their fate colour on black (H, W, 3) RGB."""
+    w, h = result.image_size
+    out = np.zeros((h, w, 3), np.uint8)
+    for i in range(len(result)):
+        out[result.poses.masks[i]] = fate_colour(result.selection.reasons[i])
+    return out
+
+
+def code_mosaic(result: FrameResult, bits: int, tile: int = 64, columns: int = 8) -> np.ndarray:
+    """All code images tiled row-major, in detection order (RGB)."""
+    n = len(result)
+    rows = max(1, (n + columns - 1) // columns)
+    out = np.zeros((rows * tile, columns * tile, 3), np.uint8)
+    for i in range(n):
+        img = code_colours(result.poses.codes[i], bits)
+        if img.shape[0] != tile:
+            img = cv2.resize(img, (tile, tile), interpolation=cv2.INTER_NEAREST)
+        r, c = divmod(i, columns)
+        out[r * tile : (r + 1) * tile, c * tile : (c + 1) * tile] = img
+    return out
+
+
+class McapSink:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        metadata: Mapping[str, str] | None = None,
+        object_extents: tuple[float, float, float] = (0.24, 0.115, 0.071),
+        code_bits: int = 17,
+        chunk_size: int = 1 << 20,
+        flush_s: float = 0.5,
+        jpeg_quality: int = 90,
+    ) -> None:
+        import foxglove
+        from foxglove.channels import (
+            CameraCalibrationChannel,
+            CompressedImageChannel,
+            FrameTransformsChannel,
+            ImageAnnotationsChannel,
+            LogChannel,
+            PosesInFrameChannel,
+            SceneUpdateChannel,
+        )
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        self.path = Path(path)
+        if self.path.exists():
+            raise FileExistsError(f"{self.path} exists; choose another output file")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.ctx = foxglove.Context()
+        self.writer = foxglove.open_mcap(
+            self.path,
+            context=self.ctx,
+            writer_options=MCAPWriteOptions(
+                compression=MCAPCompression.Zstd, chunk_size=chunk_size, compression_threads=0
+            ),
+        )
+        c = self.ctx
+        self.image = CompressedImageChannel("/camera/image", context=c)
+        self.calibration = CameraCalibrationChannel("/camera/calibration", context=c)
+        self.annotations = ImageAnnotationsChannel("/pipeline/annotations", context=c)
+        self.masks = CompressedImageChannel("/pipeline/masks", context=c)
+        self.codes = CompressedImageChannel("/pipeline/codes", context=c)
+        self.tf = FrameTransformsChannel("/tf", context=c)
+        self.scene = SceneUpdateChannel("/pipeline/scene", context=c)
+        self.picks = PosesInFrameChannel("/pipeline/picks", context=c)
+        self.result = foxglove.Channel(
+            "/pipeline/result", schema=RESULT_SCHEMA, message_encoding="json", context=c
+        )
+        self.log = LogChannel("/diagnostics", context=c)
+        if metadata:
+            self.writer.write_metadata("jenga-stream", {k: str(v) for k, v in metadata.items()})
+        self.extents = object_extents
+        self.bits = code_bits
+        self.flush_s = flush_s
+        self.quality = jpeg_quality
+        self._last_flush = time.monotonic()
+        self.frames = 0
+        self.closed = False
+
+    def _encode(self, rgb: np.ndarray, fmt: str) -> bytes:
+        bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+        params = (
+            [cv2.IMWRITE_JPEG_QUALITY, self.quality]
+            if fmt == "jpeg"
+            else [cv2.IMWRITE_PNG_COMPRESSION, 1]
+        )
+        ok, buf = cv2.imencode("." + ("jpg" if fmt == "jpeg" else "png"), bgr, params)
+        if not ok:
+            raise ValueError("image encoding failed")
+        return buf.tobytes()
+
+    def write(
+        self,
+        frame: CameraFrame,
+        result: FrameResult | None,
+        gravity: GravityEstimate | None,
+        timings_ms: Mapping[str, float],
+    ) -> None:
+        from foxglove.messages import (
+            CameraCalibration,
+            CompressedImage,
+            FrameTransform,
+            FrameTransforms,
+            ImageAnnotations,
+            Point2,
+            PointsAnnotation,
+            PointsAnnotationType,
+            PosesInFrame,
+            Quaternion,
+            TextAnnotation,
+            Vector3,
+        )
+
+        t = int(frame.t_ns)
+        ts = _ts(t)
+        w, h = frame.size
+        k = frame.camera_matrix
+        self.image.log(
+            CompressedImage(
+                timestamp=ts, frame_id="camera", data=self._encode(frame.rgb, "jpeg"), format="jpeg"
+            ),
+            log_time=t,
+        )
+        p_mat = [k[0, 0], 0.0, k[0, 2], 0.0, 0.0, k[1, 1], k[1, 2], 0.0, 0.0, 0.0, 1.0, 0.0]
+        self.calibration.log(
+            CameraCalibration(
+                timestamp=ts,
+                frame_id="camera",
+                width=w,
+                height=h,
+                distortion_model="plumb_bob",
+                D=[0.0] * 5,
+                K=[float(v) for v in k.ravel()],
+                R=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
+                P=[float(v) for v in p_mat],
+            ),
+            log_time=t,
+        )
+        up = None if gravity is None else gravity.usable_up
+        if up is None and gravity is not None and np.all(np.isfinite(gravity.up_cam)):
+            up = gravity.up_cam  # for display only, even when not trusted
+        if up is not None:
+            q = quat_xyzw(world_from_camera_rotation(up))
+            self.tf.log(
+                FrameTransforms(
+                    transforms=[
+                        FrameTransform(
+                            timestamp=ts,
+                            parent_frame_id="world",
+                            child_frame_id="camera",
+                            translation=Vector3(x=0.0, y=0.0, z=0.0),
+                            rotation=Quaternion(
+                                x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])
+                            ),
+                        )
+                    ]
+                ),
+                log_time=t,
+            )
+        self.result.log(
+            json.dumps(result_record(frame, result, gravity, timings_ms)).encode(), log_time=t
+        )
+        if result is not None:
+            boxes, texts = [], []
+            for i in range(len(result)):
+                x0, y0, x1, y1 = (float(v) for v in result.detections.xyxy[i])
+                reason = result.selection.reasons[i]
+                col = _colour(fate_colour(reason))
+                boxes.append(
+                    PointsAnnotation(
+                        timestamp=ts,
+                        type=PointsAnnotationType.LineLoop,
+                        points=[
+                            Point2(x=x0, y=y0),
+                            Point2(x=x1, y=y0),
+                            Point2(x=x1, y=y1),
+                            Point2(x=x0, y=y1),
+                        ],
+                        outline_color=col,
+                        thickness=3.0 if reason == "" else 1.5,
+                    )
+                )
+                r = result.visib_ratio[i]
+                texts.append(
+                    TextAnnotation(
+                        timestamp=ts,
+                        position=Point2(x=x0, y=max(y0 - 2.0, 0.0)),
+                        text=f"#{i} {FATE_LABELS.get(reason, reason)} r={r:.2f}"
+                        if np.isfinite(r)
+                        else f"#{i} {FATE_LABELS.get(reason, reason)}",
+                        font_size=12.0,
+                        text_color=col,
+                        background_color=_colour((0, 0, 0), 0.6),
+                    )
+                )
+            self.annotations.log(ImageAnnotations(points=boxes, texts=texts), log_time=t)
+            self.masks.log(
+                CompressedImage(
+                    timestamp=ts,
+                    frame_id="camera",
+                    data=self._encode(mask_image(result), "png"),
+                    format="png",
+                ),
+                log_time=t,
+            )
+            self.codes.log(
+                CompressedImage(
+                    timestamp=ts,
+                    frame_id="codes",
+                    data=self._encode(code_mosaic(result, self.bits), "png"),
+                    format="png",
+                ),
+                log_time=t,
+            )
+            self._scene(result, ts, t)
+            self.picks.log(
+                PosesInFrame(
+                    timestamp=ts,
+                    frame_id="camera",
+                    poses=[_pose(pk.cam_from_obj) for pk in result.picks],
+                ),
+                log_time=t,
+            )
+        self.frames += 1
+        if time.monotonic() - self._last_flush >= self.flush_s:
+            self.writer.flush()
+            self._last_flush = time.monotonic()
+
+    def _scene(self, result: FrameResult, ts: Any, t: int) -> None:
+        from foxglove.messages import (
+            ArrowPrimitive,
+            CubePrimitive,
+            SceneEntity,
+            SceneUpdate,
+            TextPrimitive,
+            Vector3,
+        )
+
+        sx, sy, sz = self.extents
+        cubes = []
+        for i in range(len(result)):
+            if not result.poses.ok[i]:
+                continue
+            reason = result.selection.reasons[i]
+            cubes.append(
+                CubePrimitive(
+                    pose=_pose(result.poses.cam_from_obj[i]),
+                    size=Vector3(x=sx, y=sy, z=sz),
+                    color=_colour(fate_colour(reason), 0.9 if reason == "" else 0.45),
+                )
+            )
+        arrows, texts = [], []
+        for pk in result.picks:
+            # an arrow along the object's +z (its top face normal at a flat brick) at each pick
+            tip = pk.cam_from_obj.copy()
+            arrows.append(
+                ArrowPrimitive(
+                    pose=_pose(tip),
+                    shaft_length=0.12,
+                    shaft_diameter=0.012,
+                    head_length=0.04,
+                    head_diameter=0.03,
+                    color=_colour(fate_colour("")),
+                )
+            )
+            texts.append(
+                TextPrimitive(
+                    pose=_pose(tip),
+                    billboard=True,
+                    font_size=14.0,
+                    scale_invariant=True,
+                    color=_colour((255, 255, 255)),
+                    text=f"pick {pk.rank + 1} h={pk.height_m:.3f} m",
+                )
+            )
+        self.scene.log(
+            SceneUpdate(
+                entities=[
+                    SceneEntity(
+                        timestamp=ts,
+                        frame_id="camera",
+                        id="bricks",
+                        cubes=cubes,
+                        arrows=arrows,
+                        texts=texts,
+                    )
+                ]
+            ),
+            log_time=t,
+        )
+
+    def diagnostic(self, t_ns: int, level: str, text: str) -> None:
+        from foxglove.messages import Log, LogLevel
+
+        lv = {
+            "debug": LogLevel.Debug,
+            "info": LogLevel.Info,
+            "warning": LogLevel.Warning,
+            "error": LogLevel.Error,
+        }.get(level, LogLevel.Info)
+        self.log.log(
+            Log(timestamp=_ts(t_ns), level=lv, message=text, name="jenga-stream"),
+            log_time=int(t_ns),
+        )
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        self.writer.close()
+
+    def __enter__(self) -> McapSink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
