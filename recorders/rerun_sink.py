@@ -1,0 +1,609 @@
+"""Every pipeline stage of every frame to Rerun: an .rrd file and/or a viewer on localhost.
+
+Usage::
+
+    with RerunSink(Path("out.rrd"), object_extents=tuple(pipeline.box.extents)) as sink:
+        for frame in source:
+            sink.write(frame, result, gravity, {"gravity": 0.4})
+
+Entity tree (what the blueprint sent at start shows)::
+
+    camera/image            the RGB frame (JPEG, see ``jpeg_quality``)
+    camera/image/boxes      detections, coloured by fate, "#3 occluded r=0.62 h=0.41m"
+    camera/image/masks      visible masks, class id = fate (AnnotationContext at "/")
+    stages/codes            every candidate's code image, tiled 8 per row
+    stages/codes/tiles      tile outlines coloured by fate, labelled "#i"
+    world                   gravity-aligned, z up (see below)
+    world/camera            camera pose (Transform3D); world/camera/image the frustum (Pinhole)
+    world/bricks            estimated poses as boxes coloured by fate
+    world/picks             arrows down onto the picks, labelled by rank
+    world/truth             ground-truth bricks when the source has them
+    gravity/{tilt_deg, sigma_deg, valid, error_deg}
+    imu/acc/{x,y,z}         m/s^2, IMU frame, at each sample's own timestamp
+    imu/gyro/{x,y,z}        rad/s, IMU frame
+    timing/<stage>          ms: the pipeline's stages, the caller's, and ``rerun_sink`` itself
+    counts/{detections,picks}
+    log                     one line per frame (its picks, why the others lost) + diagnostics
+
+Timelines: ``sensor_time`` (the source's capture stamp, ns) and ``frame`` (the source's
+frame index, which counts dropped frames). IMU samples are on ``sensor_time`` only.
+
+The 3D frame: z is up (the frame's gravity estimate), x follows the bricks' dominant long
+axis modulo 90 deg (:func:`~jenga_stream.selection.filters.gravity_frame`); the origin is
+horizontally at the median estimated brick and vertically at the camera, so a brick's z
+is its height ``h`` as the selection uses it. It is rebuilt every frame (no odometry):
+the stack stays put while the camera moves. Without a usable gravity estimate the
+camera's -y ("image up") stands in for up and the log says so.
+
+``gravity/tilt_deg``: angle between the estimated up and the image's up (-y): 0 = camera
+level and upright, 90 = looking straight down. ``gravity/error_deg``: angle to the truth.
+
+Conventions: Rerun quaternions are xyzw (scipy's ``as_quat`` order); image boxes use the
+pipeline's continuous pixel coordinates (pixel k spans [k, k+1)), which is also Rerun's.
+Viewing live: ``RerunSink(serve=True)`` then ``rerun rerun+http://127.0.0.1:9876/proxy``
+(from another machine: an SSH tunnel to that port).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import math
+import time
+from collections import Counter
+from collections.abc import Mapping
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from jenga_stream.gravity import GravityEstimate
+from jenga_stream.objects import NF_SIZE_M
+from jenga_stream.selection.filters import ObjectBox, gravity_frame
+from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
+from recorders.style import FATE_COLOURS, FATE_LABELS, code_colours, fate_colour
+
+if TYPE_CHECKING:  # the pipeline pulls in torch; the sink only reads its result
+    from jenga_stream.pipeline import FrameResult
+
+F64 = NDArray[np.float64]
+
+IMAGE = "camera/image"
+BOXES = "camera/image/boxes"
+MASKS = "camera/image/masks"
+CODES = "stages/codes"
+CODE_TILES = "stages/codes/tiles"
+WORLD = "world"
+CAMERA = "world/camera"
+FRUSTUM = "world/camera/image"
+BRICKS = "world/bricks"
+PICKS = "world/picks"
+TRUTH = "world/truth"
+LOG = "log"
+#: Per-frame outputs of the pipeline: cleared on a skipped frame so that nothing stale
+#: is drawn over the new image.
+STAGE_ENTITIES = (BOXES, MASKS, CODES, BRICKS, PICKS, TRUTH)
+
+DEFAULT_GRPC_PORT = 9876  # what `rerun` connects to without arguments
+MOSAIC_COLUMNS = 8
+MOSAIC_GAP_PX = 2
+MOSAIC_GAP = -2  # code value of the gap between tiles (-1 is a tile's background)
+CAMERA_UP = np.array([0.0, -1.0, 0.0])  # OpenCV optical frame: image up is -y
+PICK_ARROW_M = 0.10
+OTHER_CLASS = len(FATE_COLOURS) + 1
+#: Class id per reason code; 0 is background. Unknown reasons get OTHER_CLASS.
+FATE_CLASS = {reason: i + 1 for i, reason in enumerate(FATE_COLOURS)}
+#: Masks are painted in this order, so the picks end up on top where masks overlap.
+DRAW_ORDER = ("no_pose", "uncertain_pose", "low_layer", "blocked", "occluded", "not_top_k", "")
+TEXT_LEVELS = {"WARNING": "WARN", "FATAL": "CRITICAL", "ERR": "ERROR"}
+
+
+class RerunSink:
+    """Logs frames and pipeline results to an explicit :class:`rerun.RecordingStream`.
+
+    ``rrd``: write a file (with footer, on :meth:`close`). ``serve``: host a gRPC server
+    on ``bind:port`` (default port 9876) for ``rerun rerun+http://127.0.0.1:9876/proxy``;
+    only ``bind`` is ever bound. The Rerun web viewer is not started: its HTTP server
+    has no bind option in the SDK and listens on 0.0.0.0.
+    ``object_extents``: the object's model-frame bounding box (metres), centred on the
+    object origin. ``code_bits``: bits per code pixel (for the colouring).
+    ``jpeg_quality``: the image goes out as JPEG (None: raw RGB). Measured at 640 x 480:
+    JPEG costs ~1.5 ms more per frame than raw but writes ~30x fewer bytes (~34 KiB
+    per frame in all vs ~940 KiB), which is what a long .rrd and a live viewer need.
+    """
+
+    def __init__(
+        self,
+        rrd: Path | None = None,
+        *,
+        serve: bool = False,
+        bind: str = "127.0.0.1",
+        port: int | None = None,
+        app_id: str = "jenga-stream",
+        object_extents: tuple[float, float, float] = NF_SIZE_M,
+        code_bits: int = 17,
+        jpeg_quality: int | None = 85,
+    ) -> None:
+        sinks = make_sinks(rrd, serve=serve, bind=bind, port=port)
+        extents = np.asarray(object_extents, dtype=np.float64).reshape(3)
+        if not np.all(extents > 0):
+            raise ValueError(f"object_extents must be positive metres, got {object_extents}")
+        self.rrd = rrd
+        self.url = next((s.uri for s in sinks if isinstance(s, rr.GrpcServerSink)), None)
+        self._half = extents / 2.0
+        self._box = ObjectBox(_corners(self._half), extents)
+        self._code_bits = code_bits
+        self._palette = code_palette(code_bits)
+        self._jpeg_quality = jpeg_quality
+        self._last_frame: int | None = None
+        self._pinhole: tuple[tuple[float, ...], tuple[int, ...]] | None = None
+        self._closed = False
+        self.rec = rr.RecordingStream(app_id, send_properties=True)
+        self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+        self._log_static()
+        if self.url is not None:  # static, under its own entity: static data on "log"
+            # itself would hide every timed line there
+            self.rec.log(
+                f"{LOG}/session", rr.TextLog(f"viewer: rerun {self.url}", level="INFO"), static=True
+            )
+
+    # -- public API ------------------------------------------------------------------
+
+    def write(
+        self,
+        frame: CameraFrame,
+        result: FrameResult | None,
+        gravity: GravityEstimate | None,
+        timings_ms: Mapping[str, float],
+    ) -> None:
+        """Log one frame. ``result=None``: the pipeline skipped it (image and IMU only;
+        the previous frame's overlays are cleared). ``gravity`` falls back to the
+        result's. ``timings_ms`` adds to (and overrides) the result's stage timings.
+        ``frame.notes`` are not logged here: the runner passes them to :meth:`diagnostic`."""
+        if self._closed:
+            raise RuntimeError("RerunSink.write after close()")
+        t0 = time.perf_counter()
+        # IMU first: send_columns carries its own timestamps and ignores the frame's time
+        self._log_imu(frame.imu)
+        self._set_time(frame.t_ns, frame.index)
+        self._log_image(frame.rgb)
+        if gravity is None and result is not None:
+            gravity = result.gravity
+        self._log_gravity(gravity, frame.truth)
+        stages: dict[str, float] = {}
+        if result is None:
+            for path in STAGE_ENTITIES:
+                self.rec.log(path, rr.Clear(recursive=True))
+            self._text(f"frame {frame.index}: skipped (no pipeline result)", "DEBUG")
+        else:
+            self._log_result(frame, result, gravity)
+            stages.update(result.timings_ms)
+        stages.update(timings_ms)
+        for stage, ms in stages.items():
+            self._scalar(f"timing/{stage}", ms)
+        self._scalar("timing/rerun_sink", 1000.0 * (time.perf_counter() - t0))
+
+    def diagnostic(self, t_ns: int, level: str, text: str) -> None:
+        """A fault or note for the text log, at ``t_ns`` on ``sensor_time`` (and on the
+        last written frame on ``frame``, so it shows on either timeline). ``level``:
+        DEBUG, INFO, WARN, ERROR, CRITICAL (any case; "warning" works)."""
+        if self._closed:
+            raise RuntimeError("RerunSink.diagnostic after close()")
+        self._set_time(t_ns, self._last_frame)
+        self._text(text, level)
+
+    def close(self) -> None:
+        """Flush everything and close the sinks (the .rrd gets its footer). Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self.rec.flush()
+        self.rec.disconnect()
+
+    def __enter__(self) -> RerunSink:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- per-frame pieces ------------------------------------------------------------
+
+    def _set_time(self, t_ns: int, frame_index: int | None) -> None:
+        self.rec.reset_time()  # nothing carries over from a previous call's time
+        self.rec.set_time("sensor_time", timestamp=np.datetime64(int(t_ns), "ns"))
+        if frame_index is not None:
+            self.rec.set_time("frame", sequence=int(frame_index))
+            self._last_frame = int(frame_index)
+
+    def _scalar(self, path: str, value: float) -> None:
+        if math.isfinite(value):
+            self.rec.log(path, rr.Scalars(float(value)))
+
+    def _text(self, text: str, level: str) -> None:
+        lvl = level.strip().upper()
+        self.rec.log(LOG, rr.TextLog(text, level=TEXT_LEVELS.get(lvl, lvl)))
+
+    def _log_image(self, rgb: NDArray[np.uint8]) -> None:
+        if self._jpeg_quality is None:
+            self.rec.log(IMAGE, rr.Image(rgb, color_model="RGB"))
+            return
+        ok, buf = cv2.imencode(
+            ".jpg",
+            cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, self._jpeg_quality],
+        )
+        if not ok:  # never seen, but a lost frame image would hide the overlays' context
+            self.rec.log(IMAGE, rr.Image(rgb, color_model="RGB"))
+            return
+        self.rec.log(IMAGE, rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg"))
+
+    def _log_imu(self, imu: ImuSamples) -> None:
+        if len(imu) == 0:
+            return
+        t = np.asarray(imu.t_ns, dtype=np.int64).astype("datetime64[ns]")
+        for name, values in (("acc", imu.acc), ("gyro", imu.gyro)):
+            for axis, column in zip("xyz", np.asarray(values, dtype=np.float64).T, strict=True):
+                keep = np.isfinite(column)  # a missing axis is NaN: leave a gap
+                if keep.any():
+                    self.rec.send_columns(
+                        f"imu/{name}/{axis}",
+                        indexes=[rr.TimeColumn("sensor_time", timestamp=t[keep])],
+                        columns=rr.Scalars.columns(scalars=column[keep]),
+                    )
+
+    def _log_gravity(self, gravity: GravityEstimate | None, truth: FrameTruth | None) -> None:
+        self._scalar("gravity/valid", float(gravity is not None and gravity.usable_up is not None))
+        if gravity is None or not np.all(np.isfinite(gravity.up_cam)):
+            return
+        up = np.asarray(gravity.up_cam, dtype=np.float64)
+        self._scalar("gravity/tilt_deg", angle_deg(up, CAMERA_UP))
+        self._scalar("gravity/sigma_deg", math.degrees(gravity.sigma_rad))
+        if truth is not None:
+            self._scalar("gravity/error_deg", angle_deg(up, truth.up_cam))
+
+    def _log_result(
+        self, frame: CameraFrame, result: FrameResult, gravity: GravityEstimate | None
+    ) -> None:
+        reasons = result.selection.reasons
+        rank = {int(i): r for r, i in enumerate(result.selection.picks)}
+        self._log_boxes(result, reasons, rank)
+        self._log_masks(result, reasons)
+        self._log_codes(result, reasons)
+        self._log_world(frame, result, gravity, reasons, rank)
+        self._scalar("counts/detections", float(len(result)))
+        self._scalar("counts/picks", float(len(rank)))
+        self._log_summary(frame.index, result, reasons)
+
+    def _log_boxes(
+        self, result: FrameResult, reasons: tuple[str, ...], rank: Mapping[int, int]
+    ) -> None:
+        n = len(result)
+        labels = [
+            box_label(i, reasons[i], rank.get(i), result.visib_ratio[i], result.heights[i])
+            for i in range(n)
+        ]
+        self.rec.log(
+            BOXES,
+            rr.Boxes2D(
+                array=np.asarray(result.detections.xyxy, dtype=np.float32).reshape(n, 4),
+                array_format=rr.Box2DFormat.XYXY,
+                colors=[fate_colour(r) for r in reasons],
+                labels=labels,
+                class_ids=[FATE_CLASS.get(r, OTHER_CLASS) for r in reasons],
+            ),
+        )
+
+    def _log_masks(self, result: FrameResult, reasons: tuple[str, ...]) -> None:
+        w, h = result.image_size
+        self.rec.log(MASKS, rr.SegmentationImage(fate_label_image(result, reasons, w, h)))
+
+    def _log_codes(self, result: FrameResult, reasons: tuple[str, ...]) -> None:
+        codes = result.poses.codes
+        if len(codes) == 0:
+            self.rec.log(CODES, rr.Clear(recursive=True))
+            return
+        mosaic, origins = code_mosaic(codes, MOSAIC_GAP)
+        rgba = colour_codes(mosaic, self._palette, self._code_bits)
+        n = codes.shape[1]
+        self.rec.log(CODES, rr.Image(rgba, color_model="RGBA"))
+        self.rec.log(
+            CODE_TILES,
+            rr.Boxes2D(
+                mins=origins,
+                sizes=np.full((len(origins), 2), n, dtype=np.float32),
+                colors=[fate_colour(r) for r in reasons],
+                labels=[f"#{i}" for i in range(len(origins))],
+            ),
+        )
+
+    def _log_world(
+        self,
+        frame: CameraFrame,
+        result: FrameResult,
+        gravity: GravityEstimate | None,
+        reasons: tuple[str, ...],
+        rank: Mapping[int, int],
+    ) -> None:
+        poses = result.poses
+        ok = np.flatnonzero(poses.ok & np.isfinite(poses.cam_from_obj).all(axis=(1, 2)))
+        up = None if gravity is None else gravity.usable_up
+        world_from_cam, origin = self._world_frame(poses.cam_from_obj[ok], up)
+        self.rec.log(CAMERA, rr.Transform3D(translation=-origin, mat3x3=world_from_cam))
+        self._log_pinhole(result.camera_matrix, result.image_size)
+        centres, rot = self._to_world(poses.cam_from_obj[ok], world_from_cam, origin)
+        self.rec.log(
+            BRICKS,
+            rr.Boxes3D(
+                centers=centres,
+                half_sizes=np.tile(self._half, (len(ok), 1)),
+                quaternions=quaternions_xyzw(rot),
+                colors=[fate_colour(reasons[i]) for i in ok],
+                labels=[f"#{i}" for i in ok],
+                class_ids=[FATE_CLASS.get(reasons[i], OTHER_CLASS) for i in ok],
+            ),
+        )
+        self._log_picks(centres, rot, ok, rank)
+        if frame.truth is not None:
+            self._log_truth(frame.truth, world_from_cam, origin)
+        else:
+            self.rec.log(TRUTH, rr.Clear(recursive=True))
+        if up is None:
+            self._text(
+                f"frame {frame.index}: no usable gravity: 3D shown with image-up as up", "WARN"
+            )
+
+    def _log_pinhole(self, camera_matrix: F64, size: tuple[int, int]) -> None:
+        """The frustum, logged again only when the intrinsics change (they rarely do)."""
+        key = (tuple(np.asarray(camera_matrix, dtype=np.float64).ravel()), tuple(size))
+        if key == self._pinhole:
+            return
+        self._pinhole = key
+        self.rec.log(
+            FRUSTUM,
+            rr.Pinhole(
+                image_from_camera=camera_matrix,
+                resolution=list(size),
+                camera_xyz=rr.ViewCoordinates.RDF,
+                image_plane_distance=0.1,
+            ),
+        )
+
+    def _world_frame(self, cam_from_obj: F64, up: F64 | None) -> tuple[F64, F64]:
+        """(world_from_cam rotation, world origin in rotated camera coordinates)."""
+        rot = gravity_frame(cam_from_obj[:, :3, :3], CAMERA_UP if up is None else up, self._box)
+        origin = np.zeros(3)
+        if len(cam_from_obj):  # centre the stack; keep z = height relative to the camera
+            origin[:2] = np.median(cam_from_obj[:, :3, 3] @ rot.T, axis=0)[:2]
+        return rot, origin
+
+    @staticmethod
+    def _to_world(cam_from_obj: F64, world_from_cam: F64, origin: F64) -> tuple[F64, F64]:
+        """Poses (N, 4, 4) -> (centres (N, 3), rotations (N, 3, 3)) in the world frame."""
+        cam_from_obj = np.asarray(cam_from_obj, dtype=np.float64).reshape(-1, 4, 4)
+        centres = cam_from_obj[:, :3, 3] @ world_from_cam.T - origin
+        rot = np.einsum("ij,njk->nik", world_from_cam, cam_from_obj[:, :3, :3])
+        return centres, rot
+
+    def _log_picks(
+        self, centres: F64, rot: F64, ok: NDArray[np.int64], rank: Mapping[int, int]
+    ) -> None:
+        """An arrow straight down onto each pick's top face, labelled by rank."""
+        rows = sorted((rank[int(i)], j, int(i)) for j, i in enumerate(ok) if int(i) in rank)
+        at = [j for _, j, _ in rows]
+        top = np.abs(rot[at, 2, :]) @ self._half  # half-height of each pick along z
+        tips = centres[at] + np.outer(top, [0.0, 0.0, 1.0])
+        self.rec.log(
+            PICKS,
+            rr.Arrows3D(
+                origins=tips + [0.0, 0.0, PICK_ARROW_M],
+                vectors=np.tile([0.0, 0.0, -PICK_ARROW_M], (len(rows), 1)),
+                colors=[fate_colour("")] * len(rows),
+                labels=[f"pick {r} (#{i})" for r, _, i in rows],
+                radii=0.004,
+            ),
+        )
+
+    def _log_truth(self, truth: FrameTruth, world_from_cam: F64, origin: F64) -> None:
+        centres, rot = self._to_world(truth.cam_from_obj, world_from_cam, origin)
+        grasp = np.asarray(truth.graspable, dtype=bool)
+        self.rec.log(
+            TRUTH,
+            rr.Boxes3D(
+                centers=centres,
+                half_sizes=np.tile(self._half, (len(centres), 1)),
+                quaternions=quaternions_xyzw(rot),
+                colors=[(255, 255, 255, 160) if g else (140, 140, 140, 110) for g in grasp],
+                radii=0.001,
+            ),
+        )
+
+    def _log_summary(self, index: int, result: FrameResult, reasons: tuple[str, ...]) -> None:
+        sel = result.selection
+        picks = ", ".join(
+            f"rank {p.rank} #{p.index} h={fmt_m(p.height_m)} r={p.visib_ratio:.2f} "
+            f"conf={p.pose_confidence:.2f}"
+            for p in result.picks
+        )
+        lost = Counter(r for r in reasons if r)
+        why = ", ".join(f"{k} {FATE_LABELS.get(r, r)}" for r, k in sorted(lost.items()))
+        line = f"frame {index} [{sel.mode}]: {picks or 'no pick'}; {len(reasons)} candidates"
+        line += f" ({why})" if why else ""
+        if sel.unavailable:
+            line += "; unavailable: " + "; ".join(sel.unavailable)
+        self._text(line, "INFO" if len(sel.picks) and not sel.unavailable else "WARN")
+
+    # -- static data -----------------------------------------------------------------
+
+    def _log_static(self) -> None:
+        classes = [
+            rr.ClassDescription(
+                info=rr.AnnotationInfo(id=FATE_CLASS[r], label=FATE_LABELS[r], color=c)
+            )
+            for r, c in FATE_COLOURS.items()
+        ]
+        classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=OTHER_CLASS, label="other")))
+        self.rec.log("/", rr.AnnotationContext(classes), static=True)
+        self.rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        for name in ("acc", "gyro"):
+            for axis, colour in zip(
+                "xyz", ((230, 60, 60), (60, 200, 60), (70, 110, 255)), strict=True
+            ):
+                self.rec.log(
+                    f"imu/{name}/{axis}", rr.SeriesLines(colors=colour, names=axis), static=True
+                )
+        self.rec.log("gravity/valid", rr.SeriesPoints(marker_sizes=2.0), static=True)
+
+
+def make_sinks(
+    rrd: Path | None, *, serve: bool, bind: str, port: int | None
+) -> list[rr.FileSink | rr.GrpcServerSink]:
+    """The sinks, all at once (``set_sinks`` replaces whatever was there).
+
+    ``bind`` must be an IP literal and is the only address bound (Rerun's own default
+    is 0.0.0.0, i.e. every interface)."""
+    sinks: list[rr.FileSink | rr.GrpcServerSink] = []
+    if rrd is not None:
+        Path(rrd).parent.mkdir(parents=True, exist_ok=True)
+        sinks.append(rr.FileSink(str(rrd), write_footer=True))
+    if serve:
+        try:
+            ip = str(ipaddress.ip_address(bind))
+        except ValueError as err:
+            raise ValueError(f"bind must be an IP address such as 127.0.0.1, got {bind!r}") from err
+        sinks.append(
+            rr.GrpcServerSink(bind_ip=ip, port=DEFAULT_GRPC_PORT if port is None else port)
+        )
+    if not sinks:
+        raise ValueError("RerunSink needs an .rrd path, serve=True, or both")
+    return sinks
+
+
+def blueprint() -> rrb.Blueprint:
+    """Top: camera with overlays | 3D | codes over the text log. Bottom: time series."""
+    top = rrb.Horizontal(
+        rrb.Spatial2DView(name="Camera: detections by fate", origin=IMAGE),
+        rrb.Spatial3DView(name="3D (gravity up)", origin=WORLD),
+        rrb.Vertical(
+            rrb.Spatial2DView(name="Code images", origin=CODES),
+            rrb.TextLogView(name="Log", origin=LOG),
+        ),
+        column_shares=[2, 2, 1],
+    )
+    plots = rrb.Grid(
+        rrb.TimeSeriesView(name="Camera tilt (deg)", origin="gravity", contents="$origin/tilt_deg"),
+        rrb.TimeSeriesView(
+            name="Gravity quality (deg, valid 0/1)",
+            origin="gravity",
+            contents=["$origin/sigma_deg", "$origin/error_deg", "$origin/valid"],
+        ),
+        rrb.TimeSeriesView(name="Timing (ms)", origin="timing"),
+        rrb.TimeSeriesView(name="IMU acc (m/s²)", origin="imu/acc"),
+        rrb.TimeSeriesView(name="IMU gyro (rad/s)", origin="imu/gyro"),
+        rrb.TimeSeriesView(name="Counts", origin="counts"),
+        grid_columns=3,
+    )
+    return rrb.Blueprint(
+        rrb.Vertical(top, plots, row_shares=[3, 2]),
+        rrb.TimePanel(timeline="sensor_time"),
+        collapse_panels=False,
+    )
+
+
+def box_label(index: int, reason: str, rank: int | None, ratio: float, height: float) -> str:
+    """ "#3 occluded r=0.62 h=0.41m"; a pick reads "#3 PICK rank 0 r=... h=..."."""
+    fate = f"PICK rank {rank}" if rank is not None else FATE_LABELS.get(reason, reason)
+    r = f"{ratio:.2f}" if math.isfinite(ratio) else "n/a"
+    return f"#{index} {fate} r={r} h={fmt_m(height)}"
+
+
+def quaternions_xyzw(rot: F64) -> F64:
+    """Rotation matrices (N, 3, 3) -> unit quaternions (N, 4) in Rerun's order, xyzw
+    (scipy's scalar-last default)."""
+    if len(rot) == 0:
+        return np.zeros((0, 4))
+    return np.asarray(Rotation.from_matrix(rot).as_quat(), dtype=np.float64)
+
+
+def fmt_m(value: float) -> str:
+    return f"{value:.2f}m" if math.isfinite(value) else "n/a"
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    cos = float(a @ b) / (float(np.linalg.norm(a) * np.linalg.norm(b)) or 1.0)
+    return math.degrees(math.acos(min(1.0, max(-1.0, cos))))
+
+
+def fate_label_image(
+    result: FrameResult, reasons: tuple[str, ...], width: int, height: int
+) -> NDArray[np.uint8]:
+    """(H, W) class ids of the visible masks (0 = background), picks painted last.
+
+    Only each mask's RoI window is touched: the pose stage pastes masks into that
+    window and nowhere else, and a full-image pass per mask would cost ~10 ms."""
+    labels = np.zeros((height, width), np.uint8)
+    masks, rois = result.poses.masks, result.poses.rois
+    rank = {r: k for k, r in enumerate(DRAW_ORDER)}
+    order = sorted(range(len(masks)), key=lambda i: rank.get(reasons[i], -1))
+    for i in order:
+        ys, xs = (slice(0, height), slice(0, width))
+        if len(rois) == len(masks):
+            roi = rois[i]
+            xs = slice(max(math.floor(roi.x0), 0), min(math.ceil(roi.x0 + roi.side), width))
+            ys = slice(max(math.floor(roi.y0), 0), min(math.ceil(roi.y0 + roi.side), height))
+        window = labels[ys, xs]
+        window[masks[i][ys, xs]] = FATE_CLASS.get(reasons[i], OTHER_CLASS)
+    return labels
+
+
+def code_mosaic(
+    tiles: NDArray[np.int32], fill: int
+) -> tuple[NDArray[np.int32], NDArray[np.float32]]:
+    """(N, n, n) tiles -> (mosaic with ``fill`` between tiles, top-left corner of each tile
+    (N, 2) in x, y). ``MOSAIC_COLUMNS`` per row: a tile's place depends on its index only."""
+    count, n = tiles.shape[0], tiles.shape[1]
+    cols = min(MOSAIC_COLUMNS, count)
+    rows = -(-count // MOSAIC_COLUMNS)
+    step = n + MOSAIC_GAP_PX
+    mosaic = np.full((rows * step - MOSAIC_GAP_PX, cols * step - MOSAIC_GAP_PX), fill, tiles.dtype)
+    origins = np.zeros((count, 2), np.float32)
+    for i in range(count):
+        y, x = (i // MOSAIC_COLUMNS) * step, (i % MOSAIC_COLUMNS) * step
+        mosaic[y : y + n, x : x + n] = tiles[i]
+        origins[i] = (x, y)
+    return mosaic, origins
+
+
+def code_palette(bits: int) -> NDArray[np.uint32]:
+    """(514,) lookup table of RGBA pixels packed in uint32: entries 0..511 colour each
+    value of a code's 9 top bits (built with :func:`recorders.style.code_colours`, so the
+    colours are the same), 512 the background (-1), 513 the gap between mosaic tiles."""
+    top = np.arange(512, dtype=np.int64) << max(bits - 9, 0)
+    rgba = np.full((514, 4), 255, np.uint8)
+    rgba[:512, :3] = code_colours(top, bits)
+    rgba[512, :3] = 0
+    rgba[513, :3] = 60
+    return rgba.view(np.uint32).reshape(514)
+
+
+def colour_codes(codes: NDArray[np.int32], lut: NDArray[np.uint32], bits: int) -> NDArray[np.uint8]:
+    """Code image(s) (-1 background, ``MOSAIC_GAP``) -> RGBA (..., 4) via
+    :func:`code_palette`: one 4-byte gather, ~10x faster than ``code_colours`` on a
+    mosaic of 40 tiles of 64 x 64."""
+    c = np.asarray(codes, dtype=np.int32)
+    idx = np.where(c >= 0, (c >> max(bits - 9, 0)) & 0x1FF, 511 - c)  # -1 -> 512, -2 -> 513
+    return np.take(lut, idx).view(np.uint8).reshape(*c.shape, 4)
+
+
+def _corners(half: F64) -> F64:
+    return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half
