@@ -13,6 +13,9 @@ from pathlib import Path
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
+from jenga_stream.cli_stream import StreamError  # imports nothing heavy
+
+
 class UserError(Exception):
     """A problem with the user's input: printed as one line, exit status 2."""
 
@@ -357,6 +360,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluate(sub)
     _add_predict(sub)
     _add_train(sub)
+    from jenga_stream.cli_stream import add_stream_commands
+
+    add_stream_commands(sub)
     return parser
 
 
@@ -365,7 +371,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (UserError, FileExistsError, FileNotFoundError) as exc:
+    except (UserError, StreamError, FileExistsError, FileNotFoundError) as exc:
         print(f"jenga-stream {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
