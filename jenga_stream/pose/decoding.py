@@ -102,3 +102,28 @@ def solve_pnp(
     proj, _ = cv2.projectPoints(obj, rvec, tvec, k, None)
     n_in = int((np.linalg.norm(proj.reshape(-1, 2) - img, axis=1) < reprojection_px).sum())
     return PoseEstimate(make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel()), len(obj), n_in, True)
+
+
+def level_centres(centres: F64) -> list[F64]:
+    """For k = 0..bits: the 3D point of each k-bit prefix group, (2**k, 3).
+
+    The groups are balanced, so a prefix group's point is the plain mean of its
+    leaves' points. Level ``bits`` is ``centres`` itself.
+    """
+    n = len(centres)
+    bits = int(np.log2(n))
+    if 2**bits != n:
+        raise ValueError(f"{n} code centres is not a power of two")
+    return [centres.reshape(2**k, 2 ** (bits - k), 3).mean(axis=1) for k in range(bits + 1)]
+
+
+def prefix_points(codes: np.ndarray, depth: np.ndarray, levels: list[F64]) -> F64:
+    """3D points of codes read down to ``depth`` leading bits each (ZebraPose codes are
+    hierarchical: a prefix is a coarser group). codes, depth: (M,) ints."""
+    bits = len(levels) - 1
+    codes, depth = np.asarray(codes, np.int64), np.asarray(depth, np.int64)
+    out = np.empty((len(codes), 3))
+    for k in np.unique(depth):
+        at = depth == k
+        out[at] = levels[int(k)][codes[at] >> (bits - int(k))]
+    return out

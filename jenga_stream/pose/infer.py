@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 from jenga_stream.detections import Detections
 from jenga_stream.detector.model import fuse_batchnorm
 from jenga_stream.pose.config import PoseConfig
-from jenga_stream.pose.decoding import RoI, solve_pnp
+from jenga_stream.pose.decoding import RoI, level_centres, prefix_points, solve_pnp
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.samples import crop
 from jenga_stream.weights_io import file_id, load_weights
@@ -42,7 +42,14 @@ class Poses:
 
 class PoseEstimator:
     def __init__(
-        self, weights: Path | None = None, *, bf16: bool = True, max_points: int = 200
+        self,
+        weights: Path | None = None,
+        *,
+        bf16: bool = True,
+        max_points: int = 200,
+        bit_margin: float = 0.25,
+        min_bits: int = 4,
+        reprojection_px: float = 3.0,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
         blob = load_weights(path, "pose", required=("code_centres",))
@@ -59,15 +66,22 @@ class PoseEstimator:
                 dtype=torch.bfloat16, memory_format=torch.channels_last
             )
         self.max_points = max_points
+        # prefix decoding: a pixel's code is read only down to its first uncertain bit
+        # (|p - 0.5| < bit_margin); a k-bit prefix names a group whose 3D point is the mean
+        # of its leaves (groups are balanced, so a plain mean). Uncertain low bits would
+        # only add noise around that same mean.
+        self.bit_margin, self.min_bits, self.reprojection_px = bit_margin, min_bits, reprojection_px
+        self.level_centres = level_centres(self.centres)
 
     @torch.inference_mode()
-    def network(self, rgb: np.ndarray, rois: list[RoI]) -> tuple[np.ndarray, np.ndarray]:
-        """(mask probabilities (N, n, n), codes (N, n, n)) for the RoIs."""
+    def network(
+        self, rgb: np.ndarray, rois: list[RoI]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mask probabilities, codes, confident leading bits), each (N, n, n), for the RoIs."""
         m = self.config.model
         if not rois:
-            return np.zeros((0, m.output_size, m.output_size)), np.zeros(
-                (0, m.output_size, m.output_size), np.int64
-            )
+            z = np.zeros((0, m.output_size, m.output_size))
+            return z, z.astype(np.int64), z.astype(np.int64)
         x = torch.from_numpy(np.stack([crop(rgb, r, m.input_size) for r in rois])).permute(
             0, 3, 1, 2
         )
@@ -78,17 +92,22 @@ class PoseEstimator:
         else:
             logits = self.model(x)
         prob = torch.sigmoid(logits[:, 0]).numpy()
-        bits = (logits[:, 1:] > 0).numpy().astype(np.int64)
+        bit_logits = logits[:, 1:]
+        bits = (bit_logits > 0).numpy().astype(np.int64)
         weights = 2 ** np.arange(m.bits - 1, -1, -1)
         codes = np.einsum("nbhw,b->nhw", bits, weights)
-        return prob, codes
+        # |sigmoid(l) - 0.5| >= margin  <=>  |l| >= logit(0.5 + margin)
+        thr = float(np.log((0.5 + self.bit_margin) / (0.5 - self.bit_margin)))
+        unsure = (bit_logits.abs() < thr).numpy()
+        depth = np.where(unsure.any(axis=1), unsure.argmax(axis=1), m.bits)
+        return prob, codes, depth
 
     def __call__(self, rgb: np.ndarray, camera_matrix: np.ndarray, boxes: Detections) -> Poses:
         h, w = rgb.shape[:2]
         n_out = self.config.model.output_size
         rois = [RoI.around(b) for b in boxes.xyxy]
         t0 = time.perf_counter()
-        prob, codes = self.network(rgb, rois)
+        prob, codes, depth = self.network(rgb, rois)
         t1 = time.perf_counter()
         poses, ok, inl, conf = [], [], [], []
         masks = np.zeros((len(rois), h, w), bool)
@@ -96,9 +115,15 @@ class PoseEstimator:
         for i, roi in enumerate(rois):
             sel = prob[i] > 0.5
             code_img[i][sel] = codes[i][sel]
-            uv = roi.cell_centres(n_out)[sel]
+            use = sel & (depth[i] >= self.min_bits)
+            xyz = prefix_points(codes[i][use], depth[i][use], self.level_centres)
+            uv = roi.cell_centres(n_out)[use]
             est = solve_pnp(
-                uv, self.centres[codes[i][sel]], camera_matrix, max_points=self.max_points
+                uv,
+                xyz,
+                camera_matrix,
+                max_points=self.max_points,
+                reprojection_px=self.reprojection_px,
             )
             poses.append(est.cam_from_obj)
             ok.append(est.ok)

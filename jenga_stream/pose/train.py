@@ -86,6 +86,10 @@ def losses(
     return mask_loss, (per_bit * bit_weights).sum() / bit_weights.sum(), err.detach()
 
 
+def _without_epochs(config: dict[str, Any]) -> dict[str, Any]:
+    return {**config, "train": {k: v for k, v in config["train"].items() if k != "epochs"}}
+
+
 def hierarchical_weights(err: torch.Tensor, sigma: float) -> torch.Tensor:
     return torch.exp(sigma * torch.minimum(err, 0.5 - err))
 
@@ -133,10 +137,20 @@ def train_pose(
     ckpt, log = out.with_suffix(out.suffix + ".ckpt"), out.with_suffix(out.suffix + ".log.jsonl")
     epoch, step, best = 0, 0, -1.0
     err_ema = torch.full((cfg.model.bits,), 0.25)
+    history: list[dict[str, int]] = []
     if ckpt.is_file():
         state = torch.load(ckpt, map_location="cpu", weights_only=True)
-        if state["config"] != cfg.to_dict():
+        if _without_epochs(state["config"]) != _without_epochs(cfg.to_dict()):
             raise ValueError(f"{ckpt} was made with another config; delete it or use another --out")
+        # only the schedule's length may change on resume (shortened to fit a session):
+        # the cosine then continues from the same step over the new total; recorded
+        history = list(state.get("epochs_history", []))
+        old_epochs = int(state["config"]["train"]["epochs"])
+        if old_epochs != cfg.train.epochs:
+            history.append(
+                {"at_epoch": int(state["epoch"]), "from": old_epochs, "to": cfg.train.epochs}
+            )
+            print(f"schedule: {old_epochs} -> {cfg.train.epochs} epochs at epoch {state['epoch']}")
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optim"])
         epoch, step, best, err_ema = (
@@ -214,6 +228,7 @@ def train_pose(
                 "object": source,
                 "train_data": split_record(data / "train", len(train_inst)),
                 "val_data": split_record(data / "val", len(val_inst)),
+                "epochs_history": history,
             }
             centres = torch.from_numpy(code.centres.astype(np.float32))
             save_weights(out, model, cfg.to_dict(), meta, code_centres=centres)
@@ -226,6 +241,7 @@ def train_pose(
                 "best": best,
                 "err": err_ema,
                 "config": cfg.to_dict(),
+                "epochs_history": history,
             },
             ckpt,
         )

@@ -105,3 +105,22 @@ def test_canonicalisation_idempotent_and_shared_by_all_symmetric_poses(brick, se
         # the chosen equivalent is the one with the smallest rotation angle
         angles = [rotation_angle(r @ s[:3, :3]) for s in syms]
         assert rotation_angle(canonical_rotation(r, syms)[0]) == pytest.approx(min(angles))
+
+
+def test_prefix_decoding_reads_coarser_groups(code) -> None:
+    from jenga_stream.pose.decoding import level_centres, prefix_points
+
+    levels = level_centres(code.centres)
+    assert len(levels) == BITS + 1 and np.allclose(levels[BITS], code.centres)
+    # a k-bit prefix group's point is the mean of the samples whose codes share the prefix
+    for k in (1, 3, 6):
+        prefix = code.sample_codes >> (BITS - k)
+        for g in (0, 2**k - 1):
+            assert np.allclose(levels[k][g], code.samples[prefix == g].mean(axis=0), atol=2e-3)
+    rng = np.random.default_rng(0)
+    codes = rng.integers(0, 2**BITS, 50)
+    depth = rng.integers(1, BITS + 1, 50)
+    pts = prefix_points(codes, depth, levels)
+    for c, d, p in zip(codes, depth, pts, strict=True):
+        assert np.allclose(p, levels[d][c >> (BITS - d)])
+    assert np.allclose(prefix_points(codes, np.full(50, BITS), levels), code.centres[codes])

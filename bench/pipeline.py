@@ -1,0 +1,77 @@
+"""Whole pipeline per 640x480 frame, per stage, on frames with many visible bricks.
+
+    python bench/pipeline.py --data DATA/test [--frames 20] [--min-bricks 30] [--max-bricks 40]
+        [--detector-weights P] [--pose-weights P]
+
+Frames: the first images of a rendered split whose GT has between --min-bricks and
+--max-bricks bricks with a visible pixel; gravity from the dataset's IMU reading.
+Each frame runs once to warm up, then is timed. Prints p50/p90 per stage for the
+shipped fast variant (bf16 weights, BN folded) and for eager fp32, side by side in
+one run, plus the detections and picks per frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numpy as np
+
+from jenga_stream.dataset.reader import iter_split
+from jenga_stream.detector.data import load_rgb
+from jenga_stream.detector.infer import Detector
+from jenga_stream.gravity import GravityEstimate
+from jenga_stream.pipeline import Pipeline
+from jenga_stream.pose.infer import PoseEstimator
+
+STAGES = ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--data", type=Path, required=True, help="a BOP split directory")
+    p.add_argument("--frames", type=int, default=20)
+    p.add_argument("--min-bricks", type=int, default=30)
+    p.add_argument("--max-bricks", type=int, default=40)
+    p.add_argument("--detector-weights", type=Path, default=None)
+    p.add_argument("--pose-weights", type=Path, default=None)
+    args = p.parse_args()
+    frames = []
+    for truth in iter_split(args.data):
+        n_vis = int((truth.visib_fract > 0).sum())
+        if args.min_bricks <= n_vis <= args.max_bricks and truth.up_cam is not None:
+            path = args.data / f"{truth.scene_id:06d}" / "rgb" / f"{truth.im_id:06d}.jpg"
+            frames.append((load_rgb(path), truth.camera_matrix, truth.up_cam, n_vis))
+        if len(frames) >= args.frames:
+            break
+    if not frames:
+        raise SystemExit(f"no frame of {args.data} has {args.min_bricks}-{args.max_bricks} bricks")
+    vis = [f[3] for f in frames]
+    print(f"# {len(frames)} frames, {min(vis)}-{max(vis)} visible bricks (GT), 640x480")
+    for name, bf16 in (("shipped (bf16)", True), ("eager fp32", False)):
+        pipe = Pipeline(
+            Detector(args.detector_weights, bf16=bf16), PoseEstimator(args.pose_weights, bf16=bf16)
+        )
+        times: dict[str, list[float]] = {s: [] for s in STAGES}
+        dets, picks = [], []
+        for rgb, k, up, _ in frames:
+            g = GravityEstimate.from_up(up)
+            pipe(rgb, k, g)  # warm-up on this frame
+            r = pipe(rgb, k, g)
+            for s in STAGES:
+                times[s].append(r.timings_ms[s])
+            dets.append(len(r))
+            picks.append(len(r.selection.picks))
+        print(f"{name}: {np.mean(dets):.1f} detections/frame, {np.mean(picks):.2f} picks/frame")
+        for s in STAGES:
+            v = np.array(times[s])
+            print(
+                f"  {s:<14} p50 {np.percentile(v, 50):7.1f} ms   p90 {np.percentile(v, 90):7.1f} ms"
+            )
+
+
+if __name__ == "__main__":
+    main()
