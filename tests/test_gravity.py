@@ -99,9 +99,9 @@ def test_static_converges_with_noise_and_bias_and_sigma_is_honest(seed: int) -> 
     up /= np.linalg.norm(up)
     n = 600  # 3 s
     acc, gyro = static_imu(up, n, rng)
-    # the filter starts on a reading 15 degrees off (taken while the arm still moved)
+    # the first reading is 15 degrees off (taken while the arm still moved)
     off = axis_angle(np.cross(up, rng.normal(size=3)), math.radians(15.0)) @ up
-    acc[:3] = off * G
+    acc[0] = off * G
     f = GravityFilter()
     f.update(stamps(1), acc[:1], gyro[:1])
     first = f.estimate(int(stamps(1)[0]), np.eye(4))
@@ -112,13 +112,40 @@ def test_static_converges_with_noise_and_bias_and_sigma_is_honest(seed: int) -> 
         e = f.estimate(t, np.eye(4))
         sigmas.append(math.degrees(e.sigma_rad))
         errors.append(angle_deg(e.up_cam, up))
-        if t > T0 + 1_000_000_000:  # after a second: small, valid, and within 3 sigma
+        if t > T0 + 500_000_000:  # soon small, valid, and within 3 sigma
             assert e.valid, e.reason
             assert errors[-1] < 0.8
             assert errors[-1] < 3 * sigmas[-1], (errors[-1], sigmas[-1])
-    assert sigmas[-1] < 1.0 < math.degrees(first.sigma_rad)
+    assert sigmas[-1] < 1.0 < 10.0 < math.degrees(first.sigma_rad)
     assert errors[-1] < 0.6  # the accelerometer bias alone tilts it by ~0.3 deg
     assert f.accepted == n and f.gated == 0 and f.faults == {}
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known filter limitation: a wrong estimate that every later reading contradicts "
+    "stays valid with a small sigma for seconds (accepted innovations inflate the sway "
+    "noise instead of correcting; rejected ones leave sigma untouched until the restart)",
+)
+@pytest.mark.parametrize("case", ["started in motion", "unmeasured turn"])
+def test_a_persistently_contradicted_estimate_is_not_reported_valid(case: str) -> None:
+    rng = np.random.default_rng(7)
+    n = 800  # 4 s
+    acc, gyro = static_imu(Y_DOWN_UP, n, rng, acc_bias=0.0)
+    if case == "started in motion":  # 15 ms of consistent readings 15 degrees off
+        acc[:3] = (rotation_from_rpy(math.radians(15.0), 0.0, 0.0) @ Y_DOWN_UP) * G
+        truth = np.tile(Y_DOWN_UP, (n, 1))
+    else:  # after 1 s the IMU turns 35 degrees unseen by the gyro (e.g. re-mounted)
+        turned = rotation_from_rpy(math.radians(35.0), 0.0, 0.0) @ Y_DOWN_UP
+        acc[200:] = turned * G + rng.normal(0.0, 0.05, (n - 200, 3))
+        truth = np.concatenate([np.tile(Y_DOWN_UP, (200, 1)), np.tile(turned, (n - 200, 1))])
+    f = GravityFilter()
+    t_all = stamps(n)
+    for t in feed(f, t_all, acc, gyro, batch=10):
+        e = f.estimate(t, np.eye(4))
+        err = angle_deg(e.up_cam, truth[np.searchsorted(t_all, t)])
+        if e.valid and t > T0 + 100_000_000:
+            assert err < max(3 * math.degrees(e.sigma_rad), 0.5), (t - T0, err, e)
 
 
 def test_sigma_grows_with_the_time_since_the_last_sample() -> None:
@@ -172,14 +199,17 @@ def test_a_pure_rotation_is_tracked_by_the_gyro() -> None:
     assert worst < 1.0
     end = f.estimate(int(t_ns[-1]), cam_from_imu)
     assert end.valid, end.reason
-    # the truth moved by tens of degrees over the run: tracking is not standing still
-    assert angle_deg(truth_cam(int(t_ns[0])), truth_cam(int(t_ns[-1]))) > 20.0
+    # the truth swings by tens of degrees: tracking it is not standing still
+    swing = max(angle_deg(truth_cam(int(t_ns[0])), truth_cam(int(t))) for t in t_ns[::10])
+    assert swing > 20.0
 
     # the opposite rotation sense (a world vector turning with the body) loses it
-    wrong = GravityFilter()
-    for _ in feed(wrong, t_ns, acc, -gyro, batch=5):
-        pass
-    assert angle_deg(wrong.estimate(int(t_ns[-1]), cam_from_imu).up_cam, truth_cam(t_ns[-1])) > 10
+    wrong, worst_wrong = GravityFilter(), 0.0
+    for t in feed(wrong, t_ns, acc, -gyro, batch=5):
+        if wrong.u is not None:
+            e = wrong.estimate(t, cam_from_imu)
+            worst_wrong = max(worst_wrong, angle_deg(e.up_cam, truth_cam(t)))
+    assert worst_wrong > 10.0
 
 
 # -- gates --------------------------------------------------------------------------------
@@ -222,18 +252,25 @@ def test_large_norm_and_fast_turns_skip_the_accelerometer() -> None:
 def test_a_prediction_that_is_persistently_wrong_restarts_from_the_accelerometer() -> None:
     rng = np.random.default_rng(2)
     cfg = GravityConfig()
-    first = 200
-    then = int(cfg.rejection_s * 200) + 100
+    first, then = 200, 1800
     new_up = rotation_from_rpy(math.radians(35.0), 0.0, 0.0) @ Y_DOWN_UP
-    # an unmeasured rotation of 35 degrees (gyro silent): every later reading is rejected
+    # an unmeasured turn of 35 degrees (gyro silent): every later reading is rejected
     acc = np.concatenate([np.tile(Y_DOWN_UP * G, (first, 1)), np.tile(new_up * G, (then, 1))])
     acc += rng.normal(0.0, 0.05, acc.shape)
+    t_all = stamps(len(acc))
     f = GravityFilter(cfg)
-    for _ in feed(f, stamps(len(acc)), acc, np.zeros_like(acc)):
-        pass
-    assert f.restarts == 1
-    e = f.estimate(int(stamps(len(acc))[-1]), np.eye(4))
-    assert angle_deg(e.up_cam, new_up) < 1.0 and e.valid
+    restarted_at = None
+    for t in feed(f, t_all, acc, np.zeros_like(acc), batch=10):
+        if f.restarts and restarted_at is None:
+            restarted_at = t
+            e = f.estimate(t, np.eye(4))
+            assert angle_deg(e.up_cam, new_up) < 1.0  # the accelerometer's mean direction
+            assert not e.valid and "uncertain" in e.reason  # and as uncertain as it is
+    assert restarted_at is not None and f.restarts == 1
+    since_turn = (restarted_at - int(t_all[first])) * 1e-9
+    assert cfg.rejection_s <= since_turn < cfg.rejection_s + 0.1
+    e = f.estimate(int(t_all[-1]), np.eye(4))
+    assert e.valid and angle_deg(e.up_cam, new_up) < 0.5 and e.sigma_rad < math.radians(1.0)
 
 
 # -- faults -------------------------------------------------------------------------------
