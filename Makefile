@@ -16,10 +16,12 @@ $(STAMP): pyproject.toml requirements-cpu.txt
 
 setup: $(STAMP)
 
-# The main job on the shipped default (until the streaming demo lands: a small test split).
+# The main job on the shipped default: replay the sample recording with the shipped weights,
+# writing every stage to a Rerun recording and an annotated MCAP.
 demo: setup
-	$(VENV)/bin/jenga-stream generate --out out/demo --split test --images 20 --seed 5 \
-		--preview out/demo/preview.png
+	mkdir -p out/demo
+	$(VENV)/bin/jenga-stream replay recordings/sample.mcap --rrd out/demo/sample.rrd \
+		--mcap out/demo/sample_annotated.mcap --summary out/demo/summary.json --force
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -49,7 +49,7 @@ class PoseEstimator:
         max_points: int = 200,
         bit_margin: float = 0.25,
         min_bits: int = 4,
-        reprojection_px: float = 3.0,
+        reprojection_px: float = 10.0,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
         blob = load_weights(path, "pose", required=("code_centres",))
