@@ -360,10 +360,21 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluate(sub)
     _add_predict(sub)
     _add_train(sub)
+    from jenga_stream.cli_recover import add_recover_command
     from jenga_stream.cli_stream import add_stream_commands
 
     add_stream_commands(sub)
+    add_recover_command(sub)
     return parser
+
+
+def _one_line(text: str) -> str:
+    """A multi-line message (e.g. a list of topics) as the one line an error gets."""
+    parts = [p.strip() for p in text.splitlines() if p.strip()]
+    out = parts[0] if parts else ""
+    for p in parts[1:]:
+        out += (" " if out.endswith((":", ".")) else "; ") + p
+    return out
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -372,7 +383,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except (UserError, StreamError, FileExistsError, FileNotFoundError) as exc:
-        print(f"jenga-stream {args.command}: error: {exc}", file=sys.stderr)
+        print(f"jenga-stream {args.command}: error: {_one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(

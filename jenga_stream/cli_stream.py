@@ -69,15 +69,17 @@ def add_stream_commands(sub: argparse._SubParsersAction) -> None:
 def _check_outputs(args: argparse.Namespace, inputs: list[Path]) -> list[Path]:
     outs = [p for p in (args.rrd, args.mcap, args.summary) if p is not None]
     resolved_in = {p.resolve() for p in inputs}
+    # every check before anything is deleted: a refused command leaves the files alone
+    if len({p.resolve() for p in outs}) != len(outs):
+        raise StreamError("two outputs have the same path")
     for p in outs:
         if p.resolve() in resolved_in:
             raise StreamError(f"output {p} is the input file; choose another path")
+        if p.exists() and not args.force:
+            raise StreamError(f"{p} exists; use --force to replace it")
+    for p in outs:
         if p.exists():
-            if not args.force:
-                raise StreamError(f"{p} exists; use --force to replace it")
             p.unlink()
-    if len({p.resolve() for p in outs}) != len(outs):
-        raise StreamError("two outputs have the same path")
     return outs
 
 
@@ -171,6 +173,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
         print("input: " + ", ".join(f"{k} {v}" for k, v in sorted(source.stats.items())))
     if source.read_error:
         print(f"warning: {source.read_error}", file=sys.stderr)
+    if code == 0 and not source.stats["frames"]:
+        faults = [(v, k) for k, v in source.stats.items() if k not in ("imu_samples",)]
+        why = ", ".join(f"{k} {v}" for v, k in sorted(faults, reverse=True)[:4]) or "no images"
+        raise StreamError(f"no usable frame in {args.input} ({why})")
     return code
 
 

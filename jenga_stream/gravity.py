@@ -111,13 +111,14 @@ class GravityFilter:
                 self._fault("timestamp not increasing")
                 continue
             w_ok = all(math.isfinite(v) and abs(v) < c.gyro_range for v in w)
+            if not w_ok:  # counted even before the first usable accelerometer reading
+                self._fault("gyro non-finite or saturated")
             if self.u is not None and self.t_ns is not None:
                 dt = (t - self.t_ns) * 1e-9
                 if w_ok:
                     self.u = _rotate(self.u, -w[0] * dt, -w[1] * dt, -w[2] * dt)
                     drift = c.gyro_bias * dt
                 else:  # unknown rotation: assume up to the gate rate
-                    self._fault("gyro non-finite or saturated")
                     drift = c.gate_gyro * dt
                 self.p = (math.sqrt(self.p) + drift) ** 2 + (c.gyro_noise * dt) ** 2
             self.t_ns = t

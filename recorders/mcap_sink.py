@@ -51,6 +51,10 @@ RESULT_SCHEMA = {
 }
 
 
+#: turns +x onto +z (about y by -90 degrees): an arrow posed with it points along object +z
+_X_TO_Z = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+
+
 def _ts(t_ns: int) -> Any:
     from foxglove.messages import Timestamp
 
@@ -71,6 +75,17 @@ def _pose(t: np.ndarray) -> Any:
         position=Vector3(x=float(t[0, 3]), y=float(t[1, 3]), z=float(t[2, 3])),
         orientation=Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
     )
+
+
+def _strict_json(value: Any) -> Any:
+    """Non-finite floats -> None: strict JSON (Foxglove, browsers) has no NaN or Infinity."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict_json(v) for v in value]
+    return value
 
 
 def result_record(
@@ -94,7 +109,7 @@ def result_record(
         }
     rec["timings_ms"] = {k: round(float(v), 3) for k, v in timings.items()}
     if result is None:
-        return rec
+        return _strict_json(rec)
     sel, p = result.selection, result.poses
     dets = []
     for i in range(len(result)):
@@ -130,7 +145,7 @@ def result_record(
     ]
     rec["mode"] = sel.mode
     rec["unavailable"] = list(sel.unavailable)
-    return rec
+    return _strict_json(rec)
 
 
 def mask_image(result: FrameResult) -> np.ndarray:
@@ -391,6 +406,7 @@ class McapSink:
         for pk in result.picks:
             # an arrow along the object's +z (its top face normal at a flat brick) at each pick
             tip = pk.cam_from_obj.copy()
+            tip[:3, :3] = tip[:3, :3] @ _X_TO_Z  # Foxglove arrows point along their pose's +x
             arrows.append(
                 ArrowPrimitive(
                     pose=_pose(tip),

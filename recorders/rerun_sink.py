@@ -46,6 +46,7 @@ Viewing live: ``RerunSink(serve=True)`` then ``rerun rerun+http://127.0.0.1:9876
 
 from __future__ import annotations
 
+import contextlib
 import ipaddress
 import math
 import time
@@ -115,6 +116,16 @@ class RerunSink:
     ``jpeg_quality``: the image goes out as JPEG (None: raw RGB). Measured at 640 x 480:
     JPEG costs ~1.5 ms more per frame than raw but writes ~30x fewer bytes (~34 KiB
     per frame in all vs ~940 KiB), which is what a long .rrd and a live viewer need.
+    ``flush_frames``/``flush_s``: after this many frames or seconds, whichever comes
+    first, the IMU samples gathered since go out (one chunk per axis) and, with an .rrd,
+    :meth:`write` waits until the file has what was logged: backpressure, so memory stays
+    flat however fast frames come. Logged data is batched over the same interval, because
+    the file sink keeps a ~5 kB index entry per chunk in memory until it writes the footer:
+    per-frame chunks (the SDK's 200 ms batches, an IMU chunk per axis per frame) grew RSS
+    by ~45 MB per 1000 frames; one chunk per entity per 100 frames costs ~1.5 MB. A killed
+    run's file holds all but the last flush interval (``rerun rrd optimize`` adds the
+    missing footer); the annotated MCAP is the output to trust after a crash (0.5 s).
+    With ``serve`` the viewer comes first: the SDK's batching and a flush every frame.
     """
 
     def __init__(
@@ -128,6 +139,8 @@ class RerunSink:
         object_extents: tuple[float, float, float] = NF_SIZE_M,
         code_bits: int = 17,
         jpeg_quality: int | None = 85,
+        flush_frames: int = 100,
+        flush_s: float = 30.0,
     ) -> None:
         sinks = make_sinks(rrd, serve=serve, bind=bind, port=port)
         extents = np.asarray(object_extents, dtype=np.float64).reshape(3)
@@ -143,7 +156,19 @@ class RerunSink:
         self._last_frame: int | None = None
         self._pinhole: tuple[tuple[float, ...], tuple[int, ...]] | None = None
         self._closed = False
-        self.rec = rr.RecordingStream(app_id, send_properties=True)
+        if serve:  # a viewer wants its data now: the SDK's batching, IMU with every frame
+            flush_frames = 1
+        self._flush_s, self._flush_frames = float(flush_s), max(int(flush_frames), 1)
+        self._last_flush, self._unflushed = time.monotonic(), 0
+        self._imu_pending: list[ImuSamples] = []
+        # about one chunk per entity per flush (or per 16 MiB): each costs memory until the
+        # footer is written
+        batching = (
+            None
+            if serve
+            else rr.ChunkBatcherConfig(flush_tick=max(flush_s, 0.2), flush_num_bytes=16 << 20)
+        )
+        self.rec = rr.RecordingStream(app_id, send_properties=True, batcher_config=batching)
         self.rec.set_sinks(*sinks, default_blueprint=blueprint())
         self._log_static()
         if self.url is not None:  # static, under its own entity: static data on "log"
@@ -187,6 +212,21 @@ class RerunSink:
         for stage, ms in stages.items():
             self._scalar(f"timing/{stage}", ms)
         self._scalar("timing/rerun_sink", 1000.0 * (time.perf_counter() - t0))
+        self._maybe_flush()
+
+    def _maybe_flush(self) -> None:
+        """Every ``flush_frames`` frames or ``flush_s`` seconds, whichever comes first: the
+        IMU samples gathered since, one chunk per axis; then, with an .rrd, wait until what
+        was logged is in the file (backpressure: the SDK queues without bound)."""
+        self._unflushed += 1
+        now = time.monotonic()
+        if self._unflushed < self._flush_frames and now - self._last_flush < self._flush_s:
+            return
+        self._send_imu()
+        if self.rrd is not None:
+            with contextlib.suppress(Exception):  # a stuck writer: go on; close() flushes again
+                self.rec.flush(timeout_sec=60.0)
+        self._last_flush, self._unflushed = time.monotonic(), 0
 
     def diagnostic(self, t_ns: int, level: str, text: str) -> None:
         """A fault or note for the text log, at ``t_ns`` on ``sensor_time`` (and on the
@@ -202,6 +242,7 @@ class RerunSink:
         if self._closed:
             return
         self._closed = True
+        self._send_imu()
         self.rec.flush()
         self.rec.disconnect()
 
@@ -248,6 +289,13 @@ class RerunSink:
         self.rec.log(IMAGE, rr.EncodedImage(contents=buf.tobytes(), media_type="image/jpeg"))
 
     def _log_imu(self, imu: ImuSamples) -> None:
+        """Gathered, and sent every ``flush_s`` (at once when it is 0)."""
+        if len(imu):
+            self._imu_pending.append(imu)
+
+    def _send_imu(self) -> None:
+        imu = ImuSamples.concat(self._imu_pending)
+        self._imu_pending = []
         if len(imu) == 0:
             return
         t = np.asarray(imu.t_ns, dtype=np.int64).astype("datetime64[ns]")

@@ -3,9 +3,12 @@
 - :mod:`.frames` — the typed frames every source yields (image, K, IMU samples, truth).
 - :mod:`.topics` — ROS 2 (realsense-ros) / Foxglove topic layouts and their detection.
 - :mod:`.mcap_source` — frames from MCAP logs (ROS 2 cdr, Foxglove protobuf, our recordings).
+- :mod:`.mcap_records` — the tolerant record reader under it (truncated, damaged files).
+- :mod:`.images` — image messages to RGB, size caps checked before decoding.
 - :mod:`.trajectory` — a flange camera's motion and the IMU it would feel.
 - :mod:`.synthetic` — the live-like rendered source.
 - :mod:`.runner` — frame by frame: gravity, pipeline, sinks; drops, timings, shutdown.
+- :mod:`.fake_pipeline` — a stand-in pipeline (no weights) for tests, soaks, kill trials.
 
 Sinks and recorders live in the top-level ``recorders`` package.
 """

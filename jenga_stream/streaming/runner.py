@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import signal
 import sys
+import threading
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from types import FrameType
 from typing import Any, Protocol
@@ -38,8 +40,10 @@ class Sink(Protocol):
     def close(self) -> None: ...
 
 
-class Stop(Exception):
-    """Raised from the SIGTERM handler to end the run cleanly."""
+class Stop(BaseException):
+    """Raised from the SIGTERM handler to end the run cleanly. A BaseException, like
+    KeyboardInterrupt: the ``except Exception`` that skips a failing frame (or a bad
+    message in a source) must not swallow it."""
 
 
 @dataclass
@@ -97,6 +101,25 @@ def _raise_stop(signum: int, _frame: FrameType | None) -> None:
     raise Stop(signal.Signals(signum).name)
 
 
+@contextmanager
+def _signals_held() -> Iterator[list[int]]:
+    """SIGINT and SIGTERM are only noted (in the list yielded) while the block runs
+    (main thread only; elsewhere the caller owns signals)."""
+    got: list[int] = []
+    if sys.platform == "win32" or threading.current_thread() is not threading.main_thread():
+        yield got
+        return
+    old = {
+        sig: signal.signal(sig, lambda signum, _f: got.append(signum))
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
+    try:
+        yield got
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
 class Runner:
     def __init__(
         self,
@@ -111,6 +134,8 @@ class Runner:
         self.gravity = gravity or GravityFilter()
         self.progress = progress
         self.summary = RunSummary()
+        self._last_t: int | None = None  # the previous frame's stamp
+        self._gravity_ok: bool | None = None  # for diagnostics when validity changes
 
     def _diagnose(self, t_ns: int, level: str, text: str) -> None:
         self.summary.diagnostics.append(text)
@@ -121,18 +146,34 @@ class Runner:
         """One frame through gravity, pipeline and sinks."""
         t0 = time.perf_counter()
         imu = frame.imu
+        if self._last_t is not None and frame.t_ns < self._last_t:  # the clock went back:
+            self.gravity = GravityFilter(self.gravity.cfg)  # its samples would all be "old"
+            self._diagnose(frame.t_ns, "warning", f"frame {frame.index}: gravity filter reset")
+        self._last_t = frame.t_ns
         self.gravity.update(imu.t_ns, imu.acc, imu.gyro)
         g = self.gravity.estimate(frame.t_ns, frame.cam_from_imu)
         t_gravity = 1000 * (time.perf_counter() - t0)
         for note in frame.notes:
             self._diagnose(frame.t_ns, "warning", f"frame {frame.index}: {note}")
+        if g.valid != self._gravity_ok:
+            if not g.valid:
+                self._diagnose(
+                    frame.t_ns,
+                    "warning",
+                    f"frame {frame.index}: gravity unavailable ({g.reason}): "
+                    "height filters off, picks are vision-only",
+                )
+            elif self._gravity_ok is not None:
+                self._diagnose(frame.t_ns, "info", f"frame {frame.index}: gravity valid again")
+            self._gravity_ok = g.valid
         result: FrameResult | None = None
         timings: dict[str, float] = {"gravity": t_gravity}
         try:
             result = self.pipeline(frame.rgb, frame.camera_matrix, g)
-        except ValueError as exc:  # a frame the pipeline refuses: skip it, say why
+        except Exception as exc:  # a frame the pipeline refuses or fails on: skip it, say why
             self.summary.skipped += 1
-            self._diagnose(frame.t_ns, "error", f"frame {frame.index} skipped: {exc}")
+            why = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+            self._diagnose(frame.t_ns, "error", f"frame {frame.index} skipped: {why}")
         if result is not None:
             timings.update(result.timings_ms)
             self.summary.frames += 1
@@ -157,6 +198,7 @@ class Runner:
         start = time.perf_counter()
         try:
             for frame in self.source:
+                self._source_diagnostics()  # skipped input before this frame, in time order
                 self.step(frame)
                 done = self.summary.frames + self.summary.skipped
                 if self.progress and done % 10 == 0:
@@ -175,10 +217,32 @@ class Runner:
         finally:
             self.summary.wall_s = time.perf_counter() - start
             self.summary.dropped = int(getattr(self.source, "dropped", 0))
-            self._close()
-            if previous is not None:
-                signal.signal(signal.SIGTERM, previous)
+            try:
+                with _signals_held() as got:  # a second Ctrl-C must not leave a file unfinalised
+                    try:
+                        self._source_diagnostics()
+                        self._imu_diagnostics()
+                    finally:
+                        self._close()
+                if got and not self.summary.interrupted:
+                    self.summary.interrupted = signal.Signals(got[0]).name
+            finally:  # also when a sink failed to close: leave no handler of ours behind
+                if previous is not None:
+                    signal.signal(signal.SIGTERM, previous)
         return self.summary
+
+    def _source_diagnostics(self) -> None:
+        """What the source queued (skipped frames, damaged input) to the sinks."""
+        take = getattr(self.source, "take_diagnostics", None)
+        if callable(take):
+            for t_ns, level, text in take():
+                self._diagnose(t_ns, level, text)
+
+    def _imu_diagnostics(self) -> None:
+        faults = getattr(self.gravity, "faults", {})
+        if faults and self._last_t is not None:
+            text = ", ".join(f"{why} {n}" for why, n in sorted(faults.items()))
+            self._diagnose(self._last_t, "warning", f"IMU samples rejected by gravity: {text}")
 
     def _close(self) -> None:
         errors = []

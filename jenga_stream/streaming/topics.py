@@ -159,6 +159,11 @@ def describe_channels(channels: Iterable[ChannelInfo]) -> str:
     return "\n".join(rows) if rows else "  (no channels)"
 
 
+def no_camera_error(channels: Sequence[ChannelInfo], why: str) -> ValueError:
+    """The error for a file without a usable camera: why, its topics, how to map them."""
+    return _no_camera(channels, why)
+
+
 def _no_camera(channels: Sequence[ChannelInfo], why: str) -> ValueError:
     return ValueError(
         f"{why}. Topics in this file:\n{describe_channels(channels)}\n"

@@ -1,0 +1,60 @@
+"""The shipped pose weights recover poses and masks on freshly rendered images."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from jenga_stream.detections import Detections
+from jenga_stream.detector.data import load_rgb
+from jenga_stream.evaluation import errors
+from jenga_stream.pose.infer import WEIGHTS, PoseEstimator
+from jenga_stream.pose.samples import read_instances
+from jenga_stream.weights_io import load_weights
+
+
+def accuracy(est: PoseEstimator, data: Path, n: int = 60) -> tuple[float, float]:
+    """(ADD-S < 0.1 d recall, mean mask IoU) on well visible bricks of the split."""
+    model = errors.load_error_model(data / "models")
+    insts = read_instances(data / "test", min_visib=0.8)
+    insts = insts[:: max(1, len(insts) // n)][:n]
+    ok, ious = [], []
+    for inst in insts:
+        rgb = load_rgb(inst.rgb_path)
+        boxes = Detections(inst.box[None].astype(np.float32), np.ones(1, np.float32))
+        out = est(rgb, inst.camera_matrix, boxes)
+        g = inst.cam_from_obj
+        e = errors.adds(
+            model,
+            out.cam_from_obj[:, :3, :3],
+            out.cam_from_obj[:, :3, 3],
+            g[None, :3, :3],
+            g[None, :3, 3],
+        )
+        ok.append(bool(out.ok[0]) and float(e.ravel()[0]) < 0.1 * model.diameter)
+        gt = cv2.imread(str(inst.mask_path), cv2.IMREAD_GRAYSCALE) > 0
+        ious.append((gt & out.masks[0]).sum() / max((gt | out.masks[0]).sum(), 1))
+    return float(np.mean(ok)), float(np.mean(ious))
+
+
+def test_weights_ship_with_config_code_and_training_record() -> None:
+    blob = load_weights(WEIGHTS, "pose", required=("code_centres",))  # weights_only=True
+    assert WEIGHTS.stat().st_size < 8_000_000
+    assert blob["code_centres"].shape == (2 ** blob["config"]["model"]["bits"], 3)
+    meta = blob["meta"]
+    assert meta["train_data"]["split"] == "train" and meta["train_data"]["images"] >= 1000
+    assert meta["val_data"]["split"] == "val" and "object" in meta
+
+
+def test_shipped_weights_recover_poses_an_untrained_network_cannot(small_dataset: Path) -> None:
+    trained = PoseEstimator()
+    adds_ok, iou = accuracy(trained, small_dataset)
+    assert adds_ok >= 0.45
+    assert iou >= 0.8
+    untrained = PoseEstimator()
+    torch.manual_seed(0)
+    for p in untrained.model.parameters():
+        torch.nn.init.normal_(p, std=0.05)
+    bad_ok, bad_iou = accuracy(untrained, small_dataset, n=20)
+    assert bad_ok < 0.2 and bad_iou < 0.6
