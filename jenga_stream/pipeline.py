@@ -119,7 +119,7 @@ class Pipeline:
         t1 = time.perf_counter()
         poses = self.pose(rgb, k, det)
         t2 = time.perf_counter()
-        visible = poses.masks.reshape(len(poses), h * w).sum(axis=1).astype(np.float64)  # N: 0 ok
+        visible = np.array([np.count_nonzero(m) for m in poses.masks], dtype=np.float64)
         amodal = amodal_counts(self.model, poses.cam_from_obj, k, w, h)
         ratio = visibility_ratios(visible, amodal)
         t3 = time.perf_counter()

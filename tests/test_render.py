@@ -92,3 +92,28 @@ def test_silhouette_counts_the_part_outside_the_image(brick) -> None:
     k_shift[0, 2] += 320
     whole = silhouette(brick.vertices, None, cam_from_obj, k_shift, W, H, convex=True)
     assert whole.in_image(W, H).sum() == whole.count == sil.count
+
+
+def test_silhouette_count_without_the_mask_is_exact(brick) -> None:
+    from jenga_stream.render.raster import (
+        convex_polygon_count,
+        convex_polygon_mask,
+        convex_silhouette_count,
+    )
+
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        pts = rng.uniform(-50, 250, (8, 2)) * rng.uniform(0.05, 1)
+        box = (
+            int(np.ceil(pts[:, 0].min())),
+            int(np.ceil(pts[:, 1].min())),
+            int(np.floor(pts[:, 0].max())),
+            int(np.floor(pts[:, 1].max())),
+        )
+        assert convex_polygon_count(pts, box) == convex_polygon_mask(pts, box).sum()
+    square = np.array([[10, 10], [20, 10], [20, 20], [10, 20]], float)  # centres on edges
+    assert convex_polygon_count(square, (10, 10, 20, 20)) == 121
+    for x_shift in (0.0, 0.3, 0.45):  # partly outside the image too
+        t = make_transform(np.eye(3), [x_shift * 0.8 * 640 / 615, 0.05, 0.8])
+        full = silhouette(brick.vertices, None, t, K, W, H, convex=True)
+        assert convex_silhouette_count(brick.vertices, t, K, W, H) == full.count

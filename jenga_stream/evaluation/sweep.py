@@ -3,8 +3,11 @@
 Every :class:`SelectionConfig` of a grid is replayed over a predictions file
 (no network re-run: the file holds poses, visibility ratios, pose confidences
 and the gravity estimate) and scored with the evaluation protocol at top-1.
-The best by mAP (ties: coverage, then the simpler composition) is reported;
-the project's default config is the one this chose on the val split.
+The best by mAP among the configurations that select something in at least
+``MIN_COVERAGE`` of the images (ties: coverage, then the simpler composition)
+is reported — a selection that returns nothing for most images can score a
+high precision and still be useless to a robot. The project's default config
+is the one this chose on the val split.
 """
 
 from __future__ import annotations
@@ -83,10 +86,14 @@ def sweep(
     return [(c, scores[str(i)]) for i, c in enumerate(configs)]
 
 
+MIN_COVERAGE = 0.95
+
+
 def best(
-    results: list[tuple[SelectionConfig, MethodScores]],
+    results: list[tuple[SelectionConfig, MethodScores]], min_coverage: float = MIN_COVERAGE
 ) -> tuple[SelectionConfig, MethodScores]:
-    return max(results, key=lambda r: (round(r[1].map, 4), r[1].coverage, -len(r[0].steps)))
+    ok = [r for r in results if r[1].coverage >= min_coverage] or results
+    return max(ok, key=lambda r: (round(r[1].map, 4), r[1].coverage, -len(r[0].steps)))
 
 
 def write_sweep(
@@ -120,7 +127,13 @@ def write_sweep(
     (out_dir / "sweep.md").write_text("\n".join(lines) + "\n")
     _plot(out_dir / "sweep.png", results)
     cfg, sc = best(results)
-    chosen = {"config": asdict(cfg), "label": label(cfg), "map": sc.map, "coverage": sc.coverage}
+    chosen = {
+        "config": asdict(cfg),
+        "label": label(cfg),
+        "map": sc.map,
+        "coverage": sc.coverage,
+        "rule": f"best mAP among configurations with coverage >= {MIN_COVERAGE}",
+    }
     (out_dir / "best.json").write_text(json.dumps(chosen, indent=1) + "\n")
     return chosen
 

@@ -94,6 +94,30 @@ def convex_polygon_mask(polygon: np.ndarray, box: tuple[int, int, int, int]) -> 
     return inside
 
 
+def convex_polygon_count(polygon: np.ndarray, box: tuple[int, int, int, int]) -> int:
+    """``convex_polygon_mask(polygon, box).sum()`` without the mask: per row, the
+    half-planes bound x to an interval (rows x edges work instead of rows x cols x edges)."""
+    x0, y0, x1, y1 = box
+    hull = cv2.convexHull(polygon.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    n = len(hull)
+    a, b = hull, np.roll(hull, -1, axis=0)
+    area = float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
+    sign = 1.0 if area >= 0 else -1.0
+    ys = np.arange(y0, y1 + 1, dtype=np.float64)[:, None]
+    ex, ey = (b - a)[:, 0][None], (b - a)[:, 1][None]
+    # inside: sign (ex (y - ay) - ey (x - ax)) >= -1e-9  <=>  c x >= rhs, c = -sign ey
+    c = np.broadcast_to(-sign * ey, (len(ys), n))
+    rhs = -1e-9 - sign * ex * (ys - a[:, 1][None]) - sign * ey * a[:, 0][None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = rhs / c
+    lo = np.where(c > 0, bound, -np.inf).max(axis=1)  # c > 0: x >= bound
+    hi = np.where(c < 0, bound, np.inf).min(axis=1)  # c < 0: x <= bound
+    rows_ok = np.all(np.where(c == 0, rhs <= 0, True), axis=1)
+    first = np.maximum(np.ceil(lo - 1e-12), x0)
+    last = np.minimum(np.floor(hi + 1e-12), x1)
+    return int(np.sum(np.where(rows_ok, np.maximum(last - first + 1, 0), 0)))
+
+
 def silhouette(
     vertices: np.ndarray,
     faces: np.ndarray | None,
@@ -127,3 +151,21 @@ def silhouette(
     for tri in tris:
         cv2.fillConvexPoly(canvas, tri, 1, lineType=cv2.LINE_8, shift=shift)
     return Silhouette(x0, y0, canvas.astype(bool))
+
+
+def convex_silhouette_count(
+    vertices: np.ndarray,
+    cam_from_obj: np.ndarray,
+    camera_matrix: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    margin: float = 1.0,
+) -> int:
+    """``silhouette(..., convex=True).count`` without building the mask."""
+    pts = transform_points(cam_from_obj, vertices)
+    if float(pts[:, 2].min()) <= 1e-4:
+        raise ValueError("silhouette: mesh crosses the camera plane; not supported")
+    uv = project(camera_matrix, pts)
+    box = _canvas_box(uv, width, height, margin)
+    return 0 if box is None else convex_polygon_count(uv, box)

@@ -48,12 +48,14 @@ NO_POSE, NOT_TOP_K, PICKED = "no_pose", "not_top_k", ""
 class SelectionConfig:
     """The default composition and thresholds: chosen on the val split (docs/benchmark.md)."""
 
-    steps: tuple[str, ...] = ("vision", "structural")
-    eps_vis: float = 0.8
+    # chosen by `jenga-stream sweep` on the val split: the best mAP (top-1) among the
+    # configurations that pick something in >= 95% of the images (docs/benchmark.md)
+    steps: tuple[str, ...] = ("confidence", "vision", "structural")
+    eps_vis: float = 0.9
     layer_tol: float = 0.5
-    struct_tol_m: float = 0.02
+    struct_tol_m: float = 0.04
     assume_support: bool = True
-    min_pose_conf: float = 0.0
+    min_pose_conf: float = 0.5
     prefilter_k: int = 3
     k: int = 1
 

@@ -10,11 +10,13 @@ counts it. Both counts use the same pixel-centre rule.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 from numpy.typing import NDArray
 
 from jenga_stream.objects import ObjectModel
-from jenga_stream.render.raster import Silhouette, silhouette
+from jenga_stream.render.raster import Silhouette, convex_silhouette_count, silhouette
 
 F64 = NDArray[np.float64]
 
@@ -48,6 +50,10 @@ def amodal_counts(
     out = np.full(len(cam_from_objs), np.nan)
     for i, t in enumerate(cam_from_objs):
         if not np.all(np.isfinite(t)):
+            continue
+        if model.is_convex:  # the count alone: per-row intervals, no mask
+            with contextlib.suppress(ValueError):  # behind the camera: stays NaN
+                out[i] = convex_silhouette_count(model.vertices, t, camera_matrix, width, height)
             continue
         s = amodal_silhouette(model, t, camera_matrix, width, height)
         if s is not None:
