@@ -33,7 +33,7 @@ from jenga_stream.selection.select import SelectionConfig, select
 
 #: world (z up) positions of the bricks' centres, metres; the last one lies on the middle
 BRICKS_WORLD = ((-0.25, 0.0, 0.0355), (0.0, 0.0, 0.0355), (0.25, 0.0, 0.0355), (0.0, 0.0, 0.108))
-VISIBILITY = (0.62, 0.9, 0.85, 0.97)  # the first brick is occluded (eps_vis 0.8)
+VISIBILITY = (0.62, 0.95, 0.93, 0.97)  # only the first brick is occluded (eps_vis 0.8-0.9)
 WORLD_FROM_CAM = look_at([0.3, -0.9, 0.8], [0.0, 0.0, 0.05])
 
 
