@@ -35,7 +35,7 @@ from jenga_stream.geometry import quat_xyzw, world_from_camera_rotation
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
-from recorders.style import FATE_LABELS, code_colours, fate_colour
+from recorders.style import FATE_COLOURS, FATE_LABELS, code_colours, fate_colour
 
 RESULT_SCHEMA = {
     "title": "jenga.FrameResult",
@@ -148,13 +148,51 @@ def result_record(
     return _strict_json(rec)
 
 
+_FATES = tuple(FATE_COLOURS)  # palette index i + 1 = fate i; 0 = background
+_PALETTE = np.zeros((256, 3), np.uint8)
+for _i, _fate in enumerate(_FATES):
+    _PALETTE[_i + 1] = FATE_COLOURS[_fate]
+
+
+def mask_labels(result: FrameResult) -> np.ndarray:
+    """(H, W) uint8: 1 + the fate index of the visible mask at each pixel, 0 = none."""
+    w, h = result.image_size
+    out = np.zeros((h, w), np.uint8)
+    for i in range(len(result)):
+        # a pasted mask lives inside its RoI window: paint only there (10x cheaper)
+        if i < len(result.poses.rois):
+            roi = result.poses.rois[i]
+            xa, ya = max(int(np.floor(roi.x0)), 0), max(int(np.floor(roi.y0)), 0)
+            xb = min(int(np.ceil(roi.x0 + roi.side)) + 1, w)
+            yb = min(int(np.ceil(roi.y0 + roi.side)) + 1, h)
+        else:
+            xa, ya, xb, yb = 0, 0, w, h
+        if xa >= xb or ya >= yb:
+            continue
+        reason = result.selection.reasons[i]
+        label = _FATES.index(reason) + 1 if reason in _FATES else 0
+        window = out[ya:yb, xa:xb]
+        window[result.poses.masks[i][ya:yb, xa:xb]] = label
+    return out
+
+
 def mask_image(result: FrameResult) -> np.ndarray:
     """Visible masks painted in their fate colour on black (H, W, 3) RGB."""
-    w, h = result.image_size
-    out = np.zeros((h, w, 3), np.uint8)
-    for i in range(len(result)):
-        out[result.poses.masks[i]] = fate_colour(result.selection.reasons[i])
-    return out
+    return _PALETTE[mask_labels(result)]
+
+
+def mask_png(result: FrameResult) -> bytes:
+    """:func:`mask_image` as a palette PNG: one byte per pixel, 4x cheaper to encode than
+    RGB, and it decodes to exactly the same colours."""
+    import io
+
+    from PIL import Image
+
+    im = Image.fromarray(mask_labels(result), mode="P")
+    im.putpalette(_PALETTE.ravel().tolist())
+    buf = io.BytesIO()
+    im.save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
 
 
 def code_mosaic(result: FrameResult, bits: int, tile: int = 64, columns: int = 8) -> np.ndarray:
@@ -270,7 +308,10 @@ class McapSink:
         k = frame.camera_matrix
         self.image.log(
             CompressedImage(
-                timestamp=ts, frame_id="camera", data=self._encode(frame.rgb, "jpeg"), format="jpeg"
+                timestamp=ts,
+                frame_id="camera",
+                data=frame.jpeg or self._encode(frame.rgb, "jpeg"),
+                format="jpeg",
             ),
             log_time=t,
         )
@@ -351,7 +392,7 @@ class McapSink:
                 CompressedImage(
                     timestamp=ts,
                     frame_id="camera",
-                    data=self._encode(mask_image(result), "png"),
+                    data=mask_png(result),
                     format="png",
                 ),
                 log_time=t,

@@ -196,7 +196,7 @@ class RerunSink:
         # IMU first: send_columns carries its own timestamps and ignores the frame's time
         self._log_imu(frame.imu)
         self._set_time(frame.t_ns, frame.index)
-        self._log_image(frame.rgb)
+        self._log_image(frame.rgb, frame.jpeg)
         if gravity is None and result is not None:
             gravity = result.gravity
         self._log_gravity(gravity, frame.truth)
@@ -274,7 +274,10 @@ class RerunSink:
         lvl = level.strip().upper()
         self.rec.log(LOG, rr.TextLog(text, level=TEXT_LEVELS.get(lvl, lvl)))
 
-    def _log_image(self, rgb: NDArray[np.uint8]) -> None:
+    def _log_image(self, rgb: NDArray[np.uint8], jpeg: bytes | None = None) -> None:
+        if jpeg is not None and self._jpeg_quality is not None:  # as recorded: no re-encode
+            self.rec.log(IMAGE, rr.EncodedImage(contents=jpeg, media_type="image/jpeg"))
+            return
         if self._jpeg_quality is None:
             self.rec.log(IMAGE, rr.Image(rgb, color_model="RGB"))
             return

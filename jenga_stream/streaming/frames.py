@@ -72,6 +72,9 @@ class CameraFrame:
     truth: FrameTruth | None = None
     #: Anything the source wants to say about this frame (e.g. "camera_info missing: last K used").
     notes: tuple[str, ...] = field(default_factory=tuple)
+    #: The frame's JPEG as recorded, when the source had one and it decoded to ``rgb``:
+    #: sinks log these bytes instead of encoding the image again.
+    jpeg: bytes | None = field(default=None, repr=False)
 
     @property
     def size(self) -> tuple[int, int]:

@@ -806,6 +806,13 @@ class McapSource:
                 self.stats["frames"] += 1
                 self.stats["imu_samples"] += len(samples)
                 previous = stamp
+                data = getattr(ev.value, "data", b"")
+                jpeg = (
+                    bytes(data)
+                    if self._kinds.get(ev.topic) == "image_compressed"
+                    and bytes(data[:2]) == b"\xff\xd8"
+                    else None
+                )
                 yield CameraFrame(
                     index=i,
                     t_ns=stamp,
@@ -815,6 +822,7 @@ class McapSource:
                     imu=samples,
                     truth=truth,
                     notes=notes,
+                    jpeg=jpeg,
                 )
 
 

@@ -492,3 +492,26 @@ def test_corrupt_chunk_stops_cleanly(tmp_path: Path) -> None:
     got = list(src)  # no exception: the frames before the bad chunk, then a flag
     assert 0 < len(got) < 12
     assert src.stats["file_truncated_or_corrupt"] == 1 and src.read_error
+
+
+def test_recorded_jpeg_passes_through_to_the_sinks(tmp_path: Path) -> None:
+    """A compressed frame keeps its recorded JPEG bytes; the annotated MCAP logs exactly
+    those (no second encode), and a raw frame has none."""
+    from recorders.mcap_sink import McapSink
+
+    frames = make_frames(3)
+    got = list(McapSource(record(tmp_path / "c.mcap", frames, compressed=True)))
+    assert all(f.jpeg is not None and f.jpeg[:2] == b"\xff\xd8" for f in got)
+    raw = list(McapSource(record(tmp_path / "r.mcap", frames, compressed=False)))
+    assert all(f.jpeg is None for f in raw)
+    with McapSink(tmp_path / "out.mcap") as sink:
+        for f in got:
+            sink.write(f, None, None, {})
+    with open(tmp_path / "out.mcap", "rb") as fh:
+        logged = [
+            m.data
+            for _, _, _, m in make_reader(
+                fh, decoder_factories=[ProtobufDecoders()]
+            ).iter_decoded_messages(topics=["/camera/image"])
+        ]
+    assert logged == [f.jpeg for f in got]
