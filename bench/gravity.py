@@ -62,6 +62,7 @@ def run(traj_cfg: TrajectoryConfig, seed: int, seconds: float) -> dict[str, list
         k: [] for k in ("ours", "imufusion", "accelerometer", "gyro only")
     }
     valid = []
+    moving: list[bool] = []
     cost = {"ours": 0.0, "imufusion": 0.0}
     for i in range(len(t_ns)):
         t = t_ns[i] * 1e-9
@@ -80,6 +81,7 @@ def run(traj_cfg: TrajectoryConfig, seed: int, seconds: float) -> dict[str, list
             up = true_up(t)
             est = ours.estimate(int(t_ns[i]), np.eye(4))
             valid.append(est.valid)
+            moving.append(t < traj_cfg.approach_s)  # the approach; then the hover
             for name, v in (
                 ("ours", est.up_cam),
                 ("imufusion", np.asarray(fus.get_gravity())),
@@ -89,6 +91,7 @@ def run(traj_cfg: TrajectoryConfig, seed: int, seconds: float) -> dict[str, list
                 v = v / np.linalg.norm(v)
                 errs[name].append(float(np.rad2deg(np.arccos(np.clip(v @ up, -1, 1)))))
     errs["_valid"] = [float(v) for v in valid]
+    errs["_moving"] = [float(m) for m in moving]
     errs["_cost_us"] = [1e6 * cost["ours"] / len(t_ns), 1e6 * cost["imufusion"] / len(t_ns)]
     return errs
 
@@ -121,6 +124,14 @@ def main() -> None:
                 continue
             stats = (e.mean(), np.median(e), np.percentile(e, 95), e.max())
             print(f"{name:<14} " + " ".join(f"{v:6.2f}" for v in stats))
+        mv = np.array(agg["_moving"]) > 0
+        ours_e = np.array(agg["ours"])
+        for phase, sel in (("approach (moving)", mv), ("hover (holding still)", ~mv)):
+            e = ours_e[sel & np.isfinite(ours_e)]
+            if e.size:
+                print(
+                    f"ours during the {phase}: median {np.median(e):.2f} deg, max {e.max():.2f} deg"
+                )
         cost = np.array(agg["_cost_us"]).reshape(-1, 2).mean(axis=0)
         n_est = np.isfinite(np.array(agg["ours"])).mean()
         print(

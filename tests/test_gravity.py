@@ -372,3 +372,40 @@ def test_a_gap_before_the_image_invalidates_until_new_samples_arrive() -> None:
     back = f.estimate(int(t_back[-1]), np.eye(4))
     assert back.valid, back.reason
     assert angle_deg(back.up_cam, Y_DOWN_UP) < 1.0
+
+
+def _live_errors(traj_cfg, seconds: float = 10.0, seed: int = 1):
+    """(error deg, valid, moving) at 15 Hz image times on the live-like trajectory's IMU."""
+    from jenga_stream.imu import d435i_cam_from_imu
+    from jenga_stream.streaming.trajectory import ImuNoise, ImuSimulator, Trajectory
+
+    cam_from_imu = d435i_cam_from_imu((0.3, -0.4, 0.25), (-0.0205, -0.0051, -0.0117))
+    traj = Trajectory(np.array([0.0, 0.0, 0.4]), 0.7, traj_cfg)
+    sim = ImuSimulator(traj, cam_from_imu, ImuNoise(), seed)
+    gf = GravityFilter()
+    out = []
+    for k in range(1, int(seconds * 15)):
+        t = k / 15
+        ts, acc, gyro = sim.until(t)
+        gf.update(ts, acc, gyro)
+        est = gf.estimate(round(t * 1e9), np.eye(4))
+        up = (traj.world_from_cam(t) @ cam_from_imu)[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+        err = np.rad2deg(np.arccos(np.clip(est.up_cam @ up, -1, 1))) if est.valid else np.nan
+        out.append((err, est.valid, t < traj_cfg.approach_s))
+    return out
+
+
+def test_live_like_gravity_error_and_validity_under_violent_shaking() -> None:
+    from dataclasses import replace
+
+    from jenga_stream.streaming.trajectory import TrajectoryConfig
+
+    calm = _live_errors(TrajectoryConfig())
+    moving = [e for e, v, m in calm if m and v]
+    still = [e for e, v, m in calm if not m and v]
+    assert np.mean([v for _, v, _ in calm]) > 0.95
+    assert np.median(still) <= 1.0 and np.median(moving) <= 3.0
+    base = TrajectoryConfig()
+    shaking = replace(base, approach_s=0.5, sway_m=3 * base.sway_m, sway_hz=2 * base.sway_hz)
+    rough = _live_errors(shaking)
+    assert np.mean([v for _, v, _ in rough]) < 0.8  # the flag drops while it shakes
