@@ -109,17 +109,22 @@ def result_record(
         }
     rec["timings_ms"] = {k: round(float(v), 3) for k, v in timings.items()}
     if result is None:
-        return _strict_json(rec)
+        return _strict(rec)
     sel, p = result.selection, result.poses
+    # numpy rounds and converts whole arrays at once (per-value Python calls cost ms)
+    boxes = np.round(result.detections.xyxy.astype(np.float64), 2).tolist()
+    scores = np.round(result.detections.scores.astype(np.float64), 4).tolist()
+    poses = np.round(p.cam_from_obj.reshape(len(result), 16), 6).tolist()
+    confs = np.round(p.confidence.astype(np.float64), 4).tolist()
     dets = []
     for i in range(len(result)):
         dets.append(
             {
-                "box_xyxy": [round(float(v), 2) for v in result.detections.xyxy[i]],
-                "score": round(float(result.detections.scores[i]), 4),
+                "box_xyxy": boxes[i],
+                "score": scores[i],
                 "pose_ok": bool(p.ok[i]),
-                "cam_from_obj": [round(float(v), 6) for v in p.cam_from_obj[i].ravel()],
-                "pose_confidence": round(float(p.confidence[i]), 4),
+                "cam_from_obj": poses[i],
+                "pose_confidence": confs[i],
                 "visib_ratio": None
                 if not np.isfinite(result.visib_ratio[i])
                 else round(float(result.visib_ratio[i]), 4),
@@ -145,7 +150,17 @@ def result_record(
     ]
     rec["mode"] = sel.mode
     rec["unavailable"] = list(sel.unavailable)
-    return _strict_json(rec)
+    return _strict(rec)
+
+
+def _strict(rec: dict[str, Any]) -> dict[str, Any]:
+    """``rec`` as strict JSON: the recursive NaN pass only when a NaN is there."""
+    try:
+        json.dumps(rec, allow_nan=False)
+        return rec
+    except ValueError:
+        out: dict[str, Any] = _strict_json(rec)
+        return out
 
 
 _FATES = tuple(FATE_COLOURS)  # palette index i + 1 = fate i; 0 = background
