@@ -2,6 +2,7 @@
 
     python bench/soak.py [--frames 10000] [--fake-pipeline] [--every 500] [--warmup 1000]
                          [--size 320x240] [--render 0] [--recording IN.mcap] [--out DIR]
+                         [--sinks mcap,rerun]
 
 The recording is made cheaply unless given: a loop of 30 images (smooth procedural
 ones, or ``--render N`` frames of the live-like rendered source) repeated with new
@@ -11,7 +12,8 @@ as ``jenga-stream replay`` does: McapSource -> Runner (gravity, pipeline) -> Mca
 + RerunSink. The real networks are used when their weights exist; ``--fake-pipeline``
 (or missing weights) uses the stand-in :class:`FakePipeline`. RSS is printed every
 ``--every`` frames; the run fails (exit 1) if it grows more than ``--limit-mb`` (50)
-after ``--warmup`` frames.
+after ``--warmup`` frames. ``--sinks`` picks the sinks (both by default; one alone, or
+``none``, tells which part of the run holds memory).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -131,6 +134,7 @@ def soak(
     warmup: int,
     limit_mb: float,
     max_frames: int | None = None,
+    sinks_wanted: tuple[str, ...] = ("mcap", "rerun"),
 ) -> int:
     from jenga_stream.streaming.mcap_source import McapSource
     from jenga_stream.streaming.runner import Runner
@@ -145,10 +149,12 @@ def soak(
     out.mkdir(parents=True, exist_ok=True)
     for p in (out / "soak.mcap", out / "soak.rrd"):
         p.unlink(missing_ok=True)
-    sinks = [
-        McapSink(out / "soak.mcap", object_extents=extents),
-        RerunSink(out / "soak.rrd", object_extents=extents),
-    ]
+    sinks: list[Any] = []
+    if "mcap" in sinks_wanted:
+        sinks.append(McapSink(out / "soak.mcap", object_extents=extents))
+    if "rerun" in sinks_wanted:
+        sinks.append(RerunSink(out / "soak.rrd", object_extents=extents))
+    names = " + ".join(type(s).__name__ for s in sinks) or "no sinks"
     samples: list[tuple[int, float]] = []
     t0 = time.perf_counter()
 
@@ -165,7 +171,7 @@ def soak(
                     flush=True,
                 )
 
-    print(f"soak: {recording} through {kind} and both sinks; RSS {rss_mb():.1f} MB", flush=True)
+    print(f"soak: {recording} through {kind} and {names}; RSS {rss_mb():.1f} MB", flush=True)
     summary = Runner(frames(), pipeline, sinks, progress=False).run(max_frames)  # type: ignore[arg-type]
     closed = rss_mb()
     print(summary.text())
@@ -196,6 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--every", type=int, default=500, help="print RSS every N frames")
     p.add_argument("--warmup", type=int, default=1000)
     p.add_argument("--limit-mb", type=float, default=50.0)
+    p.add_argument("--sinks", default="mcap,rerun", help="comma-separated: mcap, rerun, none")
     args = p.parse_args(argv)
     w, h = (int(v) for v in args.size.lower().split("x"))
     with tempfile.TemporaryDirectory(prefix="soak-") as tmp:
@@ -216,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
             every=args.every,
             warmup=args.warmup,
             limit_mb=args.limit_mb,
+            sinks_wanted=tuple(x.strip() for x in args.sinks.split(",")),
         )
 
 

@@ -18,7 +18,6 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-import numpy as np
 
 from jenga_stream.pipeline import Pipeline
 from jenga_stream.streaming.mcap_source import McapSource
@@ -62,8 +61,8 @@ def main() -> None:
                 t = time.perf_counter()
                 s = runner.run()
                 wall = time.perf_counter() - t
-            total = float(np.median(s.stage_ms["total"]))
-            sink_ms = float(np.median(s.stage_ms["sinks"]))
+            total = s.stage_p50("total")
+            sink_ms = s.stage_p50("sinks")
             fps = s.frames / wall
             print(f"{variant:<10} {fps:9.2f} {total:12.1f} {sink_ms:9.1f} {sink_ms / total:14.0%}")
 

@@ -16,20 +16,60 @@ z up, origin at the camera; quaternions x, y, z, w):
     metadata "jenga-stream"  configuration and weights versions
 
 Chunks are zstd-compressed and closed at least every ``flush_s`` seconds of
-wall time (and at ``chunk_size`` bytes), so a writer killed mid-run leaves every
-chunk older than about ``flush_s`` recoverable (see docs/streaming.md).
+wall time (and at ``chunk_size`` bytes) — by ``write`` when one is due, and by a
+background thread when nothing has been written for that long (a stalled pipeline)
+— so a writer killed mid-run leaves every chunk older than about ``flush_s``
+recoverable (see docs/streaming.md).
 """
 
 from __future__ import annotations
 
+import io
 import json
+import threading
 import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import cv2
+import foxglove
 import numpy as np
+from foxglove.channels import (
+    CameraCalibrationChannel,
+    CompressedImageChannel,
+    FrameTransformsChannel,
+    ImageAnnotationsChannel,
+    LogChannel,
+    PosesInFrameChannel,
+    SceneUpdateChannel,
+)
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+from foxglove.messages import (
+    ArrowPrimitive,
+    CameraCalibration,
+    Color,
+    CompressedImage,
+    CubePrimitive,
+    FrameTransform,
+    FrameTransforms,
+    ImageAnnotations,
+    Log,
+    LogLevel,
+    Point2,
+    PointsAnnotation,
+    PointsAnnotationType,
+    Pose,
+    PosesInFrame,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    TextAnnotation,
+    TextPrimitive,
+    Timestamp,
+    Vector3,
+)
+from PIL import Image
 
 from jenga_stream.geometry import quat_xyzw, world_from_camera_rotation
 from jenga_stream.gravity import GravityEstimate
@@ -56,20 +96,14 @@ _X_TO_Z = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
 
 
 def _ts(t_ns: int) -> Any:
-    from foxglove.messages import Timestamp
-
     return Timestamp(int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
 
 
 def _colour(rgb: tuple[int, int, int], a: float = 1.0) -> Any:
-    from foxglove.messages import Color
-
     return Color(r=rgb[0] / 255, g=rgb[1] / 255, b=rgb[2] / 255, a=a)
 
 
 def _pose(t: np.ndarray) -> Any:
-    from foxglove.messages import Pose, Quaternion, Vector3
-
     q = quat_xyzw(t[:3, :3])
     return Pose(
         position=Vector3(x=float(t[0, 3]), y=float(t[1, 3]), z=float(t[2, 3])),
@@ -199,10 +233,6 @@ def mask_image(result: FrameResult) -> np.ndarray:
 def mask_png(result: FrameResult) -> bytes:
     """:func:`mask_image` as a palette PNG: one byte per pixel, 4x cheaper to encode than
     RGB, and it decodes to exactly the same colours."""
-    import io
-
-    from PIL import Image
-
     im = Image.fromarray(mask_labels(result), mode="P")
     im.putpalette(_PALETTE.ravel().tolist())
     buf = io.BytesIO()
@@ -235,19 +265,8 @@ class McapSink:
         chunk_size: int = 1 << 20,
         flush_s: float = 0.5,
         jpeg_quality: int = 90,
+        background_flush: bool = True,
     ) -> None:
-        import foxglove
-        from foxglove.channels import (
-            CameraCalibrationChannel,
-            CompressedImageChannel,
-            FrameTransformsChannel,
-            ImageAnnotationsChannel,
-            LogChannel,
-            PosesInFrameChannel,
-            SceneUpdateChannel,
-        )
-        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
-
         self.path = Path(path)
         if self.path.exists():
             raise FileExistsError(f"{self.path} exists; choose another output file")
@@ -282,6 +301,32 @@ class McapSink:
         self._last_flush = time.monotonic()
         self.frames = 0
         self.closed = False
+        # write() and diagnostic() flush when a chunk is due; a background thread also
+        # flushes when nothing is written for a while (a pipeline stalled on one frame,
+        # then killed, must not take the frames before the stall with it)
+        self._lock = threading.Lock()
+        self._dirty = False
+        self._stop = threading.Event()
+        self._flusher: threading.Thread | None = None
+        if background_flush and flush_s > 0:
+            self._flusher = threading.Thread(
+                target=self._flush_loop, name="mcap-sink-flush", daemon=True
+            )
+            self._flusher.start()
+
+    def _flush_if_due(self) -> None:
+        """Caller holds the lock."""
+        if self._dirty and time.monotonic() - self._last_flush >= self.flush_s:
+            self.writer.flush()
+            self._last_flush = time.monotonic()
+            self._dirty = False
+
+    def _flush_loop(self) -> None:
+        while not self._stop.wait(self.flush_s / 2):
+            with self._lock:
+                if self.closed:
+                    return
+                self._flush_if_due()
 
     def _encode(self, rgb: np.ndarray, fmt: str) -> bytes:
         bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
@@ -302,21 +347,21 @@ class McapSink:
         gravity: GravityEstimate | None,
         timings_ms: Mapping[str, float],
     ) -> None:
-        from foxglove.messages import (
-            CameraCalibration,
-            CompressedImage,
-            FrameTransform,
-            FrameTransforms,
-            ImageAnnotations,
-            Point2,
-            PointsAnnotation,
-            PointsAnnotationType,
-            PosesInFrame,
-            Quaternion,
-            TextAnnotation,
-            Vector3,
-        )
+        with self._lock:
+            if self.closed:
+                raise ValueError(f"{self.path}: the sink is closed")
+            self._write(frame, result, gravity, timings_ms)
+            self.frames += 1
+            self._dirty = True
+            self._flush_if_due()
 
+    def _write(
+        self,
+        frame: CameraFrame,
+        result: FrameResult | None,
+        gravity: GravityEstimate | None,
+        timings_ms: Mapping[str, float],
+    ) -> None:
         t = int(frame.t_ns)
         ts = _ts(t)
         w, h = frame.size
@@ -430,21 +475,8 @@ class McapSink:
                 ),
                 log_time=t,
             )
-        self.frames += 1
-        if time.monotonic() - self._last_flush >= self.flush_s:
-            self.writer.flush()
-            self._last_flush = time.monotonic()
 
     def _scene(self, result: FrameResult, ts: Any, t: int) -> None:
-        from foxglove.messages import (
-            ArrowPrimitive,
-            CubePrimitive,
-            SceneEntity,
-            SceneUpdate,
-            TextPrimitive,
-            Vector3,
-        )
-
         sx, sy, sz = self.extents
         cubes = []
         for i in range(len(result)):
@@ -500,24 +532,30 @@ class McapSink:
         )
 
     def diagnostic(self, t_ns: int, level: str, text: str) -> None:
-        from foxglove.messages import Log, LogLevel
-
         lv = {
             "debug": LogLevel.Debug,
             "info": LogLevel.Info,
             "warning": LogLevel.Warning,
             "error": LogLevel.Error,
         }.get(level, LogLevel.Info)
-        self.log.log(
-            Log(timestamp=_ts(t_ns), level=lv, message=text, name="jenga-stream"),
-            log_time=int(t_ns),
-        )
+        with self._lock:
+            if self.closed:  # a note from a shutdown path after the file was finalised
+                return
+            self.log.log(
+                Log(timestamp=_ts(t_ns), level=lv, message=text, name="jenga-stream"),
+                log_time=int(t_ns),
+            )
+            self._dirty = True
 
     def close(self) -> None:
-        if self.closed:
-            return
-        self.closed = True
-        self.writer.close()
+        self._stop.set()
+        if self._flusher is not None:
+            self._flusher.join()
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            self.writer.close()
 
     def __enter__(self) -> McapSink:
         return self

@@ -38,8 +38,9 @@ camera's -y ("image up") stands in for up and the log says so.
 ``gravity/tilt_deg``: angle between the estimated up and the image's up (-y): 0 = camera
 level and upright, 90 = looking straight down. ``gravity/error_deg``: angle to the truth.
 
-Conventions: Rerun quaternions are xyzw (scipy's ``as_quat`` order); image boxes use the
-pipeline's continuous pixel coordinates (pixel k spans [k, k+1)), which is also Rerun's.
+Conventions: Rerun quaternions are xyzw (as ROS and Foxglove; ``geometry.quat_xyzw``);
+image boxes use the pipeline's continuous pixel coordinates (pixel k spans [k, k+1)),
+which is also Rerun's.
 Viewing live: ``RerunSink(serve=True)`` then ``rerun rerun+http://127.0.0.1:9876/proxy``
 (from another machine: an SSH tunnel to that port).
 """
@@ -61,8 +62,8 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
+from jenga_stream.geometry import quat_xyzw
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.objects import NF_SIZE_M
 from jenga_stream.selection.filters import ObjectBox, gravity_frame
@@ -578,11 +579,8 @@ def box_label(index: int, reason: str, rank: int | None, ratio: float, height: f
 
 
 def quaternions_xyzw(rot: F64) -> F64:
-    """Rotation matrices (N, 3, 3) -> unit quaternions (N, 4) in Rerun's order, xyzw
-    (scipy's scalar-last default)."""
-    if len(rot) == 0:
-        return np.zeros((0, 4))
-    return np.asarray(Rotation.from_matrix(rot).as_quat(), dtype=np.float64)
+    """Rotation matrices (N, 3, 3) -> unit quaternions (N, 4) in Rerun's order, xyzw."""
+    return np.array([quat_xyzw(r) for r in rot], dtype=np.float64).reshape(-1, 4)
 
 
 def fmt_m(value: float) -> str:

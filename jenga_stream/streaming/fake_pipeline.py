@@ -33,7 +33,11 @@ from jenga_stream.selection.select import SelectionConfig, select
 
 #: world (z up) positions of the bricks' centres, metres; the last one lies on the middle
 BRICKS_WORLD = ((-0.25, 0.0, 0.0355), (0.0, 0.0, 0.0355), (0.25, 0.0, 0.0355), (0.0, 0.0, 0.108))
-VISIBILITY = (0.62, 0.95, 0.93, 0.97)  # only the first brick is occluded (eps_vis 0.8-0.9)
+
+_EPS = SelectionConfig().eps_vis
+#: only the first brick is occluded, whatever the default eps_vis: it sits well below the
+#: threshold, the others at or just above it (the last one on top)
+VISIBILITY = (0.7 * _EPS, _EPS + 0.3 * (1 - _EPS), _EPS + 0.2 * (1 - _EPS), _EPS + 0.5 * (1 - _EPS))
 WORLD_FROM_CAM = look_at([0.3, -0.9, 0.8], [0.0, 0.0, 0.05])
 
 

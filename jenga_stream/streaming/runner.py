@@ -15,15 +15,13 @@ import threading
 import time
 from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from types import FrameType
-from typing import Any, Protocol
-
-import numpy as np
+from typing import Protocol
 
 from jenga_stream.gravity import GravityEstimate, GravityFilter
 from jenga_stream.pipeline import FrameResult, Pipeline
 from jenga_stream.streaming.frames import CameraFrame
+from jenga_stream.streaming.run_summary import RunSummary
 
 
 class Sink(Protocol):
@@ -44,57 +42,6 @@ class Stop(BaseException):
     """Raised from the SIGTERM handler to end the run cleanly. A BaseException, like
     KeyboardInterrupt: the ``except Exception`` that skips a failing frame (or a bad
     message in a source) must not swallow it."""
-
-
-@dataclass
-class RunSummary:
-    frames: int = 0  # frames processed by the pipeline
-    skipped: int = 0  # frames the pipeline could not process (counted, logged)
-    dropped: int = 0  # frames a live source skipped to keep up
-    frames_with_picks: int = 0
-    picks: int = 0
-    gravity_valid: int = 0
-    stage_ms: dict[str, list[float]] = field(default_factory=dict)
-    diagnostics: list[str] = field(default_factory=list)
-    interrupted: str = ""
-    wall_s: float = 0.0
-
-    def add_timings(self, timings: Mapping[str, float]) -> None:
-        for k, v in timings.items():
-            self.stage_ms.setdefault(k, []).append(float(v))
-
-    def text(self) -> str:
-        lines = [
-            f"frames {self.frames} processed, {self.skipped} skipped, {self.dropped} dropped"
-            + (f" (stopped: {self.interrupted})" if self.interrupted else ""),
-            f"picks {self.picks} in {self.frames_with_picks} frames; gravity valid in "
-            f"{self.gravity_valid}/{self.frames} frames",
-        ]
-        if self.stage_ms:
-            stages = ", ".join(
-                f"{k} {np.median(v):.1f}" for k, v in self.stage_ms.items() if len(v)
-            )
-            lines.append(f"ms per stage (p50): {stages}")
-        if self.frames and self.wall_s:
-            lines.append(f"{self.frames / self.wall_s:.2f} frames/s over {self.wall_s:.1f} s")
-        for d in self.diagnostics[:10]:
-            lines.append(f"  ! {d}")
-        if len(self.diagnostics) > 10:
-            lines.append(f"  ! ... and {len(self.diagnostics) - 10} more diagnostics")
-        return "\n".join(lines)
-
-    def as_dict(self) -> dict[str, Any]:
-        return {
-            "frames": self.frames,
-            "skipped": self.skipped,
-            "dropped": self.dropped,
-            "frames_with_picks": self.frames_with_picks,
-            "picks": self.picks,
-            "gravity_valid": self.gravity_valid,
-            "ms_p50": {k: float(np.median(v)) for k, v in self.stage_ms.items() if len(v)},
-            "diagnostics": list(self.diagnostics),
-            "interrupted": self.interrupted,
-        }
 
 
 def _raise_stop(signum: int, _frame: FrameType | None) -> None:
@@ -138,7 +85,7 @@ class Runner:
         self._gravity_ok: bool | None = None  # for diagnostics when validity changes
 
     def _diagnose(self, t_ns: int, level: str, text: str) -> None:
-        self.summary.diagnostics.append(text)
+        self.summary.add_diagnostic(text)
         for s in self.sinks:
             s.diagnostic(t_ns, level, text)
 
@@ -204,7 +151,7 @@ class Runner:
                 if self.progress and done % 10 == 0:
                     print(
                         f"  {done} frames, {self.summary.picks} picks, "
-                        f"{np.median(self.summary.stage_ms.get('total', [0])):.0f} ms/frame",
+                        f"{self.summary.stage_p50('total', 0.0):.0f} ms/frame",
                         file=sys.stderr,
                         flush=True,
                     )

@@ -7,6 +7,7 @@ import json
 import os
 import re
 import subprocess
+import time
 from pathlib import Path
 from typing import Any
 
@@ -477,7 +478,8 @@ def stream_messages(data: bytes, path: Path) -> tuple[dict[str, int], str]:
 
 
 def test_a_writer_that_never_closed_leaves_its_flushed_chunks_readable(tmp_path: Path) -> None:
-    flushed = write_run(tmp_path / "flushed.mcap", flush_s=0.0)  # flush after every frame
+    # flush after every frame, and only then
+    flushed = write_run(tmp_path / "flushed.mcap", flush_s=0.0, background_flush=False)
     flushed.diagnostic(STAMPS[-1] + 1, "info", "after the last flush")  # in an open chunk
     snapshot = (tmp_path / "flushed.mcap").read_bytes()  # as if killed here
     counts, stopped = stream_messages(snapshot, tmp_path / "cut.mcap")
@@ -500,11 +502,29 @@ def test_a_writer_that_never_closed_leaves_its_flushed_chunks_readable(tmp_path:
     flushed.close()
     assert len(read_all(tmp_path / "flushed.mcap")["/diagnostics"]) == 2  # closed: all there
     # a writer that has not flushed yet has nothing to give
-    late = write_run(tmp_path / "late.mcap", flush_s=3600.0)
+    late = write_run(tmp_path / "late.mcap", flush_s=3600.0, background_flush=False)
     counts, _ = stream_messages((tmp_path / "late.mcap").read_bytes(), tmp_path / "cut2.mcap")
     assert counts == {}
     late.close()
     assert sum(len(v) for v in read_all(tmp_path / "late.mcap").values()) == 23
+
+
+def test_a_stalled_writer_still_flushes_what_it_was_given(tmp_path: Path) -> None:
+    # the run stalls after three frames (a pipeline stuck on one frame) and is then killed:
+    # the background flusher has closed the chunk, so nothing before the stall is lost
+    sink = write_run(tmp_path / "stall.mcap", flush_s=0.2)
+    deadline = time.monotonic() + 5.0
+    counts: dict[str, int] = {}
+    while time.monotonic() < deadline and counts.get("/pipeline/result", 0) < 3:
+        time.sleep(0.1)
+        snapshot = (tmp_path / "stall.mcap").read_bytes()
+        counts, _ = stream_messages(snapshot, tmp_path / "cut.mcap")
+    assert counts["/camera/image"] == 3 and counts["/pipeline/result"] == 3
+    assert counts["/diagnostics"] == 1
+    sink.close()
+    with pytest.raises(ValueError, match="closed"):
+        sink.write(camera_frame(3), None, gravity(3), {})
+    sink.diagnostic(STAMPS[-1] + 1, "info", "after close")  # a no-op, not an error
 
 
 # -- Rerun reads it -----------------------------------------------------------------------

@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 
 from jenga_stream.gravity import GravityEstimate
+from jenga_stream.streaming import run_summary
 from jenga_stream.streaming.frames import CameraFrame, ImuSamples
-from jenga_stream.streaming.runner import Runner, RunSummary
+from jenga_stream.streaming.run_summary import RunSummary, StageTimes
+from jenga_stream.streaming.runner import Runner
 
 T0 = 1_700_000_000_000_000_000
 FRAME_NS = 100_000_000
@@ -160,7 +162,7 @@ def test_every_frame_reaches_every_sink_in_order() -> None:
     np.testing.assert_allclose(g[-1].up_cam, [0.0, -1.0, 0.0], atol=1e-9)
     assert runner.gravity.accepted == 100
     assert set(summary.stage_ms) == {"gravity", "detect", "total", "sinks"}
-    assert summary.stage_ms["detect"] == [10.0, 11.0, 12.0, 13.0, 14.0]
+    assert summary.stage_ms["detect"].exact == [10.0, 11.0, 12.0, 13.0, 14.0]
 
 
 def test_max_frames_stops_early() -> None:
@@ -310,3 +312,33 @@ def test_summary_text_and_dict() -> None:
         "frames 0 processed, 0 skipped, 0 dropped",
         "picks 0 in 0 frames; gravity valid in 0/0 frames",
     ]
+
+
+def test_stage_times_stay_bounded_and_their_median_stays_close() -> None:
+    rng = np.random.default_rng(0)
+    values = rng.lognormal(np.log(40.0), 0.5, 3 * run_summary.EXACT_SAMPLES)
+    times = StageTimes()
+    for v in values[: run_summary.EXACT_SAMPLES - 1]:
+        times.add(v)
+    assert times.median() == float(np.median(values[: run_summary.EXACT_SAMPLES - 1]))  # exact
+    for v in values[run_summary.EXACT_SAMPLES - 1 :]:
+        times.add(v)
+    assert times.exact is None  # folded into the histogram: memory no longer grows
+    assert len(times) == len(values) and times.max == values.max()
+    assert abs(times.mean() - values.mean()) < 1e-9 * values.mean()
+    for q in (0.1, 0.5, 0.9):
+        exact = float(np.quantile(values, q))
+        assert abs(times.quantile(q) / exact - 1) < run_summary.BIN_REL
+    times.add(float("nan"))  # a broken timer does not poison the figures
+    assert len(times) == len(values)
+
+
+def test_diagnostics_are_all_counted_but_only_the_first_ones_kept() -> None:
+    s = RunSummary()
+    for i in range(run_summary.KEPT_DIAGNOSTICS + 5):
+        s.add_diagnostic(f"d{i}")
+    assert len(s.diagnostics) == run_summary.KEPT_DIAGNOSTICS and s.diagnostics[0] == "d0"
+    assert s.as_dict()["diagnostics_total"] == run_summary.KEPT_DIAGNOSTICS + 5
+    assert s.text().splitlines()[-1] == (
+        f"  ! ... and {run_summary.KEPT_DIAGNOSTICS + 5 - 10} more diagnostics"
+    )
