@@ -70,8 +70,11 @@ def solve_pnp(
     max_points: int = 400,
     reprojection_px: float = 3.0,
     iterations: int = 100,
+    refine_iterations: int = 20,
     seed: int = 0,
 ) -> PoseEstimate:
+    """EPnP inside RANSAC, then Levenberg-Marquardt on the inliers (at most
+    ``refine_iterations`` steps; it stops earlier once a step changes the pose by < 1e-6)."""
     n = len(image_points)
     fail = PoseEstimate(np.eye(4), n, 0, False)
     if n < 6:
@@ -95,7 +98,8 @@ def solve_pnp(
     if not ok or inliers is None or len(inliers) < 6:
         return fail
     inl = inliers.ravel()
-    rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], k, None, rvec, tvec)
+    criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, refine_iterations, 1e-6)
+    rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], k, None, rvec, tvec, criteria)
     if not np.isfinite(tvec).all() or float(tvec[2, 0]) <= 0:
         return fail
     # inliers of the refined pose over the points used

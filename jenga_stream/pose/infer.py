@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,7 @@ from numpy.typing import NDArray
 from jenga_stream.detections import Detections
 from jenga_stream.detector.model import fuse_batchnorm
 from jenga_stream.pose.config import PoseConfig
-from jenga_stream.pose.decoding import RoI, level_centres, prefix_points, solve_pnp
+from jenga_stream.pose.decoding import PoseEstimate, RoI, level_centres, prefix_points, solve_pnp
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.samples import crop
 from jenga_stream.weights_io import file_id, load_weights
@@ -50,6 +51,8 @@ class PoseEstimator:
         bit_margin: float = 0.25,
         min_bits: int = 4,
         reprojection_px: float = 10.0,
+        refine_iterations: int = 10,  # = 20 on val (bench/pose_decoding.py), half the cost
+        decode_threads: int = 2,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
         blob = load_weights(path, "pose", required=("code_centres",))
@@ -71,36 +74,48 @@ class PoseEstimator:
         # of its leaves (groups are balanced, so a plain mean). Uncertain low bits would
         # only add noise around that same mean.
         self.bit_margin, self.min_bits, self.reprojection_px = bit_margin, min_bits, reprojection_px
+        self.refine_iterations = refine_iterations
         self.level_centres = level_centres(self.centres)
+        # RoIs are decoded in a few threads: OpenCV's PnP and warpAffine release the GIL,
+        # and the network, which uses every core, is done by then
+        self.decode_threads = max(1, int(decode_threads))
+        self._pool: ThreadPoolExecutor | None = None
 
     @torch.inference_mode()
-    def network(
-        self, rgb: np.ndarray, rois: list[RoI]
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(mask probabilities, codes, confident leading bits), each (N, n, n), for the RoIs."""
+    def logits(self, rgb: np.ndarray, rois: list[RoI]) -> tuple[np.ndarray, np.ndarray]:
+        """(mask probabilities (N, n, n), bit logits (N, bits, n, n)) for the RoIs."""
         m = self.config.model
         if not rois:
-            z = np.zeros((0, m.output_size, m.output_size))
-            return z, z.astype(np.int64), z.astype(np.int64)
+            z = np.zeros((0, m.output_size, m.output_size), np.float32)
+            return z, np.zeros((0, m.bits, m.output_size, m.output_size), np.float32)
         x = torch.from_numpy(np.stack([crop(rgb, r, m.input_size) for r in rois])).permute(
             0, 3, 1, 2
         )
         x = x.float().div_(255.0)
         if self.bf16:
             x = x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
-            logits = self.model(x).float()
+            out = self.model(x).float()
         else:
-            logits = self.model(x)
-        prob = torch.sigmoid(logits[:, 0]).numpy()
-        bit_logits = logits[:, 1:]
-        bits = (bit_logits > 0).numpy().astype(np.int64)
-        weights = 2 ** np.arange(m.bits - 1, -1, -1)
-        codes = np.einsum("nbhw,b->nhw", bits, weights)
+            out = self.model(x)
+        return torch.sigmoid(out[:, 0]).numpy(), out[:, 1:].numpy()
+
+    def read_codes(self, bit_logits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(codes, confident leading bits), each (N, n, n), of (N, bits, n, n) bit logits."""
+        bits = self.config.model.bits
+        weights = 2 ** np.arange(bits - 1, -1, -1)
+        codes = np.einsum("nbhw,b->nhw", (bit_logits > 0).astype(np.int64), weights)
         # |sigmoid(l) - 0.5| >= margin  <=>  |l| >= logit(0.5 + margin)
         thr = float(np.log((0.5 + self.bit_margin) / (0.5 - self.bit_margin)))
-        unsure = (bit_logits.abs() < thr).numpy()
-        depth = np.where(unsure.any(axis=1), unsure.argmax(axis=1), m.bits)
-        return prob, codes, depth
+        unsure = np.abs(bit_logits) < thr
+        depth = np.where(unsure.any(axis=1), unsure.argmax(axis=1), bits)
+        return codes, depth
+
+    def network(
+        self, rgb: np.ndarray, rois: list[RoI]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(mask probabilities, codes, confident leading bits), each (N, n, n), for the RoIs."""
+        prob, bit_logits = self.logits(rgb, rois)
+        return (prob, *self.read_codes(bit_logits))
 
     def __call__(self, rgb: np.ndarray, camera_matrix: np.ndarray, boxes: Detections) -> Poses:
         h, w = rgb.shape[:2]
@@ -109,33 +124,38 @@ class PoseEstimator:
         t0 = time.perf_counter()
         prob, codes, depth = self.network(rgb, rois)
         t1 = time.perf_counter()
-        poses, ok, inl, conf = [], [], [], []
         masks = np.zeros((len(rois), h, w), bool)
         code_img = np.full((len(rois), n_out, n_out), -1, np.int32)
-        for i, roi in enumerate(rois):
+
+        def decode(i: int) -> PoseEstimate:
+            roi = rois[i]
             sel = prob[i] > 0.5
             code_img[i][sel] = codes[i][sel]
             use = sel & (depth[i] >= self.min_bits)
             xyz = prefix_points(codes[i][use], depth[i][use], self.level_centres)
             uv = roi.cell_centres(n_out)[use]
-            est = solve_pnp(
+            paste_mask(prob[i], roi, w, h, out=masks[i])
+            return solve_pnp(
                 uv,
                 xyz,
                 camera_matrix,
                 max_points=self.max_points,
                 reprojection_px=self.reprojection_px,
+                refine_iterations=self.refine_iterations,
             )
-            poses.append(est.cam_from_obj)
-            ok.append(est.ok)
-            inl.append(est.n_inliers)
-            conf.append(est.confidence)
-            masks[i] = paste_mask(prob[i], roi, w, h)
+
+        if self.decode_threads > 1 and len(rois) > 1:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(self.decode_threads, "pose-decode")
+            estimates = list(self._pool.map(decode, range(len(rois))))
+        else:
+            estimates = [decode(i) for i in range(len(rois))]
         t2 = time.perf_counter()
         return Poses(
-            np.stack(poses) if poses else np.zeros((0, 4, 4)),
-            np.array(ok, bool),
-            np.array(inl, np.int64),
-            np.array(conf, np.float64),
+            np.stack([e.cam_from_obj for e in estimates]) if estimates else np.zeros((0, 4, 4)),
+            np.array([e.ok for e in estimates], bool),
+            np.array([e.n_inliers for e in estimates], np.int64),
+            np.array([e.confidence for e in estimates], np.float64),
             masks,
             code_img,
             tuple(rois),
@@ -143,14 +163,18 @@ class PoseEstimator:
         )
 
 
-def paste_mask(prob: np.ndarray, roi: RoI, width: int, height: int) -> NDArray[np.bool_]:
+def paste_mask(
+    prob: np.ndarray, roi: RoI, width: int, height: int, out: NDArray[np.bool_] | None = None
+) -> NDArray[np.bool_]:
     """An n x n RoI probability map back into the image: bilinear, threshold 0.5.
 
-    Only the RoI's window of the image is resampled (the rest stays False).
+    Only the RoI's window of the image is resampled (the rest stays False; ``out``, if
+    given, must be all False and is filled in place).
     """
     n = prob.shape[0]
     a = roi.side / n  # image px per cell; cell centre c -> image u = x0 + (c + 0.5) a - 0.5
-    out = np.zeros((height, width), bool)
+    if out is None:
+        out = np.zeros((height, width), bool)
     xa, ya = max(int(np.floor(roi.x0)), 0), max(int(np.floor(roi.y0)), 0)
     xb = min(int(np.ceil(roi.x0 + roi.side)), width)
     yb = min(int(np.ceil(roi.y0 + roi.side)), height)

@@ -58,3 +58,22 @@ def test_shipped_weights_recover_poses_an_untrained_network_cannot(small_dataset
         torch.nn.init.normal_(p, std=0.05)
     bad_ok, bad_iou = accuracy(untrained, small_dataset, n=20)
     assert bad_ok < 0.2 and bad_iou < 0.6
+
+
+def test_threaded_decoding_gives_the_serial_result(small_dataset: Path) -> None:
+    by_image: dict[tuple[int, int], list] = {}
+    for inst in read_instances(small_dataset / "test", min_visib=0.3):
+        by_image.setdefault(inst.key, []).append(inst)
+    insts = max(by_image.values(), key=len)  # the most crowded image
+    assert len(insts) >= 4
+    rgb = load_rgb(insts[0].rgb_path)
+    boxes = Detections(
+        np.stack([i.box for i in insts]).astype(np.float32), np.ones(len(insts), np.float32)
+    )
+    serial = PoseEstimator(decode_threads=1)(rgb, insts[0].camera_matrix, boxes)
+    threaded = PoseEstimator(decode_threads=2)(rgb, insts[0].camera_matrix, boxes)
+    np.testing.assert_array_equal(serial.cam_from_obj, threaded.cam_from_obj)
+    np.testing.assert_array_equal(serial.masks, threaded.masks)
+    np.testing.assert_array_equal(serial.codes, threaded.codes)
+    assert (serial.ok == threaded.ok).all() and (serial.n_inliers == threaded.n_inliers).all()
+    assert serial.masks.any(axis=(1, 2)).all()  # every RoI got its own mask pasted
