@@ -112,22 +112,35 @@ def rotation_angle(rotation: ArrayLike) -> float:
 
 def quat_xyzw(rotation: ArrayLike) -> F64:
     """Unit quaternion (x, y, z, w) — the ROS / Foxglove / Rerun order — of a rotation matrix."""
-    r = np.asarray(rotation, dtype=np.float64)[:3, :3]
-    tr = float(np.trace(r))
-    if tr > 0:
-        s = np.sqrt(tr + 1.0) * 2
-        q = [(r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s, s / 4]
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2
-        q = [s / 4, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s, (r[2, 1] - r[1, 2]) / s]
-    elif r[1, 1] > r[2, 2]:
-        s = np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2
-        q = [(r[0, 1] + r[1, 0]) / s, s / 4, (r[1, 2] + r[2, 1]) / s, (r[0, 2] - r[2, 0]) / s]
-    else:
-        s = np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2
-        q = [(r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, s / 4, (r[1, 0] - r[0, 1]) / s]
-    out = np.asarray(q, dtype=np.float64)
-    return out / np.linalg.norm(out)
+    return quats_xyzw(np.asarray(rotation, dtype=np.float64)[None, :3, :3])[0]
+
+
+def quats_xyzw(rotations: ArrayLike) -> F64:
+    """(N, 3, 3) rotations -> (N, 4) unit quaternions (x, y, z, w), vectorised.
+
+    Shepperd's method: w from the trace when it is positive (then w > 0), else the
+    largest of x, y, z from the diagonal (that one > 0); the rest from off-diagonals.
+    """
+    r = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    m00, m01, m02 = r[:, 0, 0], r[:, 0, 1], r[:, 0, 2]
+    m10, m11, m12 = r[:, 1, 0], r[:, 1, 1], r[:, 1, 2]
+    m20, m21, m22 = r[:, 2, 0], r[:, 2, 1], r[:, 2, 2]
+    # 4x^2, 4y^2, 4z^2, 4w^2 and, for each largest component, 4 * that component * q
+    diag = np.stack([1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22], axis=1)
+    trace = m00 + m11 + m22
+    cand = np.stack(
+        [
+            np.stack([diag[:, 0], m01 + m10, m02 + m20, m21 - m12], axis=1),
+            np.stack([m01 + m10, diag[:, 1], m12 + m21, m02 - m20], axis=1),
+            np.stack([m02 + m20, m12 + m21, diag[:, 2], m10 - m01], axis=1),
+            np.stack([m21 - m12, m02 - m20, m10 - m01, 1 + trace], axis=1),
+        ],
+        axis=1,
+    )
+    # ties between diagonal entries: the first of x, y, z (either is exact)
+    k = np.where(trace > 0, 3, np.argmax(diag, axis=1))
+    q = cand[np.arange(len(r)), k]
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def matrix_from_quat_xyzw(q: ArrayLike) -> F64:

@@ -71,7 +71,7 @@ from foxglove.messages import (
 )
 from PIL import Image
 
-from jenga_stream.geometry import quat_xyzw, world_from_camera_rotation
+from jenga_stream.geometry import quat_xyzw, quats_xyzw, world_from_camera_rotation
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
@@ -103,8 +103,9 @@ def _colour(rgb: tuple[int, int, int], a: float = 1.0) -> Any:
     return Color(r=rgb[0] / 255, g=rgb[1] / 255, b=rgb[2] / 255, a=a)
 
 
-def _pose(t: np.ndarray) -> Any:
-    q = quat_xyzw(t[:3, :3])
+def _pose(t: np.ndarray, q: np.ndarray | None = None) -> Any:
+    """A 4x4 transform as a Foxglove Pose; ``q``: its quaternion (xyzw) if already known."""
+    q = quat_xyzw(t[:3, :3]) if q is None else q
     return Pose(
         position=Vector3(x=float(t[0, 3]), y=float(t[1, 3]), z=float(t[2, 3])),
         orientation=Quaternion(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])),
@@ -479,13 +480,14 @@ class McapSink:
     def _scene(self, result: FrameResult, ts: Any, t: int) -> None:
         sx, sy, sz = self.extents
         cubes = []
+        quats = quats_xyzw(result.poses.cam_from_obj[:, :3, :3])  # one vectorised pass
         for i in range(len(result)):
             if not result.poses.ok[i]:
                 continue
             reason = result.selection.reasons[i]
             cubes.append(
                 CubePrimitive(
-                    pose=_pose(result.poses.cam_from_obj[i]),
+                    pose=_pose(result.poses.cam_from_obj[i], quats[i]),
                     size=Vector3(x=sx, y=sy, z=sz),
                     color=_colour(fate_colour(reason), 0.9 if reason == "" else 0.45),
                 )

@@ -38,7 +38,7 @@ camera's -y ("image up") stands in for up and the log says so.
 ``gravity/tilt_deg``: angle between the estimated up and the image's up (-y): 0 = camera
 level and upright, 90 = looking straight down. ``gravity/error_deg``: angle to the truth.
 
-Conventions: Rerun quaternions are xyzw (as ROS and Foxglove; ``geometry.quat_xyzw``);
+Conventions: Rerun quaternions are xyzw (as ROS and Foxglove; ``geometry.quats_xyzw``);
 image boxes use the pipeline's continuous pixel coordinates (pixel k spans [k, k+1)),
 which is also Rerun's.
 Viewing live: ``RerunSink(serve=True)`` then ``rerun rerun+http://127.0.0.1:9876/proxy``
@@ -63,7 +63,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
-from jenga_stream.geometry import quat_xyzw
+from jenga_stream.geometry import quats_xyzw
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.objects import NF_SIZE_M
 from jenga_stream.selection.filters import ObjectBox, gravity_frame
@@ -398,7 +398,7 @@ class RerunSink:
             rr.Boxes3D(
                 centers=centres,
                 half_sizes=np.tile(self._half, (len(ok), 1)),
-                quaternions=quaternions_xyzw(rot),
+                quaternions=quats_xyzw(rot),
                 colors=[fate_colour(reasons[i]) for i in ok],
                 labels=[f"#{i}" for i in ok],
                 class_ids=[FATE_CLASS.get(reasons[i], OTHER_CLASS) for i in ok],
@@ -473,7 +473,7 @@ class RerunSink:
             rr.Boxes3D(
                 centers=centres,
                 half_sizes=np.tile(self._half, (len(centres), 1)),
-                quaternions=quaternions_xyzw(rot),
+                quaternions=quats_xyzw(rot),
                 colors=[(255, 255, 255, 160) if g else (140, 140, 140, 110) for g in grasp],
                 radii=0.001,
             ),
@@ -576,11 +576,6 @@ def box_label(index: int, reason: str, rank: int | None, ratio: float, height: f
     fate = f"PICK rank {rank}" if rank is not None else FATE_LABELS.get(reason, reason)
     r = f"{ratio:.2f}" if math.isfinite(ratio) else "n/a"
     return f"#{index} {fate} r={r} h={fmt_m(height)}"
-
-
-def quaternions_xyzw(rot: F64) -> F64:
-    """Rotation matrices (N, 3, 3) -> unit quaternions (N, 4) in Rerun's order, xyzw."""
-    return np.array([quat_xyzw(r) for r in rot], dtype=np.float64).reshape(-1, 4)
 
 
 def fmt_m(value: float) -> str:

@@ -68,3 +68,27 @@ def test_gravity_aligned_display_frame() -> None:
         r = world_from_camera_rotation(up)
         assert np.allclose(r @ r.T, np.eye(3), atol=1e-12) and np.linalg.det(r) > 0
         assert np.allclose(r @ up, [0, 0, 1], atol=1e-12)
+
+
+def test_vectorised_quaternions_match_scipy_up_to_sign() -> None:
+    from scipy.spatial.transform import Rotation
+
+    from jenga_stream.geometry import matrix_from_quat_xyzw, quat_xyzw, quats_xyzw
+
+    # random rotations plus the half turns, where the trace is -1 and w = 0
+    rots = np.concatenate(
+        [
+            Rotation.random(500, random_state=0).as_matrix(),
+            np.stack([np.diag(d) for d in ([1, -1, -1], [-1, 1, -1], [-1, -1, 1])]).astype(float),
+            np.eye(3)[None],
+        ]
+    )
+    q = quats_xyzw(rots)
+    assert q.shape == (len(rots), 4)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    dots = np.abs((q * Rotation.from_matrix(rots).as_quat()).sum(axis=1))
+    np.testing.assert_allclose(dots, 1.0, atol=1e-12)  # the same rotation (q and -q)
+    for r, qi in zip(rots[::50], q[::50], strict=True):
+        np.testing.assert_allclose(matrix_from_quat_xyzw(qi), r, atol=1e-12)
+        np.testing.assert_array_equal(quat_xyzw(r), qi)
+    assert quats_xyzw(np.zeros((0, 3, 3))).shape == (0, 4)

@@ -31,7 +31,6 @@ from recorders.rerun_sink import (
     colour_codes,
     fate_label_image,
     make_sinks,
-    quaternions_xyzw,
 )
 from recorders.style import FATE_COLOURS, code_colours
 
@@ -442,11 +441,6 @@ def test_the_fast_code_colouring_matches_the_shared_style(bits: int) -> None:
     assert (fast[..., 3] == 255).all()
     gap = colour_codes(np.full((2, 2), rerun_sink.MOSAIC_GAP, np.int32), code_palette(bits), bits)
     assert (gap[..., :3] == 60).all()
-
-
-def test_quaternions_are_xyzw() -> None:
-    q = quaternions_xyzw(rot_z(np.pi / 2)[None])
-    np.testing.assert_allclose(q[0], [0.0, 0.0, np.sqrt(0.5), np.sqrt(0.5)], atol=1e-12)
 
 
 class FakeServerSink:
