@@ -5,3 +5,11 @@
 - :mod:`recorders.ros2_msgs` — ROS 2 message definitions (realsense-ros layout) for cdr.
 - :mod:`recorders.input_recorder` — a source's input side to MCAP (ROS 2 or Foxglove form).
 """
+
+import os
+
+# The Rerun SDK allocates with mimalloc, which by default keeps freed pages for a while
+# before returning them: a long .rrd run then held ~60-100 MB more RSS than it used
+# (bench/soak.py). Returning them at once keeps memory flat. Read when rerun_bindings
+# loads, so it is set before any sink imports rerun; an explicit setting wins.
+os.environ.setdefault("MIMALLOC_PURGE_DELAY", "0")

@@ -24,6 +24,7 @@ recoverable (see docs/streaming.md).
 
 from __future__ import annotations
 
+import functools
 import io
 import json
 import threading
@@ -69,13 +70,22 @@ from foxglove.messages import (
     Timestamp,
     Vector3,
 )
+from numpy.typing import NDArray
 from PIL import Image
 
 from jenga_stream.geometry import quat_xyzw, quats_xyzw, world_from_camera_rotation
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
-from recorders.style import FATE_COLOURS, FATE_LABELS, code_colours, fate_colour
+from recorders.style import (
+    FATE_COLOURS,
+    FATE_LABELS,
+    MOSAIC_GAP,
+    code_palette,
+    colour_codes,
+    fate_colour,
+)
+from recorders.style import code_mosaic as style_mosaic
 
 RESULT_SCHEMA = {
     "title": "jenga.FrameResult",
@@ -241,18 +251,18 @@ def mask_png(result: FrameResult) -> bytes:
     return buf.getvalue()
 
 
-def code_mosaic(result: FrameResult, bits: int, tile: int = 64, columns: int = 8) -> np.ndarray:
-    """All code images tiled row-major, in detection order (RGB)."""
-    n = len(result)
-    rows = max(1, (n + columns - 1) // columns)
-    out = np.zeros((rows * tile, columns * tile, 3), np.uint8)
-    for i in range(n):
-        img = code_colours(result.poses.codes[i], bits)
-        if img.shape[0] != tile:
-            img = cv2.resize(img, (tile, tile), interpolation=cv2.INTER_NEAREST)
-        r, c = divmod(i, columns)
-        out[r * tile : (r + 1) * tile, c * tile : (c + 1) * tile] = img
-    return out
+def code_mosaic(result: FrameResult, bits: int) -> np.ndarray:
+    """All code images tiled row-major in detection order, as the Rerun sink tiles them
+    (:func:`recorders.style.code_mosaic`), false-coloured RGB; (1, 1, 3) when empty."""
+    if len(result) == 0:
+        return np.zeros((1, 1, 3), np.uint8)
+    mosaic, _ = style_mosaic(result.poses.codes, MOSAIC_GAP)
+    return colour_codes(mosaic, _palette(bits), bits)[..., :3]
+
+
+@functools.cache
+def _palette(bits: int) -> NDArray[np.uint32]:
+    return code_palette(bits)
 
 
 class McapSink:

@@ -68,7 +68,15 @@ from jenga_stream.gravity import GravityEstimate
 from jenga_stream.objects import NF_SIZE_M
 from jenga_stream.selection.filters import ObjectBox, gravity_frame
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
-from recorders.style import FATE_COLOURS, FATE_LABELS, code_colours, fate_colour
+from recorders.style import (
+    FATE_COLOURS,
+    FATE_LABELS,
+    MOSAIC_GAP,
+    code_mosaic,
+    code_palette,
+    colour_codes,
+    fate_colour,
+)
 
 if TYPE_CHECKING:  # the pipeline pulls in torch; the sink only reads its result
     from jenga_stream.pipeline import FrameResult
@@ -92,9 +100,6 @@ LOG = "log"
 STAGE_ENTITIES = (BOXES, MASKS, CODES, BRICKS, PICKS, TRUTH)
 
 DEFAULT_GRPC_PORT = 9876  # what `rerun` connects to without arguments
-MOSAIC_COLUMNS = 8
-MOSAIC_GAP_PX = 2
-MOSAIC_GAP = -2  # code value of the gap between tiles (-1 is a tile's background)
 CAMERA_UP = np.array([0.0, -1.0, 0.0])  # OpenCV optical frame: image up is -y
 PICK_ARROW_M = 0.10
 OTHER_CLASS = len(FATE_COLOURS) + 1
@@ -608,45 +613,6 @@ def fate_label_image(
         window = labels[ys, xs]
         window[masks[i][ys, xs]] = FATE_CLASS.get(reasons[i], OTHER_CLASS)
     return labels
-
-
-def code_mosaic(
-    tiles: NDArray[np.int32], fill: int
-) -> tuple[NDArray[np.int32], NDArray[np.float32]]:
-    """(N, n, n) tiles -> (mosaic with ``fill`` between tiles, top-left corner of each tile
-    (N, 2) in x, y). ``MOSAIC_COLUMNS`` per row: a tile's place depends on its index only."""
-    count, n = tiles.shape[0], tiles.shape[1]
-    cols = min(MOSAIC_COLUMNS, count)
-    rows = -(-count // MOSAIC_COLUMNS)
-    step = n + MOSAIC_GAP_PX
-    mosaic = np.full((rows * step - MOSAIC_GAP_PX, cols * step - MOSAIC_GAP_PX), fill, tiles.dtype)
-    origins = np.zeros((count, 2), np.float32)
-    for i in range(count):
-        y, x = (i // MOSAIC_COLUMNS) * step, (i % MOSAIC_COLUMNS) * step
-        mosaic[y : y + n, x : x + n] = tiles[i]
-        origins[i] = (x, y)
-    return mosaic, origins
-
-
-def code_palette(bits: int) -> NDArray[np.uint32]:
-    """(514,) lookup table of RGBA pixels packed in uint32: entries 0..511 colour each
-    value of a code's 9 top bits (built with :func:`recorders.style.code_colours`, so the
-    colours are the same), 512 the background (-1), 513 the gap between mosaic tiles."""
-    top = np.arange(512, dtype=np.int64) << max(bits - 9, 0)
-    rgba = np.full((514, 4), 255, np.uint8)
-    rgba[:512, :3] = code_colours(top, bits)
-    rgba[512, :3] = 0
-    rgba[513, :3] = 60
-    return rgba.view(np.uint32).reshape(514)
-
-
-def colour_codes(codes: NDArray[np.int32], lut: NDArray[np.uint32], bits: int) -> NDArray[np.uint8]:
-    """Code image(s) (-1 background, ``MOSAIC_GAP``) -> RGBA (..., 4) via
-    :func:`code_palette`: one 4-byte gather, ~10x faster than ``code_colours`` on a
-    mosaic of 40 tiles of 64 x 64."""
-    c = np.asarray(codes, dtype=np.int32)
-    idx = np.where(c >= 0, (c >> max(bits - 9, 0)) & 0x1FF, 511 - c)  # -1 -> 512, -2 -> 513
-    return np.take(lut, idx).view(np.uint8).reshape(*c.shape, 4)
 
 
 def _corners(half: F64) -> F64:

@@ -8,6 +8,7 @@
 - :mod:`.trajectory` — a flange camera's motion and the IMU it would feel.
 - :mod:`.synthetic` — the live-like rendered source.
 - :mod:`.runner` — frame by frame: gravity, pipeline, sinks; drops, timings, shutdown.
+- :mod:`.run_summary` — what a run did (counts, stage-time quantiles), bounded in memory.
 - :mod:`.fake_pipeline` — a stand-in pipeline (no weights) for tests, soaks, kill trials.
 
 Sinks and recorders live in the top-level ``recorders`` package.

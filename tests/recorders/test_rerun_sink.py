@@ -22,17 +22,14 @@ from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.infer import Poses
 from jenga_stream.selection.select import Selection, SelectionConfig
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
-from recorders import rerun_sink
+from recorders import rerun_sink, style
 from recorders.rerun_sink import (
     FATE_CLASS,
     RerunSink,
-    code_mosaic,
-    code_palette,
-    colour_codes,
     fate_label_image,
     make_sinks,
 )
-from recorders.style import FATE_COLOURS, code_colours
+from recorders.style import FATE_COLOURS, code_colours, code_mosaic, code_palette, colour_codes
 
 W, H = 160, 120
 K = np.array([[140.0, 0.0, 80.0], [0.0, 140.0, 60.0], [0.0, 0.0, 1.0]])
@@ -424,13 +421,13 @@ def test_code_mosaic_places_tiles_by_index() -> None:
     tiles = np.zeros((10, 4, 4), np.int32)
     for i in range(10):
         tiles[i] = i + 1
-    mosaic, origins = code_mosaic(tiles, rerun_sink.MOSAIC_GAP)
-    gap = rerun_sink.MOSAIC_GAP_PX
+    mosaic, origins = code_mosaic(tiles, style.MOSAIC_GAP)
+    gap = style.MOSAIC_GAP_PX
     assert mosaic.shape == (2 * 4 + gap, 8 * 4 + 7 * gap)
     for i, (x, y) in enumerate(origins.astype(int)):
         assert (mosaic[y : y + 4, x : x + 4] == i + 1).all()
     assert tuple(origins[9]) == (1 * (4 + gap), 4 + gap)
-    assert (mosaic[:, 4 : 4 + gap] == rerun_sink.MOSAIC_GAP).all()
+    assert (mosaic[:, 4 : 4 + gap] == style.MOSAIC_GAP).all()
 
 
 @pytest.mark.parametrize("bits", [17, 9, 6])
@@ -439,7 +436,7 @@ def test_the_fast_code_colouring_matches_the_shared_style(bits: int) -> None:
     fast = colour_codes(codes, code_palette(bits), bits)
     np.testing.assert_array_equal(fast[..., :3], code_colours(codes, bits))
     assert (fast[..., 3] == 255).all()
-    gap = colour_codes(np.full((2, 2), rerun_sink.MOSAIC_GAP, np.int32), code_palette(bits), bits)
+    gap = colour_codes(np.full((2, 2), style.MOSAIC_GAP, np.int32), code_palette(bits), bits)
     assert (gap[..., :3] == 60).all()
 
 
