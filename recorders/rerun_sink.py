@@ -11,7 +11,8 @@ Entity tree (what the blueprint sent at start shows)::
     camera/image            the RGB frame (JPEG, see ``jpeg_quality``)
     camera/image/boxes      detections, coloured by fate, "#3 occluded r=0.62 h=0.41m"
     camera/image/masks      visible masks, class id = fate (AnnotationContext at "/")
-    stages/codes            every candidate's code image, tiled 8 per row
+    stages/codes            every candidate's code image, tiled 8 per row (class ids
+                            coloured by the AnnotationContext logged there)
     stages/codes/tiles      tile outlines coloured by fate, labelled "#i"
     world                   gravity-aligned, z up (see below)
     world/camera            camera pose (Transform3D); world/camera/image the frustum (Pinhole)
@@ -72,9 +73,9 @@ from recorders.style import (
     FATE_COLOURS,
     FATE_LABELS,
     MOSAIC_GAP,
+    code_class_ids,
+    code_classes,
     code_mosaic,
-    code_palette,
-    colour_codes,
     fate_colour,
 )
 
@@ -157,7 +158,6 @@ class RerunSink:
         self._half = extents / 2.0
         self._box = ObjectBox(_corners(self._half), extents)
         self._code_bits = code_bits
-        self._palette = code_palette(code_bits)
         self._jpeg_quality = jpeg_quality
         self._last_frame: int | None = None
         self._pinhole: tuple[tuple[float, ...], tuple[int, ...]] | None = None
@@ -370,9 +370,11 @@ class RerunSink:
             self.rec.log(CODES, rr.Clear(recursive=True))
             return
         mosaic, origins = code_mosaic(codes, MOSAIC_GAP)
-        rgba = colour_codes(mosaic, self._palette, self._code_bits)
         n = codes.shape[1]
-        self.rec.log(CODES, rr.Image(rgba, color_model="RGBA"))
+        # class ids (2 bytes a pixel) coloured by CODES' own annotation context: half the
+        # bytes of RGBA and no colouring pass per frame
+        ids = code_class_ids(mosaic, self._code_bits)
+        self.rec.log(CODES, rr.SegmentationImage(ids, opacity=1.0))
         self.rec.log(
             CODE_TILES,
             rr.Boxes2D(
@@ -510,6 +512,7 @@ class RerunSink:
         ]
         classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=OTHER_CLASS, label="other")))
         self.rec.log("/", rr.AnnotationContext(classes), static=True)
+        self.rec.log(CODES, rr.AnnotationContext(code_classes(self._code_bits)), static=True)
         self.rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for name in ("acc", "gyro"):
             for axis, colour in zip(

@@ -86,3 +86,25 @@ def colour_codes(codes: NDArray[np.int32], lut: NDArray[np.uint32], bits: int) -
     c = np.asarray(codes, dtype=np.int32)
     idx = np.where(c >= 0, (c >> max(bits - 9, 0)) & 0x1FF, 511 - c)  # -1 -> 512, -2 -> 513
     return np.take(lut, idx).view(np.uint8).reshape(*c.shape, 4)
+
+
+def code_class_ids(codes: NDArray[np.int32], bits: int) -> NDArray[np.uint16]:
+    """Code image(s) -> class ids for a segmentation image coloured by
+    :func:`code_classes`: 1 + a code's 9 top bits, 0 the background (-1), 513 the gap."""
+    c = np.asarray(codes, dtype=np.int32)
+    ids = np.where(c >= 0, ((c >> max(bits - 9, 0)) & 0x1FF) + 1, 0)
+    return np.where(c == MOSAIC_GAP, 513, ids).astype(np.uint16)
+
+
+def code_classes(bits: int) -> list[tuple[int, str, tuple[int, int, int]]]:
+    """(class id, label, RGB) for every :func:`code_class_ids` value, the colours of
+    :func:`code_palette` (so both sinks draw codes alike)."""
+    rgb = code_palette(bits).view(np.uint8).reshape(-1, 4)[:, :3].astype(int)
+
+    def colour(i: int) -> tuple[int, int, int]:
+        return (int(rgb[i, 0]), int(rgb[i, 1]), int(rgb[i, 2]))
+
+    out = [(0, "background", colour(512))]
+    out += [(k + 1, f"code {k:03x}..", colour(k)) for k in range(512)]
+    out.append((513, "gap", colour(513)))
+    return out

@@ -255,6 +255,28 @@ def times_of(path: Path, entity: str, component: str) -> list[int]:
     return sorted(out)
 
 
+def test_code_mosaic_is_class_ids_coloured_like_the_code_colours(recorded: Path) -> None:
+    ((context,),) = column(recorded, "stages/codes", "AnnotationContext:context")
+    rgb_of = {
+        e["class_id"]: (
+            (e["class_description"]["info"]["color"] >> 24) & 255,
+            (e["class_description"]["info"]["color"] >> 16) & 255,
+            (e["class_description"]["info"]["color"] >> 8) & 255,
+        )
+        for e in context
+    }
+    fmt = first_row(recorded, "stages/codes", "SegmentationImage:format")[0]
+    buf = np.asarray(first_row(recorded, "stages/codes", "SegmentationImage:buffer")[0], np.uint8)
+    ids = buf.view(np.uint16).reshape(fmt["height"], fmt["width"])
+    mosaic, _ = code_mosaic(frame_result().poses.codes, style.MOSAIC_GAP)
+    assert ids.shape == mosaic.shape
+    drawn = np.array([rgb_of[int(i)] for i in ids.ravel()], np.uint8).reshape(*ids.shape, 3)
+    tiles = mosaic >= -1
+    np.testing.assert_array_equal(drawn[tiles], code_colours(mosaic, 17)[tiles])
+    assert (drawn[mosaic == style.MOSAIC_GAP] == 60).all()
+    assert set(np.unique(ids[mosaic >= 0])) <= set(range(1, 513))  # 0 is never a code
+
+
 def test_a_skipped_frame_logs_the_image_and_clears_the_overlays(recorded: Path) -> None:
     stamps = [T0_NS + i * FRAME_DT_NS for i in range(3)]
     assert stamps[1] in sensor_ns(recorded, "camera/image")
