@@ -29,7 +29,7 @@ import io
 import json
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +70,6 @@ from foxglove.messages import (
     Timestamp,
     Vector3,
 )
-from numpy.typing import NDArray
 from PIL import Image
 
 from jenga_stream.geometry import quat_xyzw, quats_xyzw, world_from_camera_rotation
@@ -78,11 +77,12 @@ from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
 from recorders.style import (
+    CODE_BACKGROUND,
     FATE_COLOURS,
     FATE_LABELS,
     MOSAIC_GAP,
+    code_colour_index,
     code_palette,
-    colour_codes,
     fate_colour,
 )
 from recorders.style import code_mosaic as style_mosaic
@@ -242,27 +242,37 @@ def mask_image(result: FrameResult) -> np.ndarray:
 
 
 def mask_png(result: FrameResult) -> bytes:
-    """:func:`mask_image` as a palette PNG: one byte per pixel, 4x cheaper to encode than
-    RGB, and it decodes to exactly the same colours."""
-    im = Image.fromarray(mask_labels(result), mode="P")
-    im.putpalette(_PALETTE.ravel().tolist())
-    buf = io.BytesIO()
-    im.save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
+    """:func:`mask_image` as a palette PNG (decodes to exactly the same colours)."""
+    return _palette_png(mask_labels(result), _PALETTE.ravel().tolist())
 
 
 def code_mosaic(result: FrameResult, bits: int) -> np.ndarray:
     """All code images tiled row-major in detection order, as the Rerun sink tiles them
-    (:func:`recorders.style.code_mosaic`), false-coloured RGB; (1, 1, 3) when empty."""
+    (:func:`recorders.style.code_mosaic`): palette indices (:func:`code_colour_index`),
+    (1, 1) when there are none."""
     if len(result) == 0:
-        return np.zeros((1, 1, 3), np.uint8)
+        return np.full((1, 1), CODE_BACKGROUND, np.uint8)
     mosaic, _ = style_mosaic(result.poses.codes, MOSAIC_GAP)
-    return colour_codes(mosaic, _palette(bits), bits)[..., :3]
+    return code_colour_index(mosaic, bits)
+
+
+def code_png(result: FrameResult, bits: int) -> bytes:
+    """:func:`code_mosaic` as a palette PNG in the code colours (:func:`code_palette`)."""
+    return _palette_png(code_mosaic(result, bits), _code_palette(bits))
 
 
 @functools.cache
-def _palette(bits: int) -> NDArray[np.uint32]:
-    return code_palette(bits)
+def _code_palette(bits: int) -> tuple[int, ...]:
+    return tuple(code_palette(bits).ravel().tolist())
+
+
+def _palette_png(index: np.ndarray, palette: Sequence[int]) -> bytes:
+    """One byte a pixel: ~4x cheaper to encode than RGB, decodes to exactly the colours."""
+    im = Image.fromarray(index, mode="P")
+    im.putpalette(list(palette))
+    buf = io.BytesIO()
+    im.save(buf, format="PNG", compress_level=1)
+    return buf.getvalue()
 
 
 class McapSink:
@@ -472,7 +482,7 @@ class McapSink:
                 CompressedImage(
                     timestamp=ts,
                     frame_id="codes",
-                    data=self._encode(code_mosaic(result, self.bits), "png"),
+                    data=code_png(result, self.bits),
                     format="png",
                 ),
                 log_time=t,

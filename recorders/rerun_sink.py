@@ -73,8 +73,8 @@ from recorders.style import (
     FATE_COLOURS,
     FATE_LABELS,
     MOSAIC_GAP,
-    code_class_ids,
     code_classes,
+    code_colour_index,
     code_mosaic,
     fate_colour,
 )
@@ -371,9 +371,9 @@ class RerunSink:
             return
         mosaic, origins = code_mosaic(codes, MOSAIC_GAP)
         n = codes.shape[1]
-        # class ids (2 bytes a pixel) coloured by CODES' own annotation context: half the
-        # bytes of RGBA and no colouring pass per frame
-        ids = code_class_ids(mosaic, self._code_bits)
+        # palette indices (1 byte a pixel) coloured by CODES' own annotation context: a
+        # quarter of the bytes of RGBA and no colouring pass per frame
+        ids = code_colour_index(mosaic, self._code_bits) + np.uint8(1)  # see code_classes
         self.rec.log(CODES, rr.SegmentationImage(ids, opacity=1.0))
         self.rec.log(
             CODE_TILES,

@@ -31,16 +31,23 @@ def fate_colour(reason: str) -> tuple[int, int, int]:
     return FATE_COLOURS.get(reason, (255, 255, 255))
 
 
+#: Code images are drawn by their leading bits: the ones the network gets right (bits
+#: 8+ are near chance, docs/pose.md), and few enough colours for a palette PNG.
+CODE_COLOUR_BITS = 7
+_N_CODE_COLOURS = 2**CODE_COLOUR_BITS
+
+
 def code_colours(codes: np.ndarray, bits: int) -> np.ndarray:
-    """Code image (n, n) int (-1 = background) -> RGB uint8: the 3 x 3 most significant
-    bits as R, G, B levels, so neighbouring surface regions get distinct colours."""
+    """Code image (n, n) int (-1 = background) -> RGB uint8: the 7 leading bits as
+    R (3 bits), G (2) and B (2) levels, so neighbouring surface regions get distinct
+    colours. The reference for the lookup tables below."""
     c = np.asarray(codes, dtype=np.int64)
     out = np.zeros((*c.shape, 3), np.uint8)
     fg = c >= 0
-    top = (c[fg] >> max(bits - 9, 0)) & 0x1FF
-    for ch in range(3):
-        level = (top >> (6 - 3 * ch)) & 0x7
-        out[..., ch][fg] = (40 + level * 30).astype(np.uint8)
+    top = (c[fg] >> max(bits - CODE_COLOUR_BITS, 0)) & (_N_CODE_COLOURS - 1)
+    out[..., 0][fg] = (40 + (top >> 4) * 30).astype(np.uint8)
+    out[..., 1][fg] = (40 + ((top >> 2) & 3) * 70).astype(np.uint8)
+    out[..., 2][fg] = (40 + (top & 3) * 70).astype(np.uint8)
     return out
 
 
@@ -67,44 +74,42 @@ def code_mosaic(
     return mosaic, origins
 
 
-def code_palette(bits: int) -> NDArray[np.uint32]:
-    """(514,) lookup table of RGBA pixels packed in uint32: entries 0..511 colour each
-    value of a code's 9 top bits (built with :func:`code_colours`, so the
-    colours are the same), 512 the background (-1), 513 the gap between mosaic tiles."""
-    top = np.arange(512, dtype=np.int64) << max(bits - 9, 0)
-    rgba = np.full((514, 4), 255, np.uint8)
-    rgba[:512, :3] = code_colours(top, bits)
-    rgba[512, :3] = 0
-    rgba[513, :3] = 60
-    return rgba.view(np.uint32).reshape(514)
-
-
-def colour_codes(codes: NDArray[np.int32], lut: NDArray[np.uint32], bits: int) -> NDArray[np.uint8]:
-    """Code image(s) (-1 background, ``MOSAIC_GAP``) -> RGBA (..., 4) via
-    :func:`code_palette`: one 4-byte gather, ~10x faster than ``code_colours`` on a
-    mosaic of 40 tiles of 64 x 64."""
+def code_colour_index(codes: NDArray[np.int32], bits: int) -> NDArray[np.uint8]:
+    """Code image(s) -> palette index: a code's 7 leading bits (0..127), then
+    ``CODE_BACKGROUND`` for -1 and ``CODE_GAP`` for the mosaic gap."""
     c = np.asarray(codes, dtype=np.int32)
-    idx = np.where(c >= 0, (c >> max(bits - 9, 0)) & 0x1FF, 511 - c)  # -1 -> 512, -2 -> 513
-    return np.take(lut, idx).view(np.uint8).reshape(*c.shape, 4)
+    top = (c >> max(bits - CODE_COLOUR_BITS, 0)) & (_N_CODE_COLOURS - 1)
+    idx = np.where(c >= 0, top, np.where(c == MOSAIC_GAP, CODE_GAP, CODE_BACKGROUND))
+    return idx.astype(np.uint8)
 
 
-def code_class_ids(codes: NDArray[np.int32], bits: int) -> NDArray[np.uint16]:
-    """Code image(s) -> class ids for a segmentation image coloured by
-    :func:`code_classes`: 1 + a code's 9 top bits, 0 the background (-1), 513 the gap."""
-    c = np.asarray(codes, dtype=np.int32)
-    ids = np.where(c >= 0, ((c >> max(bits - 9, 0)) & 0x1FF) + 1, 0)
-    return np.where(c == MOSAIC_GAP, 513, ids).astype(np.uint16)
+CODE_BACKGROUND = _N_CODE_COLOURS  # palette index of a tile's background (black)
+CODE_GAP = _N_CODE_COLOURS + 1  # palette index of the gap between tiles (grey)
+
+
+def code_palette(bits: int) -> NDArray[np.uint8]:
+    """(130, 3) RGB for every :func:`code_colour_index` value (built with
+    :func:`code_colours`, so the colours are the same): 128 codes, background, gap."""
+    top = np.arange(_N_CODE_COLOURS, dtype=np.int64) << max(bits - CODE_COLOUR_BITS, 0)
+    rgb = np.zeros((_N_CODE_COLOURS + 2, 3), np.uint8)
+    rgb[:_N_CODE_COLOURS] = code_colours(top, bits)
+    rgb[CODE_GAP] = 60
+    return rgb
+
+
+def colour_codes(codes: NDArray[np.int32], bits: int) -> NDArray[np.uint8]:
+    """Code image(s) -> RGB (..., 3) through the palette: one gather, ~10x faster than
+    :func:`code_colours` on a mosaic of 40 tiles of 64 x 64."""
+    return code_palette(bits)[code_colour_index(codes, bits)]
 
 
 def code_classes(bits: int) -> list[tuple[int, str, tuple[int, int, int]]]:
-    """(class id, label, RGB) for every :func:`code_class_ids` value, the colours of
-    :func:`code_palette` (so both sinks draw codes alike)."""
-    rgb = code_palette(bits).view(np.uint8).reshape(-1, 4)[:, :3].astype(int)
-
-    def colour(i: int) -> tuple[int, int, int]:
-        return (int(rgb[i, 0]), int(rgb[i, 1]), int(rgb[i, 2]))
-
-    out = [(0, "background", colour(512))]
-    out += [(k + 1, f"code {k:03x}..", colour(k)) for k in range(512)]
-    out.append((513, "gap", colour(513)))
-    return out
+    """(class id, label, RGB) for a segmentation image of 1 + :func:`code_colour_index`
+    (the Rerun sink's code mosaic; class 0, which a viewer may leave transparent, is never
+    used), in the palette's colours so both sinks draw codes alike."""
+    rgb = code_palette(bits)
+    labels = [f"code {k:07b}.." for k in range(_N_CODE_COLOURS)] + ["background", "gap"]
+    return [
+        (k + 1, label, (int(rgb[k, 0]), int(rgb[k, 1]), int(rgb[k, 2])))
+        for k, label in enumerate(labels)
+    ]

@@ -267,14 +267,15 @@ def test_code_mosaic_is_class_ids_coloured_like_the_code_colours(recorded: Path)
     }
     fmt = first_row(recorded, "stages/codes", "SegmentationImage:format")[0]
     buf = np.asarray(first_row(recorded, "stages/codes", "SegmentationImage:buffer")[0], np.uint8)
-    ids = buf.view(np.uint16).reshape(fmt["height"], fmt["width"])
+    ids = buf.reshape(fmt["height"], fmt["width"])  # one byte a pixel
     mosaic, _ = code_mosaic(frame_result().poses.codes, style.MOSAIC_GAP)
     assert ids.shape == mosaic.shape
     drawn = np.array([rgb_of[int(i)] for i in ids.ravel()], np.uint8).reshape(*ids.shape, 3)
     tiles = mosaic >= -1
     np.testing.assert_array_equal(drawn[tiles], code_colours(mosaic, 17)[tiles])
     assert (drawn[mosaic == style.MOSAIC_GAP] == 60).all()
-    assert set(np.unique(ids[mosaic >= 0])) <= set(range(1, 513))  # 0 is never a code
+    assert (drawn[mosaic == -1] == 0).all()  # a tile's background is black
+    assert ids.min() >= 1 and len(np.unique(ids[mosaic >= 0])) > 1  # class 0 unused
 
 
 def test_a_skipped_frame_logs_the_image_and_clears_the_overlays(recorded: Path) -> None:
@@ -455,11 +456,14 @@ def test_code_mosaic_places_tiles_by_index() -> None:
 @pytest.mark.parametrize("bits", [17, 9, 6])
 def test_the_fast_code_colouring_matches_the_shared_style(bits: int) -> None:
     codes = np.random.default_rng(bits).integers(-1, 2**bits, (3, 64, 64)).astype(np.int32)
-    fast = colour_codes(codes, code_palette(bits), bits)
-    np.testing.assert_array_equal(fast[..., :3], code_colours(codes, bits))
-    assert (fast[..., 3] == 255).all()
-    gap = colour_codes(np.full((2, 2), style.MOSAIC_GAP, np.int32), code_palette(bits), bits)
-    assert (gap[..., :3] == 60).all()
+    np.testing.assert_array_equal(colour_codes(codes, bits), code_colours(codes, bits))
+    gap = colour_codes(np.full((2, 2), style.MOSAIC_GAP, np.int32), bits)
+    assert (gap == 60).all()
+    # 7 leading bits: codes that differ only below them share a colour, others do not
+    shift = max(bits - style.CODE_COLOUR_BITS, 0)
+    same = np.array([5 << shift, (5 << shift) + (1 << shift) - 1])
+    assert (code_colours(same, bits)[0] == code_colours(same, bits)[1]).all()
+    assert len({tuple(c) for c in code_palette(bits)[: 2**style.CODE_COLOUR_BITS]}) == 128
 
 
 class FakeServerSink:
