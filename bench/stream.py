@@ -4,8 +4,12 @@
 
 Each variant replays the whole recording through McapSource -> Runner (gravity,
 pipeline with the shipped weights) -> sinks: none, the annotated MCAP, Rerun
-(.rrd), and both. Prints frames/s, pipeline ms per frame (p50) and what the sinks
-add (their ms per frame over the pipeline's). Outputs go to a temporary directory.
+(.rrd), and both. Prints frames/s, pipeline ms per frame (p50), the sinks' own ms
+per frame (p50, timed by the runner around their ``write``) over the pipeline's, and
+two whole-run figures that also count the sinks' background threads (compression,
+file writes) and their effect on the pipeline: wall time per frame and process CPU
+time per frame, each relative to the run without sinks. Outputs go to a temporary
+directory.
 """
 
 from __future__ import annotations
@@ -37,7 +41,11 @@ def main() -> None:
     bits = pipe.pose.config.model.bits
     with tempfile.TemporaryDirectory() as tmp:
         print(f"# {args.recording}, shipped weights {pipe.versions}")
-        print("sinks       frames/s  pipeline ms  sinks ms  sinks/pipeline")
+        print(
+            "sinks       frames/s  pipeline ms  sinks ms  sinks/pipeline  "
+            "wall ms/frame (+vs none)  CPU ms/frame (+vs none)"
+        )
+        base: tuple[float, float] | None = None
         for variant in ("none", "mcap", "rerun", "both"):
             for run in range(args.repeat):
                 sinks: list = []
@@ -58,13 +66,20 @@ def main() -> None:
                         )
                     )
                 runner = Runner(McapSource(args.recording), pipe, sinks, progress=False)
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 s = runner.run()
-                wall = time.perf_counter() - t
+                wall, cpu = time.perf_counter() - t, time.process_time() - c
             total = s.stage_p50("total")
             sink_ms = s.stage_p50("sinks")
             fps = s.frames / wall
-            print(f"{variant:<10} {fps:9.2f} {total:12.1f} {sink_ms:9.1f} {sink_ms / total:14.0%}")
+            wall_ms, cpu_ms = 1000 * wall / s.frames, 1000 * cpu / s.frames
+            base = base or (wall_ms, cpu_ms)
+            print(
+                f"{variant:<10} {fps:9.2f} {total:12.1f} {sink_ms:9.1f} {sink_ms / total:14.0%}  "
+                f"{wall_ms:13.1f} ({wall_ms / base[0] - 1:+4.0%})  "
+                f"{cpu_ms:12.1f} ({cpu_ms / base[1] - 1:+4.0%})",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
