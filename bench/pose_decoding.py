@@ -3,9 +3,9 @@
     python bench/pose_decoding.py --data DATA/val [--weights P] [--instances 300]
 
 GT visible boxes of bricks with visib_fract >= 0.5 (every k-th instance, spread over
-the split) are decoded with each (bit_margin, min_bits, reprojection_px, LM iterations)
-setting;
-prints ADD-S < 0.1 d recall, BOP-style AR_MSSD and the PnP + mask ms per RoI.
+the split) are decoded with each setting of (bit_margin, min_bits, reprojection_px, LM
+iterations, max points); prints ADD-S < 0.1 d recall, BOP-style AR_MSSD and the PnP +
+mask ms per RoI.
 The network runs once per RoI (its logits are kept); only the decoding differs between
 rows.
 """
@@ -29,20 +29,23 @@ from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import read_instances
 
-#: (bit_margin, min_bits, reprojection_px, LM refinement iterations)
+#: (bit_margin, min_bits, reprojection_px, LM refinement iterations, max points)
 SETTINGS = [
-    (0.0, 1, 3.0, 20),
-    (0.0, 1, 10.0, 20),
-    (0.25, 4, 5.0, 20),
-    (0.25, 4, 10.0, 20),
-    (0.25, 4, 20.0, 20),
-    (0.1, 4, 10.0, 20),
-    (0.15, 4, 10.0, 20),
-    (0.35, 4, 10.0, 20),
-    (0.4, 4, 10.0, 20),
-    (0.25, 6, 10.0, 20),
-    (0.25, 4, 10.0, 10),
-    (0.25, 4, 10.0, 5),
+    (0.0, 1, 3.0, 20, 200),
+    (0.0, 1, 10.0, 20, 200),
+    (0.25, 4, 5.0, 20, 200),
+    (0.25, 4, 10.0, 20, 200),
+    (0.25, 4, 20.0, 20, 200),
+    (0.1, 4, 10.0, 20, 200),
+    (0.15, 4, 10.0, 20, 200),
+    (0.35, 4, 10.0, 20, 200),
+    (0.4, 4, 10.0, 20, 200),
+    (0.25, 6, 10.0, 20, 200),
+    (0.25, 4, 10.0, 10, 200),
+    (0.25, 4, 10.0, 5, 200),
+    (0.25, 4, 10.0, 10, 100),
+    (0.25, 4, 10.0, 10, 400),
+    (0.25, 4, 10.0, 10, 800),
 ]
 
 
@@ -65,16 +68,18 @@ def main() -> None:
         cached.append((rgb, inst, base.logits(rgb, [roi])))
     print(f"# {len(insts)} val instances (visib >= 0.5), weights {base.weights_id}")
     print(
-        f"{'margin':>6} {'min':>4} {'px':>5} {'LM':>3}  {'ADD-S<0.1d':>10} {'AR_MSSD':>8} "
+        f"{'margin':>6} {'min':>4} {'px':>5} {'LM':>3} {'pts':>4}  {'ADD-S<0.1d':>10} "
+        f"{'AR_MSSD':>8} "
         f"{'ms/RoI':>7}"
     )
-    for margin, min_bits, px, lm in SETTINGS:
+    for margin, min_bits, px, lm, pts in SETTINGS:
         est = PoseEstimator(
             args.weights,
             bit_margin=margin,
             min_bits=min_bits,
             reprojection_px=px,
             refine_iterations=lm,
+            max_points=pts,
             decode_threads=1,
         )
         ok_adds, recalls, secs = [], [], 0.0
@@ -99,7 +104,7 @@ def main() -> None:
             ok_adds.append(a < 0.1 * d)
             recalls.append(np.mean([m < th * d for th in THRESHOLDS]))
         print(
-            f"{margin:6.2f} {min_bits:4d} {px:5.1f} {lm:3d}  {np.mean(ok_adds):10.3f} "
+            f"{margin:6.2f} {min_bits:4d} {px:5.1f} {lm:3d} {pts:4d}  {np.mean(ok_adds):10.3f} "
             f"{np.mean(recalls):8.3f} {1000 * secs / len(cached):7.2f}",
             flush=True,
         )

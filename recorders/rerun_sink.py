@@ -124,7 +124,8 @@ class RerunSink:
     JPEG costs ~1.5 ms more per frame than raw but writes ~30x fewer bytes (~34 KiB
     per frame in all vs ~940 KiB), which is what a long .rrd and a live viewer need.
     ``flush_frames``/``flush_s``: after this many frames or seconds, whichever comes
-    first, the IMU samples gathered since go out (one chunk per axis) and, with an .rrd,
+    first, the IMU samples and scalar series gathered since go out (one chunk per series:
+    a ``log`` per value was most of the sink's Python time) and, with an .rrd,
     :meth:`write` waits until the file has what was logged: backpressure, so memory stays
     flat however fast frames come. Logged data is batched over the same interval, because
     the file sink keeps a ~5 kB index entry per chunk in memory until it writes the footer:
@@ -167,6 +168,8 @@ class RerunSink:
         self._flush_s, self._flush_frames = float(flush_s), max(int(flush_frames), 1)
         self._last_flush, self._unflushed = time.monotonic(), 0
         self._imu_pending: list[ImuSamples] = []
+        self._scalars_pending: dict[str, list[tuple[int, int | None, float]]] = {}
+        self._now: tuple[int, int | None] = (0, None)
         # about one chunk per entity per flush (or per 16 MiB): each costs memory until the
         # footer is written
         batching = (
@@ -222,13 +225,15 @@ class RerunSink:
 
     def _maybe_flush(self) -> None:
         """Every ``flush_frames`` frames or ``flush_s`` seconds, whichever comes first: the
-        IMU samples gathered since, one chunk per axis; then, with an .rrd, wait until what
-        was logged is in the file (backpressure: the SDK queues without bound)."""
+        IMU samples and the scalars gathered since, one chunk per series; then, with an
+        .rrd, wait until what was logged is in the file (backpressure: the SDK queues
+        without bound)."""
         self._unflushed += 1
         now = time.monotonic()
         if self._unflushed < self._flush_frames and now - self._last_flush < self._flush_s:
             return
         self._send_imu()
+        self._send_scalars()
         if self.rrd is not None:
             with contextlib.suppress(Exception):  # a stuck writer: go on; close() flushes again
                 self.rec.flush(timeout_sec=60.0)
@@ -249,6 +254,7 @@ class RerunSink:
             return
         self._closed = True
         self._send_imu()
+        self._send_scalars()
         self.rec.flush()
         self.rec.disconnect()
 
@@ -268,13 +274,32 @@ class RerunSink:
     def _set_time(self, t_ns: int, frame_index: int | None) -> None:
         self.rec.reset_time()  # nothing carries over from a previous call's time
         self.rec.set_time("sensor_time", timestamp=np.datetime64(int(t_ns), "ns"))
+        self._now = (int(t_ns), None if frame_index is None else int(frame_index))
         if frame_index is not None:
             self.rec.set_time("frame", sequence=int(frame_index))
             self._last_frame = int(frame_index)
 
     def _scalar(self, path: str, value: float) -> None:
+        """Gathered at the current frame's times and sent as columns with the IMU: one
+        call per series per flush instead of one ``log`` per value (most of the sink's
+        Python time went to building single-scalar archetypes)."""
         if math.isfinite(value):
-            self.rec.log(path, rr.Scalars(float(value)))
+            self._scalars_pending.setdefault(path, []).append((*self._now, float(value)))
+
+    def _send_scalars(self) -> None:
+        pending, self._scalars_pending = self._scalars_pending, {}
+        for path, rows in pending.items():
+            t_ns, frame, values = zip(*rows, strict=True)
+            indexes = [
+                rr.TimeColumn(
+                    "sensor_time", timestamp=np.asarray(t_ns, np.int64).astype("datetime64[ns]")
+                )
+            ]
+            if all(f is not None for f in frame):
+                indexes.append(rr.TimeColumn("frame", sequence=np.asarray(frame, np.int64)))
+            self.rec.send_columns(
+                path, indexes=indexes, columns=rr.Scalars.columns(scalars=np.asarray(values))
+            )
 
     def _text(self, text: str, level: str) -> None:
         lvl = level.strip().upper()

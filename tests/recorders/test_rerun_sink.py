@@ -331,6 +331,11 @@ def test_timings_counts_and_the_per_frame_log_line(recorded: Path) -> None:
     assert [v[0] for v in column(recorded, "timing/gravity", "Scalars:scalars")] == [0.25] * 3
     assert len(column(recorded, "timing/rerun_sink", "Scalars:scalars")) == 3
     assert [v[0] for v in column(recorded, "counts/picks", "Scalars:scalars")] == [1.0, 1.0]
+    # sent as columns at flush time, each value still at its own frame's times
+    stamps = [T0_NS + i * FRAME_DT_NS for i in range(3)]
+    assert sensor_ns(recorded, "timing/detect") == stamps[::2]
+    assert sensor_ns(recorded, "timing/gravity") == stamps
+    assert sorted(_int_column(recorded, "timing/gravity", "frame")) == [0, 1, 2]
     lines = [txt for _, _, txt in texts(recorded) if txt.startswith("frame 0 ")]
     assert len(lines) == 1
     assert "rank 0 #3" in lines[0] and "1 occluded" in lines[0] and "1 blocked" in lines[0]
