@@ -47,11 +47,11 @@ class PoseEstimator:
         weights: Path | None = None,
         *,
         bf16: bool = True,
-        max_points: int = 200,
+        max_points: int = 400,
         bit_margin: float = 0.25,
-        min_bits: int = 4,
+        min_bits: int = 7,
         reprojection_px: float = 10.0,
-        refine_iterations: int = 10,  # = 20 on val (bench/pose_decoding.py), half the cost
+        refine_iterations: int = 10,  # as good as 20 on val, half the cost
         decode_threads: int = 2,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
@@ -72,7 +72,9 @@ class PoseEstimator:
         # prefix decoding: a pixel's code is read only down to its first uncertain bit
         # (|p - 0.5| < bit_margin); a k-bit prefix names a group whose 3D point is the mean
         # of its leaves (groups are balanced, so a plain mean). Uncertain low bits would
-        # only add noise around that same mean.
+        # only add noise around that same mean. Cells with fewer than ``min_bits`` sure
+        # bits are left out. The defaults (margin 0.25, 7 bits, 10 px, 400 points) are the
+        # best of bench/pose_decoding.py on 1000 val bricks (docs/pose.md).
         self.bit_margin, self.min_bits, self.reprojection_px = bit_margin, min_bits, reprojection_px
         self.refine_iterations = refine_iterations
         self.level_centres = level_centres(self.centres)
