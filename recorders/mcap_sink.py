@@ -24,12 +24,10 @@ recoverable (see docs/streaming.md).
 
 from __future__ import annotations
 
-import functools
-import io
 import json
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -70,22 +68,16 @@ from foxglove.messages import (
     Timestamp,
     Vector3,
 )
-from PIL import Image
 
 from jenga_stream.geometry import quat_xyzw, quats_xyzw, world_from_camera_rotation
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
+from recorders.renderings import pngs
 from recorders.style import (
-    CODE_BACKGROUND,
-    FATE_COLOURS,
     FATE_LABELS,
-    MOSAIC_GAP,
-    code_colour_index,
-    code_palette,
     fate_colour,
 )
-from recorders.style import code_mosaic as style_mosaic
 
 RESULT_SCHEMA = {
     "title": "jenga.FrameResult",
@@ -206,73 +198,6 @@ def _strict(rec: dict[str, Any]) -> dict[str, Any]:
     except ValueError:
         out: dict[str, Any] = _strict_json(rec)
         return out
-
-
-_FATES = tuple(FATE_COLOURS)  # palette index i + 1 = fate i; 0 = background
-_PALETTE = np.zeros((256, 3), np.uint8)
-for _i, _fate in enumerate(_FATES):
-    _PALETTE[_i + 1] = FATE_COLOURS[_fate]
-
-
-def mask_labels(result: FrameResult) -> np.ndarray:
-    """(H, W) uint8: 1 + the fate index of the visible mask at each pixel, 0 = none."""
-    w, h = result.image_size
-    out = np.zeros((h, w), np.uint8)
-    for i in range(len(result)):
-        # a pasted mask lives inside its RoI window: paint only there (10x cheaper)
-        if i < len(result.poses.rois):
-            roi = result.poses.rois[i]
-            xa, ya = max(int(np.floor(roi.x0)), 0), max(int(np.floor(roi.y0)), 0)
-            xb = min(int(np.ceil(roi.x0 + roi.side)) + 1, w)
-            yb = min(int(np.ceil(roi.y0 + roi.side)) + 1, h)
-        else:
-            xa, ya, xb, yb = 0, 0, w, h
-        if xa >= xb or ya >= yb:
-            continue
-        reason = result.selection.reasons[i]
-        label = _FATES.index(reason) + 1 if reason in _FATES else 0
-        window = out[ya:yb, xa:xb]
-        window[result.poses.masks[i][ya:yb, xa:xb]] = label
-    return out
-
-
-def mask_image(result: FrameResult) -> np.ndarray:
-    """Visible masks painted in their fate colour on black (H, W, 3) RGB."""
-    return _PALETTE[mask_labels(result)]
-
-
-def mask_png(result: FrameResult) -> bytes:
-    """:func:`mask_image` as a palette PNG (decodes to exactly the same colours)."""
-    return _palette_png(mask_labels(result), _PALETTE.ravel().tolist())
-
-
-def code_mosaic(result: FrameResult, bits: int) -> np.ndarray:
-    """All code images tiled row-major in detection order, as the Rerun sink tiles them
-    (:func:`recorders.style.code_mosaic`): palette indices (:func:`code_colour_index`),
-    (1, 1) when there are none."""
-    if len(result) == 0:
-        return np.full((1, 1), CODE_BACKGROUND, np.uint8)
-    mosaic, _ = style_mosaic(result.poses.codes, MOSAIC_GAP)
-    return code_colour_index(mosaic, bits)
-
-
-def code_png(result: FrameResult, bits: int) -> bytes:
-    """:func:`code_mosaic` as a palette PNG in the code colours (:func:`code_palette`)."""
-    return _palette_png(code_mosaic(result, bits), _code_palette(bits))
-
-
-@functools.cache
-def _code_palette(bits: int) -> tuple[int, ...]:
-    return tuple(code_palette(bits).ravel().tolist())
-
-
-def _palette_png(index: np.ndarray, palette: Sequence[int]) -> bytes:
-    """One byte a pixel: ~4x cheaper to encode than RGB, decodes to exactly the colours."""
-    im = Image.fromarray(index, mode="P")
-    im.putpalette(list(palette))
-    buf = io.BytesIO()
-    im.save(buf, format="PNG", compress_level=1)
-    return buf.getvalue()
 
 
 class McapSink:
@@ -473,7 +398,7 @@ class McapSink:
                 CompressedImage(
                     timestamp=ts,
                     frame_id="camera",
-                    data=mask_png(result),
+                    data=pngs(result, self.bits).masks,
                     format="png",
                 ),
                 log_time=t,
@@ -482,7 +407,7 @@ class McapSink:
                 CompressedImage(
                     timestamp=ts,
                     frame_id="codes",
-                    data=code_png(result, self.bits),
+                    data=pngs(result, self.bits).codes,
                     format="png",
                 ),
                 log_time=t,

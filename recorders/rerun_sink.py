@@ -10,9 +10,8 @@ Entity tree (what the blueprint sent at start shows)::
 
     camera/image            the RGB frame (JPEG, see ``jpeg_quality``)
     camera/image/boxes      detections, coloured by fate, "#3 occluded r=0.62 h=0.41m"
-    camera/image/masks      visible masks, class id = fate (AnnotationContext at "/")
-    stages/codes            every candidate's code image, tiled 8 per row (class ids
-                            coloured by the AnnotationContext logged there)
+    camera/image/masks      visible masks coloured by fate (PNG, transparent background)
+    stages/codes            every candidate's code image, tiled 8 per row (PNG)
     stages/codes/tiles      tile outlines coloured by fate, labelled "#i"
     world                   gravity-aligned, z up (see below)
     world/camera            camera pose (Transform3D); world/camera/image the frustum (Pinhole)
@@ -69,12 +68,11 @@ from jenga_stream.gravity import GravityEstimate
 from jenga_stream.objects import NF_SIZE_M
 from jenga_stream.selection.filters import ObjectBox, gravity_frame
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
+from recorders.renderings import FATE_CLASS, OTHER_CLASS, pngs
 from recorders.style import (
     FATE_COLOURS,
     FATE_LABELS,
     MOSAIC_GAP,
-    code_classes,
-    code_colour_index,
     code_mosaic,
     fate_colour,
 )
@@ -103,11 +101,7 @@ STAGE_ENTITIES = (BOXES, MASKS, CODES, BRICKS, PICKS, TRUTH)
 DEFAULT_GRPC_PORT = 9876  # what `rerun` connects to without arguments
 CAMERA_UP = np.array([0.0, -1.0, 0.0])  # OpenCV optical frame: image up is -y
 PICK_ARROW_M = 0.10
-OTHER_CLASS = len(FATE_COLOURS) + 1
-#: Class id per reason code; 0 is background. Unknown reasons get OTHER_CLASS.
-FATE_CLASS = {reason: i + 1 for i, reason in enumerate(FATE_COLOURS)}
-#: Masks are painted in this order, so the picks end up on top where masks overlap.
-DRAW_ORDER = ("no_pose", "uncertain_pose", "low_layer", "blocked", "occluded", "not_top_k", "")
+MASK_OPACITY = 0.6  # the fate-coloured masks over the camera image
 TEXT_LEVELS = {"WARNING": "WARN", "FATAL": "CRITICAL", "ERR": "ERROR"}
 
 
@@ -386,20 +380,26 @@ class RerunSink:
         )
 
     def _log_masks(self, result: FrameResult, reasons: tuple[str, ...]) -> None:
-        w, h = result.image_size
-        self.rec.log(MASKS, rr.SegmentationImage(fate_label_image(result, reasons, w, h)))
+        # a palette PNG with a transparent background (shared with the MCAP sink): a raw
+        # label image would be ~300 kB a frame held in the SDK's batch
+        self.rec.log(
+            MASKS,
+            rr.EncodedImage(
+                contents=pngs(result, self._code_bits).masks,
+                media_type="image/png",
+                opacity=MASK_OPACITY,
+            ),
+        )
 
     def _log_codes(self, result: FrameResult, reasons: tuple[str, ...]) -> None:
         codes = result.poses.codes
         if len(codes) == 0:
             self.rec.log(CODES, rr.Clear(recursive=True))
             return
-        mosaic, origins = code_mosaic(codes, MOSAIC_GAP)
+        _, origins = code_mosaic(codes, MOSAIC_GAP)
         n = codes.shape[1]
-        # palette indices (1 byte a pixel) coloured by CODES' own annotation context: a
-        # quarter of the bytes of RGBA and no colouring pass per frame
-        ids = code_colour_index(mosaic, self._code_bits) + np.uint8(1)  # see code_classes
-        self.rec.log(CODES, rr.SegmentationImage(ids, opacity=1.0))
+        png = pngs(result, self._code_bits).codes  # the same tiles, encoded once for all sinks
+        self.rec.log(CODES, rr.EncodedImage(contents=png, media_type="image/png"))
         self.rec.log(
             CODE_TILES,
             rr.Boxes2D(
@@ -537,7 +537,6 @@ class RerunSink:
         ]
         classes.append(rr.ClassDescription(info=rr.AnnotationInfo(id=OTHER_CLASS, label="other")))
         self.rec.log("/", rr.AnnotationContext(classes), static=True)
-        self.rec.log(CODES, rr.AnnotationContext(code_classes(self._code_bits)), static=True)
         self.rec.log(WORLD, rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         for name in ("acc", "gyro"):
             for axis, colour in zip(
@@ -619,28 +618,6 @@ def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     cos = float(a @ b) / (float(np.linalg.norm(a) * np.linalg.norm(b)) or 1.0)
     return math.degrees(math.acos(min(1.0, max(-1.0, cos))))
-
-
-def fate_label_image(
-    result: FrameResult, reasons: tuple[str, ...], width: int, height: int
-) -> NDArray[np.uint8]:
-    """(H, W) class ids of the visible masks (0 = background), picks painted last.
-
-    Only each mask's RoI window is touched: the pose stage pastes masks into that
-    window and nowhere else, and a full-image pass per mask would cost ~10 ms."""
-    labels = np.zeros((height, width), np.uint8)
-    masks, rois = result.poses.masks, result.poses.rois
-    rank = {r: k for k, r in enumerate(DRAW_ORDER)}
-    order = sorted(range(len(masks)), key=lambda i: rank.get(reasons[i], -1))
-    for i in order:
-        ys, xs = (slice(0, height), slice(0, width))
-        if len(rois) == len(masks):
-            roi = rois[i]
-            xs = slice(max(math.floor(roi.x0), 0), min(math.ceil(roi.x0 + roi.side), width))
-            ys = slice(max(math.floor(roi.y0), 0), min(math.ceil(roi.y0 + roi.side), height))
-        window = labels[ys, xs]
-        window[masks[i][ys, xs]] = FATE_CLASS.get(reasons[i], OTHER_CLASS)
-    return labels
 
 
 def _corners(half: F64) -> F64:

@@ -101,15 +101,3 @@ def colour_codes(codes: NDArray[np.int32], bits: int) -> NDArray[np.uint8]:
     """Code image(s) -> RGB (..., 3) through the palette: one gather, ~10x faster than
     :func:`code_colours` on a mosaic of 40 tiles of 64 x 64."""
     return code_palette(bits)[code_colour_index(codes, bits)]
-
-
-def code_classes(bits: int) -> list[tuple[int, str, tuple[int, int, int]]]:
-    """(class id, label, RGB) for a segmentation image of 1 + :func:`code_colour_index`
-    (the Rerun sink's code mosaic; class 0, which a viewer may leave transparent, is never
-    used), in the palette's colours so both sinks draw codes alike."""
-    rgb = code_palette(bits)
-    labels = [f"code {k:07b}.." for k in range(_N_CODE_COLOURS)] + ["background", "gap"]
-    return [
-        (k + 1, label, (int(rgb[k, 0]), int(rgb[k, 1]), int(rgb[k, 2])))
-        for k, label in enumerate(labels)
-    ]

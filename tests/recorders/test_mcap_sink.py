@@ -30,8 +30,9 @@ from jenga_stream.pose.infer import Poses
 from jenga_stream.selection.select import Selection, SelectionConfig
 from jenga_stream.streaming.frames import CameraFrame, ImuSamples
 from recorders import mcap_sink, style
-from recorders.mcap_sink import McapSink, code_mosaic, mask_image
-from recorders.style import FATE_LABELS, code_colours, code_palette, fate_colour
+from recorders.mcap_sink import McapSink
+from recorders.renderings import code_image, mask_image
+from recorders.style import FATE_LABELS, code_colours, fate_colour
 
 W, H = 160, 120
 K = np.array([[140.0, 0.0, 80.0], [0.0, 140.0, 60.0], [0.0, 0.0, 1.0]])
@@ -328,7 +329,7 @@ def test_masks_and_codes_are_lossless_renderings_of_the_result(messages) -> None
     assert only.any() and (painted[only] == fate_colour("")).all()
     codes = messages["/pipeline/codes"][0][2]
     assert codes.format == "png" and codes.frame_id == "codes"
-    np.testing.assert_array_equal(decode_image(codes), code_palette(17)[code_mosaic(result, 17)])
+    np.testing.assert_array_equal(decode_image(codes), code_image(result, 17))
     # tiled as the Rerun sink tiles them, in the shared code colours
     tiles, _ = style.code_mosaic(result.poses.codes, style.MOSAIC_GAP)
     np.testing.assert_array_equal(

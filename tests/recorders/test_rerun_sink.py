@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import io
 import socket
 from pathlib import Path
 from typing import Any, ClassVar
@@ -11,6 +12,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import rerun as rr
+from PIL import Image
 from rerun.chunk import RrdReader
 from scipy.spatial.transform import Rotation
 
@@ -23,12 +25,8 @@ from jenga_stream.pose.infer import Poses
 from jenga_stream.selection.select import Selection, SelectionConfig
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
 from recorders import rerun_sink, style
-from recorders.rerun_sink import (
-    FATE_CLASS,
-    RerunSink,
-    fate_label_image,
-    make_sinks,
-)
+from recorders.renderings import FATE_CLASS, code_image, fate_label_image, mask_image
+from recorders.rerun_sink import RerunSink, make_sinks
 from recorders.style import FATE_COLOURS, code_colours, code_mosaic, code_palette, colour_codes
 
 W, H = 160, 120
@@ -255,27 +253,25 @@ def times_of(path: Path, entity: str, component: str) -> list[int]:
     return sorted(out)
 
 
-def test_code_mosaic_is_class_ids_coloured_like_the_code_colours(recorded: Path) -> None:
-    ((context,),) = column(recorded, "stages/codes", "AnnotationContext:context")
-    rgb_of = {
-        e["class_id"]: (
-            (e["class_description"]["info"]["color"] >> 24) & 255,
-            (e["class_description"]["info"]["color"] >> 16) & 255,
-            (e["class_description"]["info"]["color"] >> 8) & 255,
-        )
-        for e in context
-    }
-    fmt = first_row(recorded, "stages/codes", "SegmentationImage:format")[0]
-    buf = np.asarray(first_row(recorded, "stages/codes", "SegmentationImage:buffer")[0], np.uint8)
-    ids = buf.reshape(fmt["height"], fmt["width"])  # one byte a pixel
-    mosaic, _ = code_mosaic(frame_result().poses.codes, style.MOSAIC_GAP)
-    assert ids.shape == mosaic.shape
-    drawn = np.array([rgb_of[int(i)] for i in ids.ravel()], np.uint8).reshape(*ids.shape, 3)
+def blob_rgba(path: Path, entity: str) -> np.ndarray:
+    """The first EncodedImage of ``entity``, decoded to RGBA."""
+    data = bytes(first_row(path, entity, "EncodedImage:blob")[0])
+    return np.asarray(Image.open(io.BytesIO(data)).convert("RGBA"))
+
+
+def test_masks_and_codes_are_pngs_of_the_shared_renderings(recorded: Path) -> None:
+    assert first_row(recorded, "camera/image/masks", "EncodedImage:media_type") == ["image/png"]
+    result = frame_result()
+    masks = blob_rgba(recorded, "camera/image/masks")
+    np.testing.assert_array_equal(masks[..., :3], mask_image(result))
+    covered = result.poses.masks.any(axis=0)
+    assert (masks[..., 3][covered] == 255).all() and (masks[..., 3][~covered] == 0).all()
+    codes = blob_rgba(recorded, "stages/codes")
+    np.testing.assert_array_equal(codes[..., :3], code_image(result, 17))
+    mosaic, _ = code_mosaic(result.poses.codes, style.MOSAIC_GAP)
     tiles = mosaic >= -1
-    np.testing.assert_array_equal(drawn[tiles], code_colours(mosaic, 17)[tiles])
-    assert (drawn[mosaic == style.MOSAIC_GAP] == 60).all()
-    assert (drawn[mosaic == -1] == 0).all()  # a tile's background is black
-    assert ids.min() >= 1 and len(np.unique(ids[mosaic >= 0])) > 1  # class 0 unused
+    np.testing.assert_array_equal(codes[..., :3][tiles], code_colours(mosaic, 17)[tiles])
+    assert (codes[..., :3][mosaic == style.MOSAIC_GAP] == 60).all()
 
 
 def test_a_skipped_frame_logs_the_image_and_clears_the_overlays(recorded: Path) -> None:

@@ -1,0 +1,139 @@
+"""Images rendered from a frame's result, shared by the Rerun and MCAP sinks.
+
+- the visible masks painted by fate (picks painted last, so a pick is never hidden where
+  masks overlap), as class ids (:data:`FATE_CLASS`) and as a palette PNG whose
+  background is transparent (it is drawn over the camera image);
+- every candidate's code image in one mosaic (:func:`recorders.style.code_mosaic`), in the
+  code colours, as a palette PNG.
+
+Both PNGs are one byte a pixel (cheap to encode, a few kB each) and are encoded once per
+result however many sinks ask (:func:`pngs`): a frame's raw masks and codes are ~0.5 MB,
+which the Rerun SDK would otherwise hold for a whole batch.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import threading
+from dataclasses import dataclass
+from functools import cache
+
+import numpy as np
+from numpy.typing import NDArray
+from PIL import Image
+
+from jenga_stream.pipeline import FrameResult
+from recorders.style import (
+    CODE_BACKGROUND,
+    FATE_COLOURS,
+    MOSAIC_GAP,
+    code_colour_index,
+    code_mosaic,
+    code_palette,
+)
+
+#: Class id per reason code; 0 is background. Unknown reasons get OTHER_CLASS.
+FATE_CLASS = {reason: i + 1 for i, reason in enumerate(FATE_COLOURS)}
+OTHER_CLASS = len(FATE_COLOURS) + 1
+#: Masks are painted in this order, so the picks end up on top where masks overlap.
+DRAW_ORDER = ("no_pose", "uncertain_pose", "low_layer", "blocked", "occluded", "not_top_k", "")
+
+MASK_PALETTE = np.zeros((256, 3), np.uint8)  # class id -> RGB; 0 black (transparent in PNG)
+for _reason, _cls in FATE_CLASS.items():
+    MASK_PALETTE[_cls] = FATE_COLOURS[_reason]
+MASK_PALETTE[OTHER_CLASS] = (255, 255, 255)
+
+
+def fate_label_image(
+    result: FrameResult, reasons: tuple[str, ...], width: int, height: int
+) -> NDArray[np.uint8]:
+    """(H, W) class ids of the visible masks (0 = background), picks painted last.
+
+    Only each mask's RoI window is touched: the pose stage pastes masks into that
+    window and nowhere else, and a full-image pass per mask would cost ~10 ms."""
+    labels = np.zeros((height, width), np.uint8)
+    masks, rois = result.poses.masks, result.poses.rois
+    rank = {r: k for k, r in enumerate(DRAW_ORDER)}
+    order = sorted(range(len(masks)), key=lambda i: rank.get(reasons[i], -1))
+    for i in order:
+        ys, xs = (slice(0, height), slice(0, width))
+        if len(rois) == len(masks):
+            roi = rois[i]
+            xs = slice(max(math.floor(roi.x0), 0), min(math.ceil(roi.x0 + roi.side), width))
+            ys = slice(max(math.floor(roi.y0), 0), min(math.ceil(roi.y0 + roi.side), height))
+        window = labels[ys, xs]
+        window[masks[i][ys, xs]] = FATE_CLASS.get(reasons[i], OTHER_CLASS)
+    return labels
+
+
+def mask_labels(result: FrameResult) -> NDArray[np.uint8]:
+    w, h = result.image_size
+    return fate_label_image(result, result.selection.reasons, w, h)
+
+
+def mask_image(result: FrameResult) -> NDArray[np.uint8]:
+    """Visible masks painted in their fate colour on black (H, W, 3) RGB."""
+    return MASK_PALETTE[mask_labels(result)]
+
+
+def code_index_mosaic(result: FrameResult, bits: int) -> NDArray[np.uint8]:
+    """All code images tiled row-major in detection order: palette indices
+    (:func:`recorders.style.code_colour_index`), (1, 1) background when there are none."""
+    if len(result) == 0:
+        return np.full((1, 1), CODE_BACKGROUND, np.uint8)
+    mosaic, _ = code_mosaic(result.poses.codes, MOSAIC_GAP)
+    return code_colour_index(mosaic, bits)
+
+
+def code_image(result: FrameResult, bits: int) -> NDArray[np.uint8]:
+    """:func:`code_index_mosaic` in the code colours, (H, W, 3) RGB."""
+    return code_palette(bits)[code_index_mosaic(result, bits)]
+
+
+def palette_png(
+    index: NDArray[np.uint8], palette: tuple[int, ...], transparent: int | None = None
+) -> bytes:
+    """A palette PNG of an index image (decodes to exactly the palette's colours);
+    ``transparent``: the index drawn fully transparent."""
+    im = Image.fromarray(index, mode="P")
+    im.putpalette(list(palette))
+    buf = io.BytesIO()
+    if transparent is None:
+        im.save(buf, format="PNG", compress_level=1)
+    else:
+        im.save(buf, format="PNG", compress_level=1, transparency=transparent)
+    return buf.getvalue()
+
+
+@cache
+def _code_palette(bits: int) -> tuple[int, ...]:
+    return tuple(code_palette(bits).ravel().tolist())
+
+
+_MASK_PALETTE = tuple(MASK_PALETTE.ravel().tolist())
+
+
+@dataclass(frozen=True)
+class Pngs:
+    masks: bytes  # fate-coloured visible masks, transparent background, image size
+    codes: bytes  # the code mosaic, code colours
+
+
+_lock = threading.Lock()
+_last: tuple[FrameResult, int, Pngs] | None = None  # a strong reference: `is` stays valid
+
+
+def pngs(result: FrameResult, bits: int) -> Pngs:
+    """The masks and code PNGs of ``result``, encoded on the first call for it and
+    reused by the next sinks that write the same frame."""
+    global _last
+    with _lock:
+        if _last is not None and _last[0] is result and _last[1] == bits:
+            return _last[2]
+        out = Pngs(
+            palette_png(mask_labels(result), _MASK_PALETTE, transparent=0),
+            palette_png(code_index_mosaic(result, bits), _code_palette(bits)),
+        )
+        _last = (result, bits, out)
+        return out
