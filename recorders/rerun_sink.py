@@ -388,6 +388,7 @@ class RerunSink:
                 contents=pngs(result, self._code_bits).masks,
                 media_type="image/png",
                 opacity=MASK_OPACITY,
+                draw_order=0.0,  # over the camera image (images draw at -10 by default)
             ),
         )
 
