@@ -34,6 +34,11 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--recording", type=Path, default=Path("recordings/sample.mcap"))
     p.add_argument("--repeat", type=int, default=2, help="runs per variant (the last is kept)")
+    p.add_argument(
+        "--variants",
+        default="none,mcap,rerun,both",
+        help="comma-separated, in run order (the figures relative to 'none' need it first)",
+    )
     args = p.parse_args()
     pipe = Pipeline()
     ex = pipe.box.extents
@@ -46,7 +51,7 @@ def main() -> None:
             "wall ms/frame (+vs none)  CPU ms/frame (+vs none)"
         )
         base: tuple[float, float] | None = None
-        for variant in ("none", "mcap", "rerun", "both"):
+        for variant in args.variants.split(","):
             for run in range(args.repeat):
                 sinks: list = []
                 if variant in ("mcap", "both"):
@@ -73,6 +78,8 @@ def main() -> None:
             sink_ms = s.stage_p50("sinks")
             fps = s.frames / wall
             wall_ms, cpu_ms = 1000 * wall / s.frames, 1000 * cpu / s.frames
+            if variant == "none":
+                base = (wall_ms, cpu_ms)
             base = base or (wall_ms, cpu_ms)
             print(
                 f"{variant:<10} {fps:9.2f} {total:12.1f} {sink_ms:9.1f} {sink_ms / total:14.0%}  "
