@@ -51,13 +51,13 @@ def main() -> None:
             "wall ms/frame (+vs none)  CPU ms/frame (+vs none)"
         )
         base: tuple[float, float] | None = None
-        for variant in args.variants.split(","):
+        for v_index, variant in enumerate(args.variants.split(",")):
             for run in range(args.repeat):
                 sinks: list = []
                 if variant in ("mcap", "both"):
                     sinks.append(
                         McapSink(
-                            Path(tmp) / f"{variant}{run}.mcap",
+                            Path(tmp) / f"{v_index}{variant}{run}.mcap",
                             object_extents=extents,
                             code_bits=bits,
                         )
@@ -65,7 +65,7 @@ def main() -> None:
                 if variant in ("rerun", "both"):
                     sinks.append(
                         RerunSink(
-                            Path(tmp) / f"{variant}{run}.rrd",
+                            Path(tmp) / f"{v_index}{variant}{run}.rrd",
                             object_extents=extents,
                             code_bits=bits,
                         )
