@@ -29,6 +29,8 @@ from jenga_stream.streaming.runner import Runner
 from recorders.mcap_sink import McapSink
 from recorders.rerun_sink import RerunSink
 
+SINKS: dict[str, tuple[type, str]] = {"mcap": (McapSink, ".mcap"), "rerun": (RerunSink, ".rrd")}
+
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -53,23 +55,15 @@ def main() -> None:
         base: tuple[float, float] | None = None
         for v_index, variant in enumerate(args.variants.split(",")):
             for run in range(args.repeat):
-                sinks: list = []
-                if variant in ("mcap", "both"):
-                    sinks.append(
-                        McapSink(
-                            Path(tmp) / f"{v_index}{variant}{run}.mcap",
-                            object_extents=extents,
-                            code_bits=bits,
-                        )
+                sinks = [
+                    make(
+                        Path(tmp) / f"{v_index}{variant}{run}{ext}",
+                        object_extents=extents,
+                        code_bits=bits,
                     )
-                if variant in ("rerun", "both"):
-                    sinks.append(
-                        RerunSink(
-                            Path(tmp) / f"{v_index}{variant}{run}.rrd",
-                            object_extents=extents,
-                            code_bits=bits,
-                        )
-                    )
+                    for name, (make, ext) in SINKS.items()
+                    if variant in (name, "both")
+                ]
                 runner = Runner(McapSource(args.recording), pipe, sinks, progress=False)
                 t, c = time.perf_counter(), time.process_time()
                 s = runner.run()

@@ -123,17 +123,7 @@ class Pipeline:
         amodal = amodal_counts(self.model, poses.cam_from_obj, k, w, h)
         ratio = visibility_ratios(visible, amodal)
         t3 = time.perf_counter()
-        up = None if gravity is None else gravity.usable_up
-        sel = select(
-            poses.cam_from_obj[:, :3, :3],
-            poses.cam_from_obj[:, :3, 3],
-            ratio,
-            up,
-            self.box,
-            selection or self.selection,
-            valid=poses.ok & np.isfinite(ratio),
-            confidence=poses.confidence,
-        )
+        sel = select_poses(poses, ratio, gravity, self.box, selection or self.selection)
         t4 = time.perf_counter()
         timings = {
             "detect": 1000 * (t1 - t0),
@@ -144,3 +134,24 @@ class Pipeline:
             "total": 1000 * (t4 - t0),
         }
         return FrameResult((w, h), k, det, poses, visible, amodal, ratio, sel, gravity, timings)
+
+
+def select_poses(
+    poses: Poses,
+    ratio: np.ndarray,
+    gravity: GravityEstimate | None,
+    box: ObjectBox,
+    config: SelectionConfig,
+) -> Selection:
+    """Stage 3 on a frame's poses: candidates are the successful poses with a finite
+    visibility ratio; heights need a usable gravity estimate (else vision-only)."""
+    return select(
+        poses.cam_from_obj[:, :3, :3],
+        poses.cam_from_obj[:, :3, 3],
+        ratio,
+        None if gravity is None else gravity.usable_up,
+        box,
+        config,
+        valid=poses.ok & np.isfinite(ratio),
+        confidence=poses.confidence,
+    )

@@ -274,14 +274,10 @@ class McapSink:
                     return
                 self._flush_if_due()
 
-    def _encode(self, rgb: np.ndarray, fmt: str) -> bytes:
+    def _jpeg(self, rgb: np.ndarray) -> bytes:
+        """The frame as JPEG, when the source had no JPEG of it to pass through."""
         bgr = cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
-        params = (
-            [cv2.IMWRITE_JPEG_QUALITY, self.quality]
-            if fmt == "jpeg"
-            else [cv2.IMWRITE_PNG_COMPRESSION, 1]
-        )
-        ok, buf = cv2.imencode("." + ("jpg" if fmt == "jpeg" else "png"), bgr, params)
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, self.quality])
         if not ok:
             raise ValueError("image encoding failed")
         return buf.tobytes()
@@ -316,7 +312,7 @@ class McapSink:
             CompressedImage(
                 timestamp=ts,
                 frame_id="camera",
-                data=frame.jpeg or self._encode(frame.rgb, "jpeg"),
+                data=frame.jpeg or self._jpeg(frame.rgb),
                 format="jpeg",
             ),
             log_time=t,

@@ -72,9 +72,8 @@ from recorders.renderings import FATE_CLASS, OTHER_CLASS, pngs
 from recorders.style import (
     FATE_COLOURS,
     FATE_LABELS,
-    MOSAIC_GAP,
-    code_mosaic,
     fate_colour,
+    mosaic_origins,
 )
 
 if TYPE_CHECKING:  # the pipeline pulls in torch; the sink only reads its result
@@ -397,7 +396,7 @@ class RerunSink:
         if len(codes) == 0:
             self.rec.log(CODES, rr.Clear(recursive=True))
             return
-        _, origins = code_mosaic(codes, MOSAIC_GAP)
+        origins = mosaic_origins(len(codes), codes.shape[1])  # the tiles' places in the PNG
         n = codes.shape[1]
         png = pngs(result, self._code_bits).codes  # the same tiles, encoded once for all sinks
         self.rec.log(CODES, rr.EncodedImage(contents=png, media_type="image/png"))

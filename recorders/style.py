@@ -56,21 +56,28 @@ MOSAIC_GAP_PX = 2
 MOSAIC_GAP = -2  # code value of the gap between tiles (-1 is a tile's background)
 
 
+def mosaic_origins(count: int, n: int) -> NDArray[np.float32]:
+    """Top-left corner (x, y) of each of ``count`` tiles of ``n`` px in :func:`code_mosaic`:
+    ``MOSAIC_COLUMNS`` per row, a tile's place depends on its index only."""
+    step = n + MOSAIC_GAP_PX
+    i = np.arange(count)
+    return np.stack([(i % MOSAIC_COLUMNS) * step, (i // MOSAIC_COLUMNS) * step], axis=1).astype(
+        np.float32
+    )
+
+
 def code_mosaic(
     tiles: NDArray[np.int32], fill: int
 ) -> tuple[NDArray[np.int32], NDArray[np.float32]]:
-    """(N, n, n) tiles -> (mosaic with ``fill`` between tiles, top-left corner of each tile
-    (N, 2) in x, y). ``MOSAIC_COLUMNS`` per row: a tile's place depends on its index only."""
+    """(N, n, n) tiles -> (mosaic with ``fill`` between tiles, :func:`mosaic_origins`)."""
     count, n = tiles.shape[0], tiles.shape[1]
     cols = min(MOSAIC_COLUMNS, count)
     rows = -(-count // MOSAIC_COLUMNS)
     step = n + MOSAIC_GAP_PX
     mosaic = np.full((rows * step - MOSAIC_GAP_PX, cols * step - MOSAIC_GAP_PX), fill, tiles.dtype)
-    origins = np.zeros((count, 2), np.float32)
-    for i in range(count):
-        y, x = (i // MOSAIC_COLUMNS) * step, (i % MOSAIC_COLUMNS) * step
-        mosaic[y : y + n, x : x + n] = tiles[i]
-        origins[i] = (x, y)
+    origins = mosaic_origins(count, n)
+    for tile, (x, y) in zip(tiles, origins.astype(int), strict=True):
+        mosaic[y : y + n, x : x + n] = tile
     return mosaic, origins
 
 

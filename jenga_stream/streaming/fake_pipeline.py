@@ -24,12 +24,12 @@ from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.geometry import invert, look_at, make_transform, project, rot_z
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.objects import cuboid_model
-from jenga_stream.pipeline import FrameResult
+from jenga_stream.pipeline import FrameResult, select_poses
 from jenga_stream.pose.config import PoseConfig
 from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.infer import Poses
 from jenga_stream.selection.filters import ObjectBox
-from jenga_stream.selection.select import SelectionConfig, select
+from jenga_stream.selection.select import SelectionConfig
 
 #: world (z up) positions of the bricks' centres, metres; the last one lies on the middle
 BRICKS_WORLD = ((-0.25, 0.0, 0.0355), (0.0, 0.0, 0.0355), (0.25, 0.0, 0.0355), (0.0, 0.0, 0.108))
@@ -104,17 +104,7 @@ class FakePipeline:
             rois=tuple(RoI.around(b) for b in xyxy),
             timings_ms={"network": 0.0, "pnp_and_masks": 0.0},
         )
-        up = None if gravity is None else gravity.usable_up
-        sel = select(
-            poses.cam_from_obj[:, :3, :3],
-            poses.cam_from_obj[:, :3, 3],
-            ratio,
-            up,
-            self.box,
-            self.selection,
-            valid=poses.ok,
-            confidence=conf,
-        )
+        sel = select_poses(poses, ratio, gravity, self.box, self.selection)
         visible = masks.reshape(n, -1).sum(axis=1).astype(np.float64)
         total = 1000 * (time.perf_counter() - t0)
         return FrameResult(
