@@ -14,6 +14,8 @@ Convention:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -111,8 +113,24 @@ def rotation_angle(rotation: ArrayLike) -> float:
 
 
 def quat_xyzw(rotation: ArrayLike) -> F64:
-    """Unit quaternion (x, y, z, w) — the ROS / Foxglove / Rerun order — of a rotation matrix."""
-    return quats_xyzw(np.asarray(rotation, dtype=np.float64)[None, :3, :3])[0]
+    """Unit quaternion (x, y, z, w) — the ROS / Foxglove / Rerun order — of a rotation matrix.
+
+    The same branches as :func:`quats_xyzw`, in scalar arithmetic: the sinks call this a
+    few dozen times a frame, where the vectorised form costs ~0.2 ms a call."""
+    rows = np.asarray(rotation, dtype=np.float64)[:3, :3].tolist()
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = rows
+    trace = m00 + m11 + m22
+    diag = (1 + m00 - m11 - m22, 1 - m00 + m11 - m22, 1 - m00 - m11 + m22)
+    if trace > 0:
+        q = (m21 - m12, m02 - m20, m10 - m01, 1 + trace)
+    elif diag[0] >= diag[1] and diag[0] >= diag[2]:
+        q = (diag[0], m01 + m10, m02 + m20, m21 - m12)
+    elif diag[1] >= diag[2]:
+        q = (m01 + m10, diag[1], m12 + m21, m02 - m20)
+    else:
+        q = (m02 + m20, m12 + m21, diag[2], m10 - m01)
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return np.array([q[0] / n, q[1] / n, q[2] / n, q[3] / n])
 
 
 def quats_xyzw(rotations: ArrayLike) -> F64:

@@ -13,15 +13,15 @@ which the Rerun SDK would otherwise hold for a whole batch.
 
 from __future__ import annotations
 
-import io
 import math
+import struct
 import threading
+import zlib
 from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
 from numpy.typing import NDArray
-from PIL import Image
 
 from jenga_stream.pipeline import FrameResult
 from recorders.style import (
@@ -95,15 +95,36 @@ def palette_png(
     index: NDArray[np.uint8], palette: tuple[int, ...], transparent: int | None = None
 ) -> bytes:
     """A palette PNG of an index image (decodes to exactly the palette's colours);
-    ``transparent``: the index drawn fully transparent."""
-    im = Image.fromarray(index, mode="P")
-    im.putpalette(list(palette))
-    buf = io.BytesIO()
-    if transparent is None:
-        im.save(buf, format="PNG", compress_level=1)
+    ``transparent``: the index drawn fully transparent. Every index must be below the
+    palette's length.
+
+    Written by hand (chunks + one zlib stream, filter "none", level 1): these images are
+    mostly flat, and PIL's encoder costs ~2x as much for the same bytes."""
+    h, w = index.shape
+    n_colours = len(palette) // 3
+    if n_colours <= 16:  # 4 bits a pixel: half the bytes to deflate (the fate masks)
+        depth = 4
+        pairs = np.zeros((h, w + (w & 1)), np.uint8)
+        pairs[:, :w] = index
+        packed = (pairs[:, 0::2] << 4) | pairs[:, 1::2]
     else:
-        im.save(buf, format="PNG", compress_level=1, transparency=transparent)
-    return buf.getvalue()
+        depth, packed = 8, index
+    rows = np.zeros((h, packed.shape[1] + 1), np.uint8)  # filter byte 0, then the row
+    rows[:, 1:] = packed
+    chunks = [
+        (b"IHDR", struct.pack(">IIBBBBB", w, h, depth, 3, 0, 0, 0)),
+        (b"PLTE", bytes(palette)),
+    ]
+    if transparent is not None:
+        alpha = np.full(n_colours, 255, np.uint8)
+        alpha[transparent] = 0
+        chunks.append((b"tRNS", alpha[: transparent + 1].tobytes()))
+    chunks += [(b"IDAT", zlib.compress(rows.tobytes(), 1)), (b"IEND", b"")]
+    out = [b"\x89PNG\r\n\x1a\n"]
+    for tag, body in chunks:
+        crc = zlib.crc32(body, zlib.crc32(tag))
+        out.append(struct.pack(">I", len(body)) + tag + body + struct.pack(">I", crc))
+    return b"".join(out)
 
 
 @cache
@@ -111,7 +132,7 @@ def _code_palette(bits: int) -> tuple[int, ...]:
     return tuple(code_palette(bits).ravel().tolist())
 
 
-_MASK_PALETTE = tuple(MASK_PALETTE.ravel().tolist())
+_MASK_PALETTE = tuple(MASK_PALETTE[: OTHER_CLASS + 1].ravel().tolist())
 
 
 @dataclass(frozen=True)

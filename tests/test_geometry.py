@@ -90,5 +90,6 @@ def test_vectorised_quaternions_match_scipy_up_to_sign() -> None:
     np.testing.assert_allclose(dots, 1.0, atol=1e-12)  # the same rotation (q and -q)
     for r, qi in zip(rots[::50], q[::50], strict=True):
         np.testing.assert_allclose(matrix_from_quat_xyzw(qi), r, atol=1e-12)
-        np.testing.assert_array_equal(quat_xyzw(r), qi)
+    # the scalar form takes the same branch (the same sign) for every rotation
+    np.testing.assert_allclose(np.stack([quat_xyzw(r) for r in rots]), q, rtol=0, atol=1e-15)
     assert quats_xyzw(np.zeros((0, 3, 3))).shape == (0, 4)
