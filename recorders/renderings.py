@@ -106,7 +106,7 @@ def palette_png(
         depth = 4
         pairs = np.zeros((h, w + (w & 1)), np.uint8)
         pairs[:, :w] = index
-        packed = (pairs[:, 0::2] << 4) | pairs[:, 1::2]
+        packed = ((pairs[:, 0::2] << 4) | pairs[:, 1::2]).astype(np.uint8)
     else:
         depth, packed = 8, index
     rows = np.zeros((h, packed.shape[1] + 1), np.uint8)  # filter byte 0, then the row

@@ -10,23 +10,28 @@ from jenga_stream.weights_io import tuples
 
 @dataclass(frozen=True)
 class ModelConfig:
-    input_width: int = 384  # the network sees the frame resized to this (aspect kept 4:3)
-    input_height: int = 288
+    input_width: int = 512  # the network sees the frame resized to this (aspect kept 4:3)
+    input_height: int = 384
     stride: int = 4  # output heatmap stride w.r.t. the network input
-    widths: tuple[int, ...] = (16, 32, 48, 64, 96)  # stem (s2), s4, s8, s16, s32
-    blocks: tuple[int, ...] = (1, 1, 2, 2)  # residual blocks at s4 .. s32
+    widths: tuple[int, ...] = (16, 32, 64, 96, 128)  # stem (s2), s4, s8, s16, s32
+    blocks: tuple[int, ...] = (1, 2, 2, 2)  # residual blocks at s4 .. s32
     neck: int = 48
     head: int = 48
 
 
 @dataclass(frozen=True)
 class TrainConfig:
-    epochs: int = 24
+    epochs: int = 26
     batch_size: int = 16
     lr: float = 2e-3
     weight_decay: float = 1e-4
     warmup_steps: int = 200
     min_visib: float = 0.1  # GT boxes below this visible fraction are ignore regions
+    # training crops: the frame is scaled as for inference (x a random factor) and a
+    # crop_width x crop_height window of it is cut; smaller than the inference input so a
+    # step costs less while the bricks keep the scale the network sees at run time
+    crop_width: int = 384
+    crop_height: int = 288
     scale_range: tuple[float, float] = (0.7, 1.35)
     p_flip: float = 0.5
     p_blur: float = 0.3

@@ -70,11 +70,14 @@ def resize_for_network(rgb: U8, cfg: ModelConfig) -> tuple[U8, float, float]:
 def augment(
     rng: np.random.Generator, rgb: U8, item: ImageBoxes, model: ModelConfig, train: TrainConfig
 ) -> tuple[U8, np.ndarray, np.ndarray]:
-    """One augmented network input; returns (image, boxes, ignore boxes) in input pixels."""
+    """One augmented training crop; returns (image, boxes, ignore boxes) in crop pixels.
+
+    The frame is scaled by (inference input / frame width) x a random factor, so bricks
+    appear at the sizes the network meets at run time, then cropped or padded."""
     h, w = rgb.shape[:2]
     base = model.input_width / w
     k = base * rng.uniform(*train.scale_range)
-    out_w, out_h = model.input_width, model.input_height
+    out_w, out_h = train.crop_width, train.crop_height
     # translation: crop a random window when zoomed in, place randomly when zoomed out
     tx = rng.uniform(min(0.0, out_w - k * w), max(0.0, out_w - k * w))
     ty = rng.uniform(min(0.0, out_h - k * h), max(0.0, out_h - k * h))

@@ -3,8 +3,12 @@
 GT: visible boxes of bricks with ``visib_fract >= min_visib`` (default 0.1).
 Bricks seen less than that are marked ``iscrowd`` so that a detection on them
 is neither a TP nor an FP (it is ignored), as COCO does for crowd regions.
-``recall50_graspable``: graspable bricks matched one-to-one (greedy by score) by
-a detection with IoU >= 0.5 among the detections at the operating threshold.
+``recall50_graspable``: graspable bricks of that GT (visible fraction >= min_visib)
+matched one-to-one (greedy by score) by a detection with IoU >= 0.5 among the
+detections at the operating threshold. Graspability is a 3D label (SPEC section 5):
+about 5% of graspable bricks are almost entirely outside the frame or hidden (some
+are a single pixel), so no image detector can find them; they are crowd regions for
+AP and ``recall50_graspable_all`` reports the recall with them counted as misses.
 """
 
 from __future__ import annotations
@@ -23,9 +27,11 @@ from jenga_stream.detector.data import ImageBoxes
 from jenga_stream.detector.postprocess import iou_matrix
 
 
-def graspable_recall(dets: Detections, item: ImageBoxes, score_threshold: float) -> tuple[int, int]:
-    """(matched, total) graspable bricks at IoU >= 0.5."""
-    gt = item.boxes[item.graspable]
+def graspable_recall(
+    dets: Detections, item: ImageBoxes, score_threshold: float, min_visib: float = 0.0
+) -> tuple[int, int]:
+    """(matched, total) graspable bricks with visible fraction >= ``min_visib`` at IoU >= 0.5."""
+    gt = item.boxes[item.graspable & (item.visib >= min_visib)]
     if len(gt) == 0:
         return 0, 0
     d = dets[dets.scores >= score_threshold]
@@ -51,7 +57,7 @@ def coco_scores(
     images: list[dict[str, Any]] = []
     anns: list[dict[str, Any]] = []
     results: list[dict[str, Any]] = []
-    matched = total = 0
+    matched = total = matched_all = total_all = 0
     for image_id, item in enumerate(items):
         images.append({"id": image_id, "width": 640, "height": 480})
         for box, vis in zip(item.boxes, item.visib, strict=True):
@@ -76,8 +82,10 @@ def coco_scores(
                     "score": s,
                 }
             )
-        m, t = graspable_recall(dets, item, score_threshold)
+        m, t = graspable_recall(dets, item, score_threshold, min_visib)
         matched, total = matched + m, total + t
+        m, t = graspable_recall(dets, item, score_threshold)
+        matched_all, total_all = matched_all + m, total_all + t
     if not images:
         raise ValueError("no images to evaluate")
     gt = COCO()
@@ -100,6 +108,8 @@ def coco_scores(
         "recall50_graspable": matched / total if total else 0.0,
         "n_images": len(images),
         "n_graspable": total,
+        "recall50_graspable_all": matched_all / total_all if total_all else 0.0,
+        "n_graspable_all": total_all,
         "score_threshold": score_threshold,
         "min_visib": min_visib,
     }

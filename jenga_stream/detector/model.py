@@ -1,5 +1,9 @@
-"""The detector network: a small residual backbone, an FPN-lite neck to stride 4, and
-CenterNet heads (centre heatmap logit, box size, sub-cell offset)."""
+"""The detector network: a small residual backbone, an FPN-lite neck to stride 4, and one
+shared CenterNet head (centre heatmap logit, box size, sub-cell offset).
+
+One 3x3 tower feeds all five output channels: at stride 4 the head runs on the
+largest feature map, and three separate towers cost a third of the frame time
+for no measured gain (docs/detector.md)."""
 
 from __future__ import annotations
 
@@ -43,14 +47,11 @@ class CenterNet(nn.Module):
         self.stages = nn.ModuleList(stages)
         self.lateral = nn.ModuleList([nn.Conv2d(c, cfg.neck, 1) for c in w[1:]])
         self.smooth = conv_bn(cfg.neck, cfg.neck)
-        self.heads = nn.ModuleDict(
-            {
-                name: nn.Sequential(conv_bn(cfg.neck, cfg.head), nn.Conv2d(cfg.head, ch, 1))
-                for name, ch in (("heatmap", 1), ("size", 2), ("offset", 2))
-            }
-        )
-        # focal-loss prior: start with p(centre) = 0.01 everywhere
-        nn.init.constant_(self.heads["heatmap"][-1].bias, -4.6)  # type: ignore[index]
+        out = nn.Conv2d(cfg.head, 5, 1)
+        # focal-loss prior: start with p(centre) = 0.01 everywhere (channel 0 is the heatmap)
+        with torch.no_grad():
+            out.bias[0] = -4.6  # type: ignore[index]
+        self.head = nn.Sequential(conv_bn(cfg.neck, cfg.head), out)
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
         feats = []
@@ -61,8 +62,8 @@ class CenterNet(nn.Module):
         top = self.lateral[-1](feats[-1])
         for lat, f in zip(reversed(self.lateral[:-1]), reversed(feats[:-1]), strict=True):
             top = F.interpolate(top, size=f.shape[-2:], mode="nearest") + lat(f)
-        top = self.smooth(top)
-        return {name: head(top) for name, head in self.heads.items()}
+        y = self.head(self.smooth(top))
+        return {"heatmap": y[:, :1], "size": y[:, 1:3], "offset": y[:, 3:5]}
 
 
 def fuse_batchnorm(model: nn.Module) -> nn.Module:

@@ -5,6 +5,10 @@ Files (for ``--out PATH``, e.g. ``jenga_stream/weights/detector.pt``):
     PATH.json           the same metadata, human-readable
     PATH.ckpt           last checkpoint (model, optimiser, epoch) - resume point
     PATH.log.jsonl      one line per epoch: losses, val metrics, seconds
+
+After the last epoch the best weights get their operating threshold, chosen on the
+val images (:func:`choose_operating_threshold`); running the command again on a
+finished checkpoint redoes only that step.
 """
 
 from __future__ import annotations
@@ -55,9 +59,40 @@ class Samples(torch.utils.data.Dataset):
         m = self.cfg.model
         rng = np.random.default_rng([self.cfg.train.seed, self.epoch, i])
         img, boxes, ignore = augment(rng, self.images[i], self.items[i], m, self.cfg.train)
+        t = self.cfg.train
         return img, make_targets(
-            boxes, ignore, m.input_width // m.stride, m.input_height // m.stride, m.stride
+            boxes, ignore, t.crop_width // m.stride, t.crop_height // m.stride, m.stride
         )
+
+
+#: The operating threshold: the highest detector score at which the val recall on
+#: graspable bricks (visible fraction >= min_visib, IoU >= 0.5) reaches this. A missed
+#: top brick is a lost pick; a false box only costs a pose RoI, and the selection's
+#: filters reject it. Lower thresholds are tried down to the last of the grid.
+OPERATING_RECALL = 0.98
+THRESHOLD_GRID = (0.5, 0.45, 0.4, 0.35, 0.3, 0.25, 0.2, 0.15, 0.1)
+
+
+def choose_operating_threshold(
+    detect: Any, items: list[ImageBoxes], min_visib: float
+) -> tuple[float, dict[str, float]]:
+    """(threshold, graspable recall at each grid threshold) on ``items``."""
+    from jenga_stream.detector.evaluate import graspable_recall
+
+    dets = [detect(it) for it in items]
+    recall: dict[str, float] = {}
+    chosen = THRESHOLD_GRID[-1]
+    for th in THRESHOLD_GRID:
+        m = t = 0
+        for d, it in zip(dets, items, strict=True):
+            a, b = graspable_recall(d, it, th, min_visib)
+            m, t = m + a, t + b
+        recall[f"{th:.2f}"] = m / t if t else 0.0
+    for th in THRESHOLD_GRID:  # the highest that reaches the recall
+        if recall[f"{th:.2f}"] >= OPERATING_RECALL:
+            chosen = th
+            break
+    return chosen, recall
 
 
 def _worker_init(_: int) -> None:
@@ -106,13 +141,13 @@ def _lr(step: int, total: int, cfg: DetectorConfig) -> float:
     return t.lr * (0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0))))
 
 
-@torch.inference_mode()
-def _validate(
+def _val_detector(
     model: CenterNet, images: list[np.ndarray], items: list[ImageBoxes], cfg: DetectorConfig
-) -> dict[str, Any]:
-    model.eval()
+) -> Any:
+    """Every decoded peak of a val image (min score 0.05), as the evaluation sees them."""
     lookup = {it.key: img for it, img in zip(items, images, strict=True)}
 
+    @torch.inference_mode()
     def detect(item: ImageBoxes) -> Detections:
         net, sx, sy = resize_for_network(lookup[item.key], cfg.model)
         x = torch.from_numpy(net).permute(2, 0, 1).float().div(255.0)[None]
@@ -123,9 +158,47 @@ def _validate(
             o["heatmap"], o["size"], o["offset"], stride=cfg.model.stride, scale_x=sx, scale_y=sy
         )
 
-    scores = coco_scores(detect, items, min_visib=cfg.train.min_visib)
+    return detect
+
+
+def _validate(
+    model: CenterNet,
+    images: list[np.ndarray],
+    items: list[ImageBoxes],
+    cfg: DetectorConfig,
+    score_threshold: float = 0.3,
+) -> dict[str, Any]:
+    model.eval()
+    detect = _val_detector(model, images, items, cfg)
+    scores = coco_scores(
+        detect, items, min_visib=cfg.train.min_visib, score_threshold=score_threshold
+    )
     model.train()
     return scores
+
+
+def _set_operating_threshold(
+    out: Path, images: list[np.ndarray], items: list[ImageBoxes], cfg: DetectorConfig
+) -> float:
+    """Choose the best weights' operating threshold on val and write it into them."""
+    from jenga_stream.weights_io import load_weights
+
+    blob = load_weights(out, "detector")
+    model = CenterNet(cfg.model)
+    model.load_state_dict(blob["state_dict"])
+    model.eval()
+    detect = _val_detector(model, images, items, cfg)
+    threshold, recall = choose_operating_threshold(detect, items, cfg.train.min_visib)
+    meta = dict(blob["meta"])
+    meta["score_threshold"] = threshold
+    meta["operating_threshold"] = {
+        "rule": f"highest score with val graspable recall >= {OPERATING_RECALL}",
+        "val_images": len(items),
+        "graspable_recall_by_threshold": recall,
+    }
+    meta["val"] = _validate(model, images, items, cfg, threshold)
+    save_weights(out, model, cfg.to_dict(), meta)
+    return threshold
 
 
 def train_detector(
@@ -246,7 +319,9 @@ def train_detector(
             },
             ckpt_path,
         )
-    return {"best_val_ap": best, "weights": str(out)}
+    threshold = _set_operating_threshold(out, val_images, val_items, cfg)
+    print(f"operating threshold {threshold:.2f} (val graspable recall >= {OPERATING_RECALL})")
+    return {"best_val_ap": best, "weights": str(out), "score_threshold": threshold}
 
 
 def _bar(total: int, enabled: bool, desc: str) -> Any:

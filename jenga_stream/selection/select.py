@@ -50,12 +50,13 @@ class SelectionConfig:
 
     # chosen by `jenga-stream sweep` on the val split: the best mAP (top-1) among the
     # configurations that pick something in >= 95% of the images (docs/benchmark.md)
+    # (session 4, with the 512x384 detector: val mAP 0.816, coverage 0.970)
     steps: tuple[str, ...] = ("confidence", "vision", "structural")
-    eps_vis: float = 0.9
+    eps_vis: float = 0.8
     layer_tol: float = 0.5
-    struct_tol_m: float = 0.04
+    struct_tol_m: float = 0.02
     assume_support: bool = True
-    min_pose_conf: float = 0.5
+    min_pose_conf: float = 0.7
     prefilter_k: int = 3
     k: int = 1
 

@@ -46,7 +46,7 @@ def test_shipped_weights_find_the_bricks(small_dataset: Path) -> None:
     det = Detector()
     m = t = 0
     for item in read_split(split):
-        a, b = graspable_recall(det(load_rgb(item.path)), item, det.score_threshold)
+        a, b = graspable_recall(det(load_rgb(item.path)), item, det.score_threshold, 0.1)
         m, t = m + a, t + b
     assert t > 0 and m / t >= 0.8  # smoke floor; the acceptance figure is measured on 1000 images
 
