@@ -39,13 +39,28 @@ class Sink(Protocol):
 
 
 class Stop(BaseException):
-    """Raised from the SIGTERM handler to end the run cleanly. A BaseException, like
+    """Raised by a second SIGTERM during a run to end it at once. A BaseException, like
     KeyboardInterrupt: the ``except Exception`` that skips a failing frame (or a bad
     message in a source) must not swallow it."""
 
 
-def _raise_stop(signum: int, _frame: FrameType | None) -> None:
-    raise Stop(signal.Signals(signum).name)
+class _StopRequests:
+    """SIGINT/SIGTERM handler for the frame loop: the first signal is only noted, and the
+    loop stops at the next frame boundary; a second one stops at once (raises).
+
+    Raising from the first signal could land anywhere — between a lock's acquire and the
+    ``with`` block in a sink, inside the Rerun SDK — and leave a lock held that closing
+    the sinks then waits on forever."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+
+    def __call__(self, signum: int, _frame: FrameType | None) -> None:
+        if self.signum is not None:  # asked twice: stop now
+            if signum == signal.SIGINT:
+                raise KeyboardInterrupt
+            raise Stop(signal.Signals(signum).name)
+        self.signum = signum
 
 
 @contextmanager
@@ -136,17 +151,20 @@ class Runner:
         return result
 
     def run(self, max_frames: int | None = None) -> RunSummary:
-        previous = None
-        if sys.platform != "win32":
-            try:
-                previous = signal.signal(signal.SIGTERM, _raise_stop)
-            except ValueError:  # not the main thread: no handler, the caller owns signals
-                previous = None
+        previous: dict[int, object] = {}
+        requests = _StopRequests()
+        if sys.platform != "win32" and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):  # elsewhere the caller owns signals
+                previous[sig] = signal.signal(sig, requests)
         start = time.perf_counter()
         try:
             for frame in self.source:
+                if requests.signum is not None:
+                    break
                 self._source_diagnostics()  # skipped input before this frame, in time order
                 self.step(frame)
+                if requests.signum is not None:
+                    break
                 done = self.summary.frames + self.summary.skipped
                 if self.progress and done % 10 == 0:
                     print(
@@ -162,6 +180,8 @@ class Runner:
         except Stop as exc:
             self.summary.interrupted = str(exc)
         finally:
+            if requests.signum is not None and not self.summary.interrupted:
+                self.summary.interrupted = signal.Signals(requests.signum).name
             self.summary.wall_s = time.perf_counter() - start
             self.summary.dropped = int(getattr(self.source, "dropped", 0))
             try:
@@ -174,8 +194,8 @@ class Runner:
                 if got and not self.summary.interrupted:
                     self.summary.interrupted = signal.Signals(got[0]).name
             finally:  # also when a sink failed to close: leave no handler of ours behind
-                if previous is not None:
-                    signal.signal(signal.SIGTERM, previous)
+                for number, handler in previous.items():
+                    signal.signal(number, handler)  # type: ignore[arg-type]
         return self.summary
 
     def _source_diagnostics(self) -> None:

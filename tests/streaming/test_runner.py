@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import signal
+import time
 from collections.abc import Collection, Iterator, Mapping
 from types import SimpleNamespace
 from typing import Any
@@ -342,3 +343,41 @@ def test_diagnostics_are_all_counted_but_only_the_first_ones_kept() -> None:
     assert s.text().splitlines()[-1] == (
         f"  ! ... and {run_summary.KEPT_DIAGNOSTICS + 5 - 10} more diagnostics"
     )
+
+
+class SignalInWriteSink(RecordingSink):
+    """Ctrl-C (or SIGTERM) arrives while this sink is in the middle of writing frame 1."""
+
+    def __init__(self, log: list[tuple[Any, ...]], name: str, sig: int, times: int = 1) -> None:
+        super().__init__(log, name)
+        self.sig, self.times = sig, times
+
+    def write(self, frame: CameraFrame, *args: Any) -> None:
+        if frame.index == 1:
+            for _ in range(self.times):
+                os.kill(os.getpid(), self.sig)
+            time.sleep(0.01)  # the handler has run by now
+        super().write(frame, *args)  # reached only if the signal did not raise in here
+
+
+@pytest.mark.skipif(os.name == "nt", reason="POSIX signals")
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_mid_write_stops_at_the_frame_boundary(restore_sigterm: None, sig: int) -> None:
+    # raising inside a sink's write could leave its lock held and hang the close
+    log: list[tuple[Any, ...]] = []
+    sinks = [SignalInWriteSink(log, "a", sig), RecordingSink(log, "b")]
+    _, summary = run(Source(6), FakePipeline(), sinks)
+    assert summary.interrupted == signal.Signals(sig).name
+    assert writes(log, "a") == writes(log, "b") == [(0, 0), (1, 1)]  # frame 1 whole, no more
+    assert [s.closes for s in sinks] == [1, 1]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+@pytest.mark.skipif(os.name == "nt", reason="POSIX signals")
+def test_a_second_ctrl_c_stops_at_once_and_still_closes_the_sinks() -> None:
+    log: list[tuple[Any, ...]] = []
+    sinks = [SignalInWriteSink(log, "a", signal.SIGINT, times=2), RecordingSink(log, "b")]
+    _, summary = run(Source(6), FakePipeline(), sinks)
+    assert summary.interrupted == "SIGINT"
+    assert writes(log, "a") == [(0, 0)] and writes(log, "b") == [(0, 0)]  # frame 1 abandoned
+    assert [s.closes for s in sinks] == [1, 1]
