@@ -102,6 +102,9 @@ def _child(src: str, mcap: str, rrd: str | None, log: str, err: str, real: bool)
     os.dup2(fd_err, 2)
     os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
     faulthandler.register(signal.SIGUSR1)  # a stack dump on demand, should one ever hang
+    # as if started from a terminal: a harness run in the background (nohup ... &) hands
+    # its children SIGINT ignored, and the CLI rightly keeps an ignored SIGINT ignored
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from jenga_stream import cli, cli_stream
     from jenga_stream.streaming.fake_pipeline import FakePipeline
     from recorders.mcap_sink import McapSink

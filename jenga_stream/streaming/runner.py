@@ -155,7 +155,8 @@ class Runner:
         requests = _StopRequests()
         if sys.platform != "win32" and threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):  # elsewhere the caller owns signals
-                previous[sig] = signal.signal(sig, requests)
+                if signal.getsignal(sig) is not signal.SIG_IGN:  # started ignoring it (nohup &)
+                    previous[sig] = signal.signal(sig, requests)
         start = time.perf_counter()
         try:
             for frame in self.source:

@@ -360,21 +360,46 @@ class SignalInWriteSink(RecordingSink):
         super().write(frame, *args)  # reached only if the signal did not raise in here
 
 
+@pytest.fixture
+def ctrl_c_enabled() -> Iterator[None]:
+    """Ctrl-C raising KeyboardInterrupt, as in a terminal (CI may start us ignoring it)."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
 @pytest.mark.skipif(os.name == "nt", reason="POSIX signals")
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_mid_write_stops_at_the_frame_boundary(restore_sigterm: None, sig: int) -> None:
+def test_a_signal_mid_write_stops_at_the_frame_boundary(
+    restore_sigterm: None, ctrl_c_enabled: None, sig: int
+) -> None:
     # raising inside a sink's write could leave its lock held and hang the close
+    before = signal.getsignal(sig)
     log: list[tuple[Any, ...]] = []
     sinks = [SignalInWriteSink(log, "a", sig), RecordingSink(log, "b")]
     _, summary = run(Source(6), FakePipeline(), sinks)
     assert summary.interrupted == signal.Signals(sig).name
     assert writes(log, "a") == writes(log, "b") == [(0, 0), (1, 1)]  # frame 1 whole, no more
     assert [s.closes for s in sinks] == [1, 1]
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert signal.getsignal(sig) is before  # the run's handler is gone
 
 
 @pytest.mark.skipif(os.name == "nt", reason="POSIX signals")
-def test_a_second_ctrl_c_stops_at_once_and_still_closes_the_sinks() -> None:
+def test_an_ignored_sigint_stays_ignored() -> None:
+    # started in the background with SIGINT ignored (nohup ... &): the run must not take
+    # Ctrl-C over, as Python itself does not
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        log: list[tuple[Any, ...]] = []
+        _, summary = run(Source(4), FakePipeline(), [SignalInWriteSink(log, "a", signal.SIGINT)])
+        assert summary.interrupted == "" and summary.frames == 4
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
+@pytest.mark.skipif(os.name == "nt", reason="POSIX signals")
+def test_a_second_ctrl_c_stops_at_once_and_still_closes_the_sinks(ctrl_c_enabled: None) -> None:
     log: list[tuple[Any, ...]] = []
     sinks = [SignalInWriteSink(log, "a", signal.SIGINT, times=2), RecordingSink(log, "b")]
     _, summary = run(Source(6), FakePipeline(), sinks)
