@@ -81,18 +81,14 @@ def choose_operating_threshold(
 
     dets = [detect(it) for it in items]
     recall: dict[str, float] = {}
-    chosen = THRESHOLD_GRID[-1]
     for th in THRESHOLD_GRID:
         m = t = 0
         for d, it in zip(dets, items, strict=True):
             a, b = graspable_recall(d, it, th, min_visib)
             m, t = m + a, t + b
         recall[f"{th:.2f}"] = m / t if t else 0.0
-    for th in THRESHOLD_GRID:  # the highest that reaches the recall
-        if recall[f"{th:.2f}"] >= OPERATING_RECALL:
-            chosen = th
-            break
-    return chosen, recall
+    reaching = [th for th in THRESHOLD_GRID if recall[f"{th:.2f}"] >= OPERATING_RECALL]
+    return (reaching[0] if reaching else THRESHOLD_GRID[-1]), recall
 
 
 def _worker_init(_: int) -> None:
@@ -162,17 +158,11 @@ def _val_detector(
 
 
 def _validate(
-    model: CenterNet,
-    images: list[np.ndarray],
-    items: list[ImageBoxes],
-    cfg: DetectorConfig,
-    score_threshold: float = 0.3,
+    model: CenterNet, images: list[np.ndarray], items: list[ImageBoxes], cfg: DetectorConfig
 ) -> dict[str, Any]:
     model.eval()
     detect = _val_detector(model, images, items, cfg)
-    scores = coco_scores(
-        detect, items, min_visib=cfg.train.min_visib, score_threshold=score_threshold
-    )
+    scores = coco_scores(detect, items, min_visib=cfg.train.min_visib)
     model.train()
     return scores
 
@@ -187,7 +177,12 @@ def _set_operating_threshold(
     model = CenterNet(cfg.model)
     model.load_state_dict(blob["state_dict"])
     model.eval()
-    detect = _val_detector(model, images, items, cfg)
+    run = _val_detector(model, images, items, cfg)
+    dets = {it.key: run(it) for it in items}  # once: the choice and the metrics share them
+
+    def detect(item: ImageBoxes) -> Detections:
+        return dets[item.key]
+
     threshold, recall = choose_operating_threshold(detect, items, cfg.train.min_visib)
     meta = dict(blob["meta"])
     meta["score_threshold"] = threshold
@@ -196,7 +191,9 @@ def _set_operating_threshold(
         "val_images": len(items),
         "graspable_recall_by_threshold": recall,
     }
-    meta["val"] = _validate(model, images, items, cfg, threshold)
+    meta["val"] = coco_scores(
+        detect, items, min_visib=cfg.train.min_visib, score_threshold=threshold
+    )
     save_weights(out, model, cfg.to_dict(), meta)
     return threshold
 
