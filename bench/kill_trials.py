@@ -8,12 +8,13 @@ interpreter costs seconds here) — with the stand-in pipeline (:class:`FakePipe
 20 ms a frame) unless ``--real-pipeline`` and the shipped weights exist. The child notes
 the wall time at which each frame's MCAP write returned (and each .rrd flush). The parent
 kills it with SIGKILL at a random moment (two during start-up, the others 0-2.5 s into
-the frames, 4-6 s for the .rrd trials), runs ``jenga-stream recover OUT.mcap FIXED.mcap``
-and checks that FIXED is a valid MCAP (summary, indexes) holding every frame written
-more than ``BOUND_S`` before the kill. Every ``--rrd-every``-th trial also writes an .rrd
-and checks that ``jenga-stream recover OUT.rrd FIXED.rrd`` gives a file with every frame
-written before the .rrd's last flush (every 100 frames or 30 s; the MCAP is the output
-with the one-second bound). A trial passes when nothing is missing and the child printed
+the frames, 0-2 s after the first .rrd flush for the .rrd trials), runs
+``jenga-stream recover OUT.mcap FIXED.mcap`` and checks that FIXED is a valid MCAP
+(summary, indexes) holding every frame written more than ``BOUND_S`` before the kill.
+Every ``--rrd-every``-th trial also writes an .rrd and checks that
+``jenga-stream recover OUT.rrd FIXED.rrd`` gives a file with every frame written before
+the .rrd's last flush (every 100 frames or 30 s; the MCAP is the output with the
+one-second bound). A trial passes when nothing is missing and the child printed
 no traceback.
 """
 
@@ -168,6 +169,14 @@ def _rrd_stamps(path: Path) -> set[int]:
     return out
 
 
+def _flushed(log: Path) -> bool:
+    """The child has logged an .rrd flush ("R" line)."""
+    try:
+        return any(line.startswith("R ") for line in log.read_text().splitlines())
+    except OSError:
+        return False
+
+
 def run_trial(
     ctx: mp.context.BaseContext,
     src: Path,
@@ -196,8 +205,10 @@ def run_trial(
             if time.time() - t_start > 60:
                 break
             time.sleep(0.005)
-        # .rrd trials run past its first flush (100 frames, ~4 s here)
-        time.sleep(rng.uniform(4.0, 6.0) if rrd else rng.uniform(0.0, 2.5))
+        if rrd:  # .rrd trials run past the first flush (100 frames: 4 s here, more when slow)
+            while proc.is_alive() and time.time() - t_start < 120 and not _flushed(log):
+                time.sleep(0.01)
+        time.sleep(rng.uniform(0.0, 2.0) if rrd else rng.uniform(0.0, 2.5))
         phase = "running"
     t_kill = time.time()
     if proc.is_alive():
