@@ -144,7 +144,8 @@ def select_poses(
     config: SelectionConfig,
 ) -> Selection:
     """Stage 3 on a frame's poses: candidates are the successful poses with a finite
-    visibility ratio; heights need a usable gravity estimate (else vision-only)."""
+    visibility ratio and enough PnP inliers; heights need a usable gravity estimate
+    (else vision-only)."""
     return select(
         poses.cam_from_obj[:, :3, :3],
         poses.cam_from_obj[:, :3, 3],
@@ -154,4 +155,5 @@ def select_poses(
         config,
         valid=poses.ok & np.isfinite(ratio),
         confidence=poses.confidence,
+        n_inliers=poses.n_inliers,
     )

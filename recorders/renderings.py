@@ -37,7 +37,16 @@ from recorders.style import (
 FATE_CLASS = {reason: i + 1 for i, reason in enumerate(FATE_COLOURS)}
 OTHER_CLASS = len(FATE_COLOURS) + 1
 #: Masks are painted in this order, so the picks end up on top where masks overlap.
-DRAW_ORDER = ("no_pose", "uncertain_pose", "low_layer", "blocked", "occluded", "not_top_k", "")
+DRAW_ORDER = (
+    "no_pose",
+    "weak_pose",
+    "uncertain_pose",
+    "low_layer",
+    "blocked",
+    "occluded",
+    "not_top_k",
+    "",
+)
 
 MASK_PALETTE = np.zeros((256, 3), np.uint8)  # class id -> RGB; 0 black (transparent in PNG)
 for _reason, _cls in FATE_CLASS.items():

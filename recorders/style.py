@@ -15,6 +15,7 @@ FATE_COLOURS: dict[str, tuple[int, int, int]] = {
     "blocked": (255, 60, 60),  # structural rule: red
     "uncertain_pose": (200, 200, 200),  # low PnP confidence: grey
     "no_pose": (120, 120, 120),  # PnP failed: dark grey
+    "weak_pose": (160, 110, 80),  # too few PnP inliers to trust: brown
 }
 FATE_LABELS = {
     "": "PICK",
@@ -24,6 +25,7 @@ FATE_LABELS = {
     "blocked": "blocked",
     "uncertain_pose": "uncertain pose",
     "no_pose": "no pose",
+    "weak_pose": "weak pose",
 }
 
 

@@ -122,6 +122,9 @@ def protocol(seed: int, n_points: int, bootstrap: int) -> dict[str, Any]:
         "adds_points": f"{n_points} surface samples closed under the symmetries (seeded)",
         "mssd": "max over mesh vertices, min over models_info symmetries",
         "eps_vis": EPS_VIS,
+        "pose_hypotheses": "the rows the pipeline accepts as poses: n_inliers >= "
+        f"{SelectionConfig().min_inliers} (every row when the file has no n_inliers column); "
+        "all methods choose among them",
         "ours": "the pipeline's selection (jenga_stream.selection.select), default config "
         f"{asdict(SelectionConfig())}, top-k",
         "vision_only": "highest visib_ratio among those >= eps_vis",

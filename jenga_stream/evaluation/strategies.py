@@ -10,6 +10,12 @@ pipeline used) or else the dataset's accelerometer reading (``scene_imu.json``).
 
 ``ours_top{k}`` is :func:`jenga_stream.selection.select.select` with the
 pipeline's default :class:`SelectionConfig` — the same code the pipeline runs.
+
+The pose hypotheses every strategy chooses from (the paper's Pi) are the poses
+the pipeline accepts: at least ``SelectionConfig.min_inliers`` PnP inliers
+(``n_inliers`` column; a file without it: every row). ``ours`` applies its own
+config's ``min_inliers`` inside ``select``; the baselines and the oracle
+selection get the same set through :func:`on_accepted_poses`.
 """
 
 from __future__ import annotations
@@ -23,7 +29,7 @@ from numpy.typing import NDArray
 
 from jenga_stream.dataset.reader import ImageTruth
 from jenga_stream.evaluation.predictions import Candidates
-from jenga_stream.selection.filters import ObjectBox
+from jenga_stream.selection.filters import ObjectBox, pose_support
 from jenga_stream.selection.select import SelectionConfig, rank, select
 
 Index = NDArray[np.int64]
@@ -75,6 +81,26 @@ def visibility(c: Candidates) -> np.ndarray:
     return c.attrs["visib_ratio"]
 
 
+def accepted_poses(c: Candidates, min_inliers: int | None = None) -> Index:
+    """Rows with at least ``min_inliers`` (default: the pipeline's) PnP inliers."""
+    if "n_inliers" not in c.attrs:
+        return np.arange(len(c), dtype=np.int64)
+    minimum = SelectionConfig().min_inliers if min_inliers is None else min_inliers
+    return np.flatnonzero(pose_support(c.attrs["n_inliers"], minimum)).astype(np.int64)
+
+
+def on_accepted_poses(strategy: Strategy) -> Strategy:
+    """``strategy`` run on the accepted poses only; indices into the full set."""
+
+    def run(c: Candidates, ctx: Context) -> Index:
+        keep = accepted_poses(c)
+        return keep[strategy(c.take(keep), ctx)]
+
+    run.__name__ = getattr(strategy, "__name__", "strategy")
+    run.__doc__ = strategy.__doc__
+    return run
+
+
 def all_poses(c: Candidates, ctx: Context) -> Index:
     return _rank(c.scores, c)
 
@@ -119,6 +145,7 @@ def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None
         ctx.box,
         cfg,
         confidence=c.attrs.get("pose_conf"),
+        n_inliers=c.attrs.get("n_inliers"),
         heights=h,
     ).picks
 
@@ -147,15 +174,15 @@ def oracle_selection(c: Candidates, ctx: Context) -> Index:
 #: The report's methods, in the paper's table order. ``oracle_pose_*`` run the
 #: same selection on GT poses (see :func:`gt_candidates`).
 STRATEGIES: dict[str, Strategy] = {
-    "all_poses": all_poses,
-    "random": random_choice,
-    "confidence": confidence,
-    "inertial_only": inertial_only,
-    "vision_only": vision_only,
+    "all_poses": on_accepted_poses(all_poses),
+    "random": on_accepted_poses(random_choice),
+    "confidence": on_accepted_poses(confidence),
+    "inertial_only": on_accepted_poses(inertial_only),
+    "vision_only": on_accepted_poses(vision_only),
     "ours_top1": partial(ours, k=1),
     "ours_top2": partial(ours, k=2),
     "ours_top3": partial(ours, k=3),
-    "oracle_selection": oracle_selection,
+    "oracle_selection": on_accepted_poses(oracle_selection),
 }
 ORACLE_POSE = {"oracle_pose_top1": partial(ours, k=1)}
 

@@ -3,18 +3,21 @@
 Every :class:`SelectionConfig` of a grid is replayed over a predictions file
 (no network re-run: the file holds poses, visibility ratios, pose confidences
 and the gravity estimate) and scored with the evaluation protocol at top-1.
-The best by mAP among the configurations that select something in at least
-``MIN_COVERAGE`` of the images (ties: coverage, then the simpler composition)
-is reported — a selection that returns nothing for most images can score a
-high precision and still be useless to a robot. The project's default config
-is the one this chose on the val split.
+The best by mAP among the configurations whose coverage (images with a pick)
+is at least ``MIN_COVERAGE`` with 95% confidence — the Wilson lower bound of the
+val coverage, so that a configuration just above the line on 500 val images is
+not chosen to fall below it on the test split (ties: coverage, then the simpler
+composition) — is reported: a selection that returns nothing for many images
+can score a high precision and still be useless to a robot. The project's
+default config is the one this chose on the val split.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-from dataclasses import asdict
+import math
+from dataclasses import asdict, replace
 from functools import partial
 from itertools import product
 from pathlib import Path
@@ -39,6 +42,10 @@ COMPOSITIONS: tuple[tuple[str, ...], ...] = (
 )
 
 
+#: PnP inliers a pose needs (of at most 400 sampled correspondences); 0 = any PnP success
+MIN_INLIERS = (0, 50, 100, 150, 200)
+
+
 def grid() -> list[SelectionConfig]:
     """The configurations tried: each composition over the thresholds it uses."""
     out: list[SelectionConfig] = []
@@ -47,10 +54,15 @@ def grid() -> list[SelectionConfig]:
         tols = (0.01, 0.02, 0.04) if "structural" in steps else (0.02,)
         support = (True, False) if "structural" in steps else (True,)
         conf = (0.3, 0.5, 0.7) if "confidence" in steps else (0.0,)
-        for e, tol, sup, c in product(eps, tols, support, conf):
+        for e, tol, sup, c, inl in product(eps, tols, support, conf, MIN_INLIERS):
             out.append(
                 SelectionConfig(
-                    steps=steps, eps_vis=e, struct_tol_m=tol, assume_support=sup, min_pose_conf=c
+                    steps=steps,
+                    eps_vis=e,
+                    struct_tol_m=tol,
+                    assume_support=sup,
+                    min_pose_conf=c,
+                    min_inliers=inl,
                 )
             )
     return out
@@ -65,6 +77,7 @@ def label(cfg: SelectionConfig) -> str:
         parts.append("support" if cfg.assume_support else "no-support")
     if "confidence" in cfg.steps:
         parts.append(f"conf>={cfg.min_pose_conf:g}")
+    parts.append(f"inliers>={cfg.min_inliers}")
     return " ".join(parts)
 
 
@@ -89,10 +102,22 @@ def sweep(
 MIN_COVERAGE = 0.95
 
 
+def coverage_lower_bound(s: MethodScores, z: float = 1.96) -> float:
+    """Wilson score lower bound of the coverage over ``s.n_images`` (two-sided 95%)."""
+    n, p = s.n_images, s.coverage
+    if n <= 0:
+        return 0.0
+    centre = p + z * z / (2 * n)
+    spread = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (centre - spread) / (1 + z * z / n)
+
+
 def best(
     results: list[tuple[SelectionConfig, MethodScores]], min_coverage: float = MIN_COVERAGE
 ) -> tuple[SelectionConfig, MethodScores]:
-    ok = [r for r in results if r[1].coverage >= min_coverage] or results
+    """The highest mAP (4 decimals) among configurations whose coverage lower bound is at
+    least ``min_coverage`` (all of them when none is); ties: coverage, fewer steps."""
+    ok = [r for r in results if coverage_lower_bound(r[1]) >= min_coverage] or results
     return max(ok, key=lambda r: (round(r[1].map, 4), r[1].coverage, -len(r[0].steps)))
 
 
@@ -125,43 +150,65 @@ def write_sweep(
         for c, s in rows
     ]
     (out_dir / "sweep.md").write_text("\n".join(lines) + "\n")
-    _plot(out_dir / "sweep.png", results)
     cfg, sc = best(results)
+    _plot(out_dir / "sweep.png", results, cfg)
     chosen = {
         "config": asdict(cfg),
         "label": label(cfg),
         "map": sc.map,
         "coverage": sc.coverage,
-        "rule": f"best mAP among configurations with coverage >= {MIN_COVERAGE}",
+        "coverage_lower_bound": coverage_lower_bound(sc),
+        "rule": "best mAP among configurations whose coverage has a 95% Wilson lower bound "
+        f">= {MIN_COVERAGE}",
     }
     (out_dir / "best.json").write_text(json.dumps(chosen, indent=1) + "\n")
     return chosen
 
 
-def _plot(path: Path, results: list[tuple[SelectionConfig, MethodScores]]) -> None:
+def _plot(
+    path: Path, results: list[tuple[SelectionConfig, MethodScores]], chosen: SelectionConfig
+) -> None:
+    """Left: mAP against eps_vis per composition, at the chosen ``min_inliers``; right:
+    mAP against ``min_inliers`` for the chosen configuration's other settings."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 5))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5), width_ratios=(2, 1))
     series: dict[str, list[tuple[float, float]]] = {}
-    for c, s in results:
+    here = [(c, s) for c, s in results if c.min_inliers == chosen.min_inliers]
+    for c, s in here:
         if "vision" not in c.steps:
             continue
-        key = label(c).split(" eps=")[0] + " " + " ".join(label(c).split(" ")[2:])
+        words = label(c).split(" ")
+        key = " ".join([words[0], *(w for w in words[2:] if not w.startswith("inliers"))])
         series.setdefault(key.strip(), []).append((c.eps_vis, s.map))
     for key, pts in sorted(series.items()):
         pts.sort()
         ax.plot([p[0] for p in pts], [p[1] for p in pts], marker="o", label=key)
-    for c, s in results:
+    for c, s in here:
         if "vision" not in c.steps:
             ax.axhline(s.map, ls=":", lw=1, color="grey")
     ax.set_xlabel("eps_vis (visibility threshold)")
     ax.set_ylabel("mAP (top-1)")
-    ax.set_title("selection sweep (dotted: compositions without the vision filter)")
+    ax.set_title(
+        f"inliers >= {chosen.min_inliers} (dotted: compositions without the vision filter)",
+        fontsize=9,
+    )
     ax.legend(fontsize=6, loc="lower left")
     ax.grid(alpha=0.3)
+    line = sorted(
+        (c.min_inliers, s.map, s.coverage)
+        for c, s in results
+        if replace(c, min_inliers=chosen.min_inliers) == chosen
+    )
+    ax2.plot([p[0] for p in line], [p[1] for p in line], marker="o", label="mAP")
+    ax2.plot([p[0] for p in line], [p[2] for p in line], marker="s", label="coverage")
+    ax2.set_xlabel("PnP inliers a pose needs")
+    ax2.set_title(label(replace(chosen, min_inliers=0)).replace(" inliers>=0", ""), fontsize=8)
+    ax2.legend(fontsize=7)
+    ax2.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

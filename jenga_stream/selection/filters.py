@@ -46,6 +46,11 @@ def vision(ratios: np.ndarray, eps_vis: float) -> Mask:
     return np.nan_to_num(r, nan=-1.0) >= eps_vis
 
 
+def pose_support(n_inliers: np.ndarray, minimum: int) -> Mask:
+    """At least ``minimum`` PnP inliers (NaN, e.g. a file without the count, fails)."""
+    return np.nan_to_num(np.asarray(n_inliers, dtype=np.float64), nan=-1.0) >= minimum
+
+
 def pose_confidence(confidence: np.ndarray, minimum: float) -> Mask:
     return np.nan_to_num(np.asarray(confidence, dtype=np.float64), nan=-1.0) >= minimum
 

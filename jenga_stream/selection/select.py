@@ -6,6 +6,12 @@ candidates in order, and a rejected candidate's reason is the first step that
 removed it. Survivors are ranked by height (by visibility ratio when gravity is
 unavailable) and the first k are the picks.
 
+Before any step, a pose needs ``min_inliers`` PnP inliers (when the inlier counts
+are given): fewer is a "weak_pose" — on val, most such poses are more than 0.1 d
+from every brick, and one floating above the stack wins any height ranking and
+blocks its real neighbours in the structural rule. A weak pose is nobody's
+neighbour and never defines the top.
+
 Steps:
     ``confidence``   pose confidence (PnP inlier ratio) >= ``min_pose_conf``
     ``vision``       visibility ratio >= ``eps_vis``                  -> "occluded"
@@ -41,7 +47,7 @@ REASONS = {
     "structural": "blocked",
     "height_topk": "not_top_k",
 }
-NO_POSE, NOT_TOP_K, PICKED = "no_pose", "not_top_k", ""
+NO_POSE, WEAK_POSE, NOT_TOP_K, PICKED = "no_pose", "weak_pose", "not_top_k", ""
 
 
 @dataclass(frozen=True)
@@ -57,6 +63,7 @@ class SelectionConfig:
     struct_tol_m: float = 0.02
     assume_support: bool = True
     min_pose_conf: float = 0.7
+    min_inliers: int = 150
     prefilter_k: int = 3
     k: int = 1
 
@@ -66,6 +73,8 @@ class SelectionConfig:
             raise ValueError(f"unknown selection step(s) {unknown}; choose from {STEPS}")
         if self.k < 1 or self.prefilter_k < 1:
             raise ValueError("k and prefilter_k must be at least 1")
+        if self.min_inliers < 0:
+            raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
 
 
 @dataclass(frozen=True)
@@ -98,13 +107,15 @@ def select(
     *,
     valid: np.ndarray | None = None,
     confidence: np.ndarray | None = None,
+    n_inliers: np.ndarray | None = None,
     heights: np.ndarray | None = None,
 ) -> Selection:
     """Select among N candidates (camera frame, metres).
 
     ``valid``: which candidates have a pose (default: all finite); the others are
-    rejected as "no_pose". ``heights`` overrides ``up_cam . t`` (e.g. a file's
-    height column).
+    rejected as "no_pose"; ``n_inliers``: the PnP inlier counts (fewer than
+    ``cfg.min_inliers``: "weak_pose"; None: no such check). ``heights`` overrides
+    ``up_cam . t`` (e.g. a file's height column).
     """
     rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     t = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
@@ -114,6 +125,10 @@ def select(
     )
     if valid is not None:
         ok &= np.asarray(valid, dtype=bool)
+    weak = np.zeros(n, dtype=bool)
+    if n_inliers is not None:
+        weak = ok & ~filters.pose_support(n_inliers, cfg.min_inliers)
+        ok &= ~weak
     have_gravity = up_cam is not None and bool(np.all(np.isfinite(up_cam)))
     if heights is not None:
         h = np.asarray(heights, dtype=np.float64).copy()
@@ -124,7 +139,7 @@ def select(
     masks: dict[str, NDArray[np.bool_]] = {}
     missing = None
     unavailable = []
-    reasons = [PICKED if ok[i] else NO_POSE for i in range(n)]
+    reasons = [PICKED if ok[i] else WEAK_POSE if weak[i] else NO_POSE for i in range(n)]
     alive = ok.copy()
     for step in cfg.steps:
         if step in NEEDS_GRAVITY and not have_gravity:

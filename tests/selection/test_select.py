@@ -118,3 +118,30 @@ def test_invalid_poses_are_no_pose_and_never_picked(scene) -> None:
 def test_unknown_step_is_refused() -> None:
     with pytest.raises(ValueError, match="unknown selection step"):
         SelectionConfig(steps=("vision", "magic"))
+
+
+def test_a_weak_pose_is_rejected_first_and_blocks_nobody(scene) -> None:
+    """A pose with few PnP inliers floating right above the best top brick: counted, it
+    is the highest candidate and blocks that brick; as a weak pose it is neither."""
+    est, ratios, up = scene
+    world, _ = stack_3x3x2()
+    world_from_cam = cameras()[1]
+    floater = world[TOP_CORNERS[1]].copy()
+    floater[2, 3] += 0.01 + BOX.extents[2] + 0.002  # one layer above the raised corner
+    est = np.concatenate([est, in_camera(world_from_cam, floater[None])])
+    ratios = np.append(ratios, 0.95)
+    inliers = np.full(19, 400)
+    inliers[18] = 20
+    cfg = SelectionConfig(steps=("vision", "structural"), k=1, min_inliers=150)
+    args = (est[:, :3, :3], est[:, :3, 3], ratios, up, BOX, cfg)
+    trusting = select(*args)
+    assert trusting.picks.tolist() == [18]
+    assert trusting.reasons[TOP_CORNERS[1]] == "blocked"
+    s = select(*args, n_inliers=inliers)
+    assert s.picks.tolist() == [TOP_CORNERS[1]]
+    assert s.reasons[18] == "weak_pose"
+    # the threshold is the config's: at 0 the floater is trusted again
+    s0 = select(*args[:-1], SelectionConfig(steps=cfg.steps, k=1, min_inliers=0), n_inliers=inliers)
+    assert s0.picks.tolist() == [18]
+    with pytest.raises(ValueError, match="min_inliers"):
+        SelectionConfig(min_inliers=-1)

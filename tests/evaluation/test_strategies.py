@@ -1,0 +1,72 @@
+"""The baselines choose among the poses the pipeline accepts (enough PnP inliers)."""
+
+import numpy as np
+from helpers import DIAMETER, random_truth
+
+from jenga_stream.evaluation.predictions import Candidates
+from jenga_stream.evaluation.strategies import (
+    STRATEGIES,
+    Context,
+    accepted_poses,
+    on_accepted_poses,
+)
+from jenga_stream.selection.filters import ObjectBox
+from jenga_stream.selection.select import SelectionConfig
+
+L, W, H = 0.240, 0.115, 0.071
+BOX = ObjectBox.from_vertices(np.array([[-L / 2, -W / 2, -H / 2], [L / 2, W / 2, H / 2]]))
+
+
+def _candidates(n_inliers: np.ndarray | None) -> tuple[Candidates, Context]:
+    rng = np.random.default_rng(3)
+    truth = random_truth(rng)
+    n = len(truth.graspable)
+    t = truth.translations.copy()
+    up = truth.up_cam
+    assert up is not None
+    t[5] += 0.3 * up  # row 5: a pose far above the others ...
+    scores = np.linspace(0.5, 0.9, n)
+    scores[5] = 0.99  # ... with the best detector score and a full visibility ratio
+    ratio = np.full(n, 0.85)
+    ratio[5] = 1.0
+    attrs = {"visib_ratio": ratio}
+    if n_inliers is not None:
+        attrs["n_inliers"] = n_inliers.astype(np.float64)
+    c = Candidates(truth.rotations.copy(), t, scores, attrs)
+    ctx = Context(truth=truth, rng=rng, diameter=DIAMETER, box=BOX)
+    return c, ctx
+
+
+def test_weak_poses_are_no_baseline_s_choice() -> None:
+    minimum = SelectionConfig().min_inliers
+    inliers = np.full(12, minimum + 100)
+    inliers[5] = minimum - 1
+    c, ctx = _candidates(inliers)
+    assert 5 not in accepted_poses(c).tolist() and len(accepted_poses(c)) == 11
+    for name in ("confidence", "inertial_only", "vision_only"):
+        picked = STRATEGIES[name](c, ctx)
+        assert len(picked) == 1 and picked[0] != 5, name
+        assert picked[0] < len(c)  # an index into the full set
+    assert 5 not in STRATEGIES["all_poses"](c, ctx).tolist()
+    assert len(STRATEGIES["all_poses"](c, ctx)) == 11
+    # the same pose with enough inliers wins all three
+    c2, ctx2 = _candidates(np.full(12, minimum))
+    for name in ("confidence", "inertial_only", "vision_only"):
+        assert STRATEGIES[name](c2, ctx2).tolist() == [5], name
+
+
+def test_without_an_inlier_column_every_row_is_a_hypothesis() -> None:
+    c, ctx = _candidates(None)
+    assert accepted_poses(c).tolist() == list(range(12))
+    assert STRATEGIES["inertial_only"](c, ctx).tolist() == [5]
+
+
+def test_indices_map_back_to_the_full_set() -> None:
+    inliers = np.full(12, 400)
+    inliers[:6] = 0  # only rows 6.. are accepted
+
+    def last(c: Candidates, ctx: Context) -> np.ndarray:
+        return np.array([len(c) - 1, 0])
+
+    c, ctx = _candidates(inliers)
+    assert on_accepted_poses(last)(c, ctx).tolist() == [11, 6]
