@@ -97,7 +97,7 @@ class FakePipeline:
         poses = Poses(
             cam_from_obj=self.cam_from_obj.copy(),
             ok=np.ones(n, bool),
-            n_inliers=np.full(n, 90),
+            n_inliers=np.full(n, 360),  # of 400 correspondences: the confidence 0.9 above
             confidence=conf,
             masks=masks,
             codes=codes,
