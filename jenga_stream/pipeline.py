@@ -37,6 +37,7 @@ class Pick:
     score: float  # detector confidence
     pose_confidence: float  # PnP inlier ratio
     mode: str  # "full" or "vision_only"
+    track_id: int = -1  # identity across frames (streaming.tracker); -1 untracked
 
 
 @dataclass(frozen=True)
@@ -51,6 +52,9 @@ class FrameResult:
     selection: Selection
     gravity: GravityEstimate | None
     timings_ms: Mapping[str, float] = field(default_factory=dict)
+    #: (N,) identity of each candidate across frames, -1 for none; set by the streaming
+    #: runner's tracker (jenga_stream.streaming.tracker), None for a single frame
+    track_ids: NDArray[np.int64] | None = None
 
     def __len__(self) -> int:
         return len(self.detections)
@@ -72,6 +76,7 @@ class FrameResult:
                 score=float(self.detections.scores[i]),
                 pose_confidence=float(p.confidence[i]),
                 mode=s.mode,
+                track_id=-1 if self.track_ids is None else int(self.track_ids[i]),
             )
             for r, i in enumerate(s.picks)
         )

@@ -153,6 +153,7 @@ def result_record(
     scores = np.round(result.detections.scores.astype(np.float64), 4).tolist()
     poses = np.round(p.cam_from_obj.reshape(len(result), 16), 6).tolist()
     confs = np.round(p.confidence.astype(np.float64), 4).tolist()
+    tracks = [-1] * len(result) if result.track_ids is None else result.track_ids.tolist()
     dets = []
     for i in range(len(result)):
         dets.append(
@@ -170,6 +171,7 @@ def result_record(
                 else round(float(sel.heights[i]), 4),
                 "reason": sel.reasons[i],
                 "filters": {k: bool(v[i]) for k, v in sel.masks.items()},
+                "track_id": tracks[i],
             }
         )
     rec["detections"] = dets
@@ -182,6 +184,7 @@ def result_record(
             "visib_ratio": pk.visib_ratio,
             "score": pk.score,
             "mode": pk.mode,
+            "track_id": pk.track_id,
         }
         for pk in result.picks
     ]
@@ -455,7 +458,8 @@ class McapSink:
                     font_size=14.0,
                     scale_invariant=True,
                     color=_colour((255, 255, 255)),
-                    text=f"pick {pk.rank + 1} h={pk.height_m:.3f} m",
+                    text=f"pick {pk.rank + 1} h={pk.height_m:.3f} m"
+                    + (f" id {pk.track_id}" if pk.track_id >= 0 else ""),
                 )
             )
         self.scene.log(

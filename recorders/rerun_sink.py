@@ -436,7 +436,7 @@ class RerunSink:
                 class_ids=[FATE_CLASS.get(reasons[i], OTHER_CLASS) for i in ok],
             ),
         )
-        self._log_picks(centres, rot, ok, rank)
+        self._log_picks(centres, rot, ok, rank, result.track_ids)
         if frame.truth is not None:
             self._log_truth(frame.truth, world_from_cam, origin)
         else:
@@ -479,9 +479,15 @@ class RerunSink:
         return centres, rot
 
     def _log_picks(
-        self, centres: F64, rot: F64, ok: NDArray[np.int64], rank: Mapping[int, int]
+        self,
+        centres: F64,
+        rot: F64,
+        ok: NDArray[np.int64],
+        rank: Mapping[int, int],
+        track_ids: NDArray[np.int64] | None = None,
     ) -> None:
-        """An arrow straight down onto each pick's top face, labelled by rank."""
+        """An arrow straight down onto each pick's top face, labelled by rank (and the
+        brick's track identity when the runner tracks)."""
         rows = sorted((rank[int(i)], j, int(i)) for j, i in enumerate(ok) if int(i) in rank)
         at = [j for _, j, _ in rows]
         top = np.abs(rot[at, 2, :]) @ self._half  # half-height of each pick along z
@@ -492,7 +498,10 @@ class RerunSink:
                 origins=tips + [0.0, 0.0, PICK_ARROW_M],
                 vectors=np.tile([0.0, 0.0, -PICK_ARROW_M], (len(rows), 1)),
                 colors=[fate_colour("")] * len(rows),
-                labels=[f"pick {r} (#{i})" for r, _, i in rows],
+                labels=[
+                    f"pick {r} (#{i}" + ("" if track_ids is None else f", id {track_ids[i]}") + ")"
+                    for r, _, i in rows
+                ],
                 radii=0.004,
             ),
         )

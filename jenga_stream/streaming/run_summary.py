@@ -89,6 +89,8 @@ class RunSummary:
     diagnostics_total: int = 0
     interrupted: str = ""
     wall_s: float = 0.0
+    tracking: dict[str, int] | None = None  # streaming.tracker.TrackStats
+    selection_vs_truth: dict[str, float | int] | None = None  # streaming.selection_score
 
     def add_timings(self, timings: Mapping[str, float]) -> None:
         for k, v in timings.items():
@@ -115,6 +117,20 @@ class RunSummary:
             lines.append(f"ms per stage (p50): {stages}")
         if self.frames and self.wall_s:
             lines.append(f"{self.frames / self.wall_s:.2f} frames/s over {self.wall_s:.1f} s")
+        if self.tracking and self.tracking.get("frames"):
+            t = self.tracking
+            lines.append(
+                f"tracks: {t['tracks']} identities; the first pick changed identity in "
+                f"{t['first_pick_changes']} of {t['first_pick_frames']} consecutive frame "
+                f"pairs (kept {t['kept']} times against a near-tie)"
+            )
+        v = self.selection_vs_truth
+        if v and v.get("frames"):
+            lines.append(
+                f"selection vs ground truth over {v['frames']} frames: mAP {v['map']:.3f} "
+                f"(AP_ADD-S {v['ap_adds']:.3f}, AP_MSSD {v['ap_mssd']:.3f}), top-1 success "
+                f"{v['top1_success']:.3f}, coverage {v['coverage']:.3f}"
+            )
         for d in self.diagnostics[:10]:
             lines.append(f"  ! {d}")
         n = max(self.diagnostics_total, len(self.diagnostics))
@@ -136,4 +152,6 @@ class RunSummary:
             "diagnostics": list(self.diagnostics),
             "diagnostics_total": max(self.diagnostics_total, len(self.diagnostics)),
             "interrupted": self.interrupted,
+            "tracking": self.tracking,
+            "selection_vs_truth": self.selection_vs_truth,
         }

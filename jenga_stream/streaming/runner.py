@@ -4,7 +4,10 @@ Sinks get every frame (with its result, or None when the frame was skipped)
 and diagnostics; they are closed on every exit path — end of stream, Ctrl-C,
 SIGTERM, an exception — so their files are always finalised. Live sources
 drop frames themselves (they render the newest due frame) and report the
-count as ``dropped``.
+count as ``dropped``. After the pipeline, the pick tracker
+(:mod:`jenga_stream.streaming.tracker`) gives every candidate an identity across
+frames and keeps the first pick from flickering; frames with ground truth are scored
+(:mod:`jenga_stream.streaming.selection_score`) into the run summary.
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ from jenga_stream.gravity import GravityEstimate, GravityFilter
 from jenga_stream.pipeline import FrameResult, Pipeline
 from jenga_stream.streaming.frames import CameraFrame
 from jenga_stream.streaming.run_summary import RunSummary
+from jenga_stream.streaming.selection_score import SelectionScore, error_model
+from jenga_stream.streaming.tracker import PickTracker
 
 
 class Sink(Protocol):
@@ -91,10 +96,13 @@ class Runner:
         gravity: GravityFilter | None = None,
         *,
         progress: bool = True,
+        track: bool = True,
     ) -> None:
         self.source, self.pipeline, self.sinks = source, pipeline, sinks
         self.gravity = gravity or GravityFilter()
         self.progress = progress
+        self.tracker = PickTracker() if track else None
+        self.score: SelectionScore | None = None  # made at the first frame with truth
         self.summary = RunSummary()
         self._last_t: int | None = None  # the previous frame's stamp
         self._gravity_ok: bool | None = None  # for diagnostics when validity changes
@@ -137,6 +145,10 @@ class Runner:
             why = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
             self._diagnose(frame.t_ns, "error", f"frame {frame.index} skipped: {why}")
         if result is not None:
+            if self.tracker is not None:
+                result = self.tracker(result)
+            if frame.truth is not None:
+                self._score(result, frame)
             timings.update(result.timings_ms)
             self.summary.frames += 1
             self.summary.gravity_valid += int(g.valid)
@@ -185,6 +197,10 @@ class Runner:
                 self.summary.interrupted = signal.Signals(requests.signum).name
             self.summary.wall_s = time.perf_counter() - start
             self.summary.dropped = int(getattr(self.source, "dropped", 0))
+            if self.tracker is not None:
+                self.summary.tracking = self.tracker.stats.as_dict()
+            if self.score is not None:
+                self.summary.selection_vs_truth = self.score.as_dict()
             try:
                 with _signals_held() as got:  # a second Ctrl-C must not leave a file unfinalised
                     try:
@@ -198,6 +214,18 @@ class Runner:
                 for number, handler in previous.items():
                     signal.signal(number, handler)  # type: ignore[arg-type]
         return self.summary
+
+    def _score(self, result: FrameResult, frame: CameraFrame) -> None:
+        assert frame.truth is not None
+        model = getattr(self.pipeline, "model", None)
+        if model is None:  # a pipeline without an object model: nothing to score with
+            return
+        if self.score is None:
+            self.score = SelectionScore(error_model(model))
+        try:
+            self.score.update(result, frame.truth)
+        except ValueError as exc:  # truth that does not fit (shapes): say so, keep running
+            self._diagnose(frame.t_ns, "warning", f"frame {frame.index} not scored: {exc}")
 
     def _source_diagnostics(self) -> None:
         """What the source queued (skipped frames, damaged input) to the sinks."""

@@ -121,7 +121,7 @@ class Source:
 
 
 def run(source: Any, pipeline: Any, sinks: list[Any], **kw: Any) -> tuple[Runner, RunSummary]:
-    runner = Runner(source, pipeline, sinks, progress=False)
+    runner = Runner(source, pipeline, sinks, progress=False, track=False)  # a look-alike result
     return runner, runner.run(**kw)
 
 
@@ -265,7 +265,7 @@ def test_a_sink_that_fails_to_close_does_not_stop_the_others(restore_sigterm: No
     log: list[tuple[Any, ...]] = []
     sinks = [RecordingSink(log, "a"), FailingCloseSink(log, "b"), RecordingSink(log, "c")]
     source = Source(2)
-    runner = Runner(source, FakePipeline(), sinks, progress=False)
+    runner = Runner(source, FakePipeline(), sinks, progress=False, track=False)
     with pytest.raises(RuntimeError, match=r"FailingCloseSink: disk full"):
         runner.run()
     assert [s.closes for s in sinks] == [1, 1, 1] and source.closed == 1
@@ -285,7 +285,7 @@ def test_a_frame_the_pipeline_fails_on_is_skipped_with_the_error_type() -> None:
 
 
 def test_progress_lines_every_ten_frames(capsys: pytest.CaptureFixture[str]) -> None:
-    Runner(Source(21), FakePipeline(), [], progress=True).run()
+    Runner(Source(21), FakePipeline(), [], progress=True, track=False).run()
     err = capsys.readouterr().err.splitlines()
     assert [line.split(",")[0].strip() for line in err] == ["10 frames", "20 frames"]
     assert "30 ms/frame" in err[1]  # median "total" of frames 0..19 is 29.5 -> 30
@@ -406,3 +406,33 @@ def test_a_second_ctrl_c_stops_at_once_and_still_closes_the_sinks(ctrl_c_enabled
     assert summary.interrupted == "SIGINT"
     assert writes(log, "a") == [(0, 0)] and writes(log, "b") == [(0, 0)]  # frame 1 abandoned
     assert [s.closes for s in sinks] == [1, 1]
+
+
+def test_tracking_and_the_score_against_truth_reach_the_summary() -> None:
+    """The stand-in pipeline's four static bricks keep four identities and one first pick;
+    scored against truth where every brick is graspable the run scores mAP 1, where none
+    is, 0."""
+    from dataclasses import replace
+
+    from jenga_stream.streaming.fake_pipeline import FakePipeline as StandIn
+    from jenga_stream.streaming.frames import FrameTruth
+
+    pipe = StandIn()
+    n = len(pipe.cam_from_obj)
+
+    def run_with(graspable: bool) -> RunSummary:
+        truth = FrameTruth(pipe.cam_from_obj, np.full(n, graspable), np.ones(n), np.eye(3)[1])
+        frames = [replace(frame(i), truth=truth) for i in range(12)]
+        return Runner(frames, pipe, [], progress=False).run()
+
+    summary = run_with(True)
+    assert summary.tracking is not None and summary.tracking["frames"] == 12
+    assert summary.tracking["tracks"] == n
+    assert summary.tracking["first_pick_changes"] == 0
+    v = summary.selection_vs_truth
+    assert v is not None and v["frames"] == 12 and v["map"] == pytest.approx(1.0)
+    text = summary.text()
+    assert "tracks: 4 identities" in text and "selection vs ground truth over 12 frames" in text
+    assert summary.as_dict()["selection_vs_truth"]["map"] == pytest.approx(1.0)
+    none = run_with(False).selection_vs_truth
+    assert none is not None and none["map"] == 0.0 and none["coverage"] == 1.0

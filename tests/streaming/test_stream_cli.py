@@ -3,6 +3,7 @@ ends with one line and exit status 2, and (with shipped pose weights) ``replay``
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -213,6 +214,11 @@ def assert_outputs_readable(rrd: Path, mcap: Path, frames: int) -> None:
         assert summary is not None  # finalised
         results = [m for _, c, m in reader.iter_messages() if c.topic == "/pipeline/result"]
     assert len(results) == frames
+    for m in results:  # the runner tracks: every pick names its brick's identity
+        rec = json.loads(m.data)
+        for pick in rec["picks"]:
+            assert pick["track_id"] >= 0
+            assert rec["detections"][pick["index"]]["track_id"] == pick["track_id"]
 
 
 @needs_weights
@@ -233,4 +239,5 @@ def test_live_with_the_networks(tmp_path: Path, capsys) -> None:
     assert main([*args, "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "frames 2 processed, 0 skipped, 0 dropped" in out
+    assert "selection vs ground truth over 2 frames" in out  # the live source has truth
     assert_outputs_readable(rrd, mcap, 2)

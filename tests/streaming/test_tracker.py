@@ -1,0 +1,147 @@
+"""Pick tracking: identities survive camera motion and noise; the first pick does not flicker."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jenga_stream.detections import Detections
+from jenga_stream.geometry import invert, look_at, make_transform
+from jenga_stream.gravity import GravityEstimate
+from jenga_stream.pipeline import FrameResult, select_poses
+from jenga_stream.pose.infer import Poses
+from jenga_stream.selection.filters import ObjectBox
+from jenga_stream.selection.select import SelectionConfig
+from jenga_stream.streaming.tracker import PickTracker
+
+K = np.array([[615.0, 0, 320], [0, 615.0, 240], [0, 0, 1]])
+L, W, H = 0.240, 0.115, 0.071
+BOX = ObjectBox.from_vertices(np.array([[-L / 2, -W / 2, -H / 2], [L / 2, W / 2, H / 2]]))
+#: world_from_obj of a stack's top layer: 3 x 3 bricks, 5 mm joints, on a lower layer
+TOP = np.stack(
+    [
+        make_transform(np.eye(3), [(ix - 1) * (L + 0.005), (iy - 1) * (W + 0.005), 1.5 * H])
+        for ix in range(3)
+        for iy in range(3)
+    ]
+)
+
+
+def in_camera(world_from_cam: np.ndarray, world_from_obj: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,njk->nik", invert(world_from_cam), world_from_obj)
+
+
+VISION = SelectionConfig(steps=("vision",), k=1)
+
+
+def make_result(
+    cam_from_obj: np.ndarray,
+    up: np.ndarray,
+    ratios: np.ndarray | None = None,
+    cfg: SelectionConfig = VISION,
+) -> FrameResult:
+    n = len(cam_from_obj)
+    ratios = np.full(n, 0.95) if ratios is None else ratios
+    poses = Poses(
+        cam_from_obj=cam_from_obj,
+        ok=np.ones(n, bool),
+        n_inliers=np.full(n, 380),
+        confidence=np.full(n, 0.95),
+        masks=np.zeros((n, 2, 2), bool),
+        codes=np.zeros((n, 2, 2), np.int32),
+        rois=(),
+        timings_ms={},
+    )
+    gravity = GravityEstimate.from_up(up)
+    sel = select_poses(poses, ratios, gravity, BOX, cfg)
+    det = Detections(np.zeros((n, 4), np.float32), np.full(n, 0.9, np.float32))
+    return FrameResult((640, 480), K, det, poses, np.ones(n), np.ones(n), ratios, sel, gravity, {})
+
+
+def camera(i: int) -> np.ndarray:
+    """world_from_cam of a flange camera sweeping back and forth over the stack: 5 cm a
+    frame (about 30 px in the image, more than the tight gate), reversing every 8 frames."""
+    phase = i % 16
+    x = 0.05 * (phase if phase <= 8 else 16 - phase) - 0.2
+    base = look_at([0.5, -0.4, 1.0], [0.0, 0.0, 0.1], roll=0.1)
+    shift = np.eye(4)
+    shift[:3, 3] = [x, 0.3 * x, 0.0]
+    return shift @ base
+
+
+def up_of(world_from_cam: np.ndarray) -> np.ndarray:
+    return invert(world_from_cam)[:3, :3] @ np.array([0.0, 0.0, 1.0])
+
+
+def noisy(cam_from_obj: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Pose noise as the network makes it: ~2 cm along the viewing ray, ~3 mm across."""
+    out = cam_from_obj.copy()
+    t = out[:, :3, 3]
+    ray = t / np.linalg.norm(t, axis=1, keepdims=True)
+    out[:, :3, 3] = t + ray * rng.normal(0, 0.02, (len(t), 1)) + rng.normal(0, 0.003, t.shape)
+    return out
+
+
+def test_every_brick_keeps_one_identity_while_the_camera_moves() -> None:
+    rng = np.random.default_rng(0)
+    top = TOP
+    tracker = PickTracker()
+    seen: dict[int, list[int]] = {}
+    for i in range(40):
+        wc = camera(i)
+        truth = in_camera(wc, top)
+        keep = np.flatnonzero(rng.random(len(top)) > 0.1)  # missed detections
+        est = noisy(truth[keep], rng)
+        # a false candidate on the pallet beside the stack (one where a brick was missed
+        # would take over its identity: the module says so)
+        beside = top[[rng.integers(len(top))]].copy()
+        beside[0, :2, 3] += rng.choice([-1, 1], 2) * rng.uniform(0.45, 0.6, 2)
+        stray = in_camera(wc, beside)
+        out = tracker(make_result(np.concatenate([est, stray]), up_of(wc)))
+        assert out.track_ids is not None and (out.track_ids >= 0).all()
+        for j, brick in enumerate(keep):
+            seen.setdefault(int(brick), []).append(int(out.track_ids[j]))
+    majority = {b: np.bincount(ids).argmax() for b, ids in seen.items()}
+    for b, ids in seen.items():
+        assert np.mean(np.array(ids) == majority[b]) >= 0.95, (b, ids)
+    assert len(set(majority.values())) == len(top)  # no two bricks share an identity
+    assert tracker.stats.tracks <= len(top) + 40  # the bricks' 9 and the 40 false ones
+    # the picks carry the identity too
+    assert out.picks[0].track_id == out.track_ids[out.selection.picks[0]]
+
+
+def test_a_near_tie_does_not_make_the_first_pick_flicker() -> None:
+    wc = camera(0)
+    up = up_of(wc)
+    base = in_camera(wc, TOP)
+    a, b = 0, 2  # two top corners at the same height
+    picks_raw, picks_tracked = [], []
+    tracker = PickTracker()
+    for i in range(20):
+        est = base.copy()
+        est[a, :3, 3] += up * (0.003 if i % 2 else -0.003)  # height noise: A, B, A, B...
+        est[[k for k in range(9) if k not in (a, b)], :3, 3] -= up * 0.05  # others lower
+        r = make_result(est, up)
+        picks_raw.append(int(r.selection.picks[0]))
+        out = tracker(r)
+        picks_tracked.append(int(out.selection.picks[0]))
+        assert out.selection.reasons[out.selection.picks[0]] == ""
+        assert sum(x == "" for x in out.selection.reasons) == 1  # still one pick
+    assert len(set(picks_raw)) == 2  # without the tracker it flickers
+    assert len(set(picks_tracked)) == 1
+    assert tracker.stats.first_pick_changes == 0 and tracker.stats.kept >= 9
+
+    # the kept pick is given up when it stops passing the filters ...
+    kept = picks_tracked[-1]
+    ratios = np.full(9, 0.95)
+    ratios[kept] = 0.3
+    out = tracker(make_result(base, up, ratios))
+    assert out.selection.picks[0] != kept
+    # ... or when another brick is clearly higher
+    tracker2 = PickTracker()
+    est = base.copy()
+    tracker2(make_result(est, up))
+    first = int(tracker2(make_result(est, up)).selection.picks[0])
+    other = (first + 1) % 9
+    est[other, :3, 3] += up * 0.05
+    assert int(tracker2(make_result(est, up)).selection.picks[0]) == other
+    assert tracker2.stats.first_pick_changes == 1
