@@ -23,6 +23,11 @@ def _outputs(p: argparse.ArgumentParser) -> None:
     p.add_argument("--summary", type=Path, default=None, help="also write the run summary JSON")
     p.add_argument("--detector-weights", type=Path, default=None)
     p.add_argument("--pose-weights", type=Path, default=None)
+    p.add_argument(
+        "--no-track",
+        action="store_true",
+        help="no pick tracking: each frame's picks as the selection ranks them, no identities",
+    )
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -130,7 +135,7 @@ def _sinks(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -> lis
 def _run(args: argparse.Namespace, source: Any, pipeline: Any, sinks: list[Any]) -> int:
     from jenga_stream.streaming.runner import Runner
 
-    runner = Runner(source, pipeline, sinks, progress=not args.no_progress)
+    runner = Runner(source, pipeline, sinks, progress=not args.no_progress, track=not args.no_track)
     summary = runner.run(
         max_frames=getattr(args, "max_frames", None) or getattr(args, "frames", None)
     )

@@ -241,3 +241,29 @@ def test_live_with_the_networks(tmp_path: Path, capsys) -> None:
     assert "frames 2 processed, 0 skipped, 0 dropped" in out
     assert "selection vs ground truth over 2 frames" in out  # the live source has truth
     assert_outputs_readable(rrd, mcap, 2)
+
+
+def test_no_track_turns_the_tracker_off(
+    tmp_path: Path, capsys, monkeypatch, recordings: dict[str, Path]
+) -> None:
+    from jenga_stream import cli_stream
+    from jenga_stream.streaming.fake_pipeline import FakePipeline
+
+    monkeypatch.setattr(cli_stream, "_pipeline", lambda args: FakePipeline())
+    got = {}
+    for flag in ((), ("--no-track",)):
+        summary, out = tmp_path / f"s{len(flag)}.json", tmp_path / f"o{len(flag)}.mcap"
+        args = ["replay", str(recordings["ros2"]), "--mcap", str(out), "--summary", str(summary)]
+        assert main([*args, "--max-frames", "3", "--no-progress", *flag]) == 0
+        with open(out, "rb") as f:
+            recs = [
+                json.loads(m.data)
+                for _, c, m in make_reader(f).iter_messages()
+                if c.topic == "/pipeline/result"
+            ]
+        got[flag] = (json.loads(summary.read_text())["tracking"], recs)
+    capsys.readouterr()
+    tracking, recs = got[()]
+    assert tracking["frames"] == 3 and all(r["picks"][0]["track_id"] >= 0 for r in recs)
+    tracking, recs = got[("--no-track",)]
+    assert tracking is None and all(r["picks"][0]["track_id"] == -1 for r in recs)
