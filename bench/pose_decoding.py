@@ -1,6 +1,6 @@
 """Choose the pose decoding settings on the VAL split: ADD-S recall and PnP cost per setting.
 
-    python bench/pose_decoding.py --data DATA/val [--weights P] [--instances 300]
+    python bench/pose_decoding.py --data DATA/val [--weights P] [--instances 300] [--last N]
 
 GT visible boxes of bricks with visib_fract >= 0.5 (every k-th instance, spread over
 the split) are decoded with each setting of (bit_margin, min_bits, reprojection_px, LM
@@ -29,8 +29,9 @@ from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import read_instances
 
-#: (bit_margin, min_bits, reprojection_px, LM refinement iterations, max points)
-SETTINGS = [
+#: (bit_margin, min_bits, reprojection_px, LM refinement iterations, max points[, LM on the
+#: inliers among all correspondences (default False: the sessions-2/3 rows)])
+SETTINGS: list[tuple[float | int | bool, ...]] = [
     (0.0, 1, 3.0, 20, 200),
     (0.0, 1, 10.0, 20, 200),
     (0.25, 4, 5.0, 20, 200),
@@ -58,6 +59,11 @@ SETTINGS = [
     (0.25, 9, 10.0, 10, 200),
     (0.35, 7, 10.0, 10, 200),
     (0.15, 7, 10.0, 10, 200),
+    # session 5: the refinement on all the inliers, beside the shipped session-3 setting
+    (0.25, 7, 10.0, 10, 400, False),
+    (0.25, 7, 10.0, 10, 400, True),
+    (0.25, 7, 10.0, 5, 400, True),
+    (0.25, 7, 10.0, 10, 200, True),
 ]
 
 
@@ -66,6 +72,7 @@ def main() -> None:
     p.add_argument("--data", type=Path, required=True, help="a BOP split directory (val)")
     p.add_argument("--weights", type=Path, default=None)
     p.add_argument("--instances", type=int, default=300)
+    p.add_argument("--last", type=int, default=0, help="only the last N settings (0: all)")
     args = p.parse_args()
     model = errors.load_error_model(args.data.parent / "models")
     d = model.diameter
@@ -80,11 +87,13 @@ def main() -> None:
         cached.append((rgb, inst, base.logits(rgb, [roi])))
     print(f"# {len(insts)} val instances (visib >= 0.5), weights {base.weights_id}")
     print(
-        f"{'margin':>6} {'min':>4} {'px':>5} {'LM':>3} {'pts':>4}  {'ADD-S<0.1d':>10} "
+        f"{'margin':>6} {'min':>4} {'px':>5} {'LM':>3} {'pts':>4} {'all':>3}  {'ADD-S<0.1d':>10} "
         f"{'AR_MSSD':>8} "
         f"{'ms/RoI':>7}"
     )
-    for margin, min_bits, px, lm, pts in SETTINGS:
+    for setting in SETTINGS[-args.last :] if args.last else SETTINGS:
+        margin, min_bits, px, lm, pts = setting[:5]
+        on_all = bool(setting[5]) if len(setting) > 5 else False
         est = PoseEstimator(
             args.weights,
             bit_margin=margin,
@@ -92,6 +101,7 @@ def main() -> None:
             reprojection_px=px,
             refine_iterations=lm,
             max_points=pts,
+            refine_on_all=on_all,
             decode_threads=1,
         )
         ok_adds, recalls, secs = [], [], 0.0
@@ -116,7 +126,8 @@ def main() -> None:
             ok_adds.append(a < 0.1 * d)
             recalls.append(np.mean([m < th * d for th in THRESHOLDS]))
         print(
-            f"{margin:6.2f} {min_bits:4d} {px:5.1f} {lm:3d} {pts:4d}  {np.mean(ok_adds):10.3f} "
+            f"{margin:6.2f} {min_bits:4d} {px:5.1f} {lm:3d} {pts:4d} "
+            f"{'yes' if on_all else 'no':>3}  {np.mean(ok_adds):10.3f} "
             f"{np.mean(recalls):8.3f} {1000 * secs / len(cached):7.2f}",
             flush=True,
         )

@@ -71,19 +71,31 @@ def solve_pnp(
     reprojection_px: float = 3.0,
     iterations: int = 100,
     refine_iterations: int = 20,
+    refine_on_all: bool = True,
     seed: int = 0,
 ) -> PoseEstimate:
-    """EPnP inside RANSAC, then Levenberg-Marquardt on the inliers (at most
-    ``refine_iterations`` steps; it stops earlier once a step changes the pose by < 1e-6)."""
+    """EPnP inside RANSAC on at most ``max_points`` correspondences, then Levenberg-Marquardt
+    on the inliers (at most ``refine_iterations`` steps; it stops earlier once a step
+    changes the pose by < 1e-6).
+
+    ``refine_on_all``: the LM step uses the RANSAC pose's inliers among ALL the
+    correspondences, not only the subsample — RANSAC's cost is linear in points, the
+    refinement's is small, and the depth of a small or distant brick is set by the
+    spread of its correspondences (val, 400 bricks visib >= 0.8: ADD-S < 0.1 d 0.887 ->
+    0.917; docs/pose.md). ``n_inliers`` always counts the subsample (<= ``max_points``),
+    so its scale does not depend on the mask size.
+    """
     n = len(image_points)
     fail = PoseEstimate(np.eye(4), n, 0, False)
     if n < 6:
         return fail
+    all_obj = np.ascontiguousarray(model_points, np.float64)
+    all_img = np.ascontiguousarray(image_points, np.float64)
     if n > max_points:  # RANSAC cost is linear in points; a spread subsample loses little
         pick = np.random.default_rng(seed).choice(n, max_points, replace=False)
-        image_points, model_points = image_points[pick], model_points[pick]
-    obj = np.ascontiguousarray(model_points, np.float64)
-    img = np.ascontiguousarray(image_points, np.float64)
+        obj, img = all_obj[pick], all_img[pick]
+    else:
+        obj, img = all_obj, all_img
     k = np.asarray(camera_matrix, np.float64)
     ok, rvec, tvec, inliers = cv2.solvePnPRansac(
         obj,
@@ -97,12 +109,17 @@ def solve_pnp(
     )
     if not ok or inliers is None or len(inliers) < 6:
         return fail
-    inl = inliers.ravel()
+    ref_obj, ref_img = obj[inliers.ravel()], img[inliers.ravel()]
+    if refine_on_all and len(all_obj) > len(obj):
+        proj, _ = cv2.projectPoints(all_obj, rvec, tvec, k, None)
+        near = np.linalg.norm(proj.reshape(-1, 2) - all_img, axis=1) < reprojection_px
+        if near.sum() >= len(inliers):
+            ref_obj, ref_img = all_obj[near], all_img[near]
     criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, refine_iterations, 1e-6)
-    rvec, tvec = cv2.solvePnPRefineLM(obj[inl], img[inl], k, None, rvec, tvec, criteria)
+    rvec, tvec = cv2.solvePnPRefineLM(ref_obj, ref_img, k, None, rvec, tvec, criteria)
     if not np.isfinite(tvec).all() or float(tvec[2, 0]) <= 0:
         return fail
-    # inliers of the refined pose over the points used
+    # inliers of the refined pose over the subsample
     proj, _ = cv2.projectPoints(obj, rvec, tvec, k, None)
     n_in = int((np.linalg.norm(proj.reshape(-1, 2) - img, axis=1) < reprojection_px).sum())
     return PoseEstimate(make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel()), len(obj), n_in, True)

@@ -52,6 +52,7 @@ class PoseEstimator:
         min_bits: int = 7,
         reprojection_px: float = 10.0,
         refine_iterations: int = 10,  # as good as 20 on val, half the cost
+        refine_on_all: bool = True,  # LM on the inliers among all correspondences (decoding)
         decode_threads: int = 2,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
@@ -77,6 +78,7 @@ class PoseEstimator:
         # best of bench/pose_decoding.py on 1000 val bricks (docs/pose.md).
         self.bit_margin, self.min_bits, self.reprojection_px = bit_margin, min_bits, reprojection_px
         self.refine_iterations = refine_iterations
+        self.refine_on_all = refine_on_all
         self.level_centres = level_centres(self.centres)
         # RoIs are decoded in a few threads: OpenCV's PnP and warpAffine release the GIL,
         # and the network, which uses every core, is done by then
@@ -144,6 +146,7 @@ class PoseEstimator:
                 max_points=self.max_points,
                 reprojection_px=self.reprojection_px,
                 refine_iterations=self.refine_iterations,
+                refine_on_all=self.refine_on_all,
             )
 
         if self.decode_threads > 1 and len(rois) > 1:
