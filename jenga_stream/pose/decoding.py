@@ -71,7 +71,7 @@ def solve_pnp(
     reprojection_px: float = 3.0,
     iterations: int = 100,
     refine_iterations: int = 20,
-    refine_on_all: bool = True,
+    refine_on_all: bool = False,
     seed: int = 0,
 ) -> PoseEstimate:
     """EPnP inside RANSAC on at most ``max_points`` correspondences, then Levenberg-Marquardt
@@ -79,11 +79,10 @@ def solve_pnp(
     changes the pose by < 1e-6).
 
     ``refine_on_all``: the LM step uses the RANSAC pose's inliers among ALL the
-    correspondences, not only the subsample — RANSAC's cost is linear in points, the
-    refinement's is small, and the depth of a small or distant brick is set by the
-    spread of its correspondences (val, 400 bricks visib >= 0.8: ADD-S < 0.1 d 0.887 ->
-    0.917; docs/pose.md). ``n_inliers`` always counts the subsample (<= ``max_points``),
-    so its scale does not depend on the mask size.
+    correspondences, not only the subsample. Not the default: on the 1000 val bricks
+    of bench/pose_decoding.py it is a wash (ADD-S < 0.1 d 0.825 -> 0.823, AR_MSSD
+    0.739 -> 0.742) for 36% more PnP time (docs/pose.md). ``n_inliers`` always counts
+    the subsample (<= ``max_points``), so its scale does not depend on the mask size.
     """
     n = len(image_points)
     fail = PoseEstimate(np.eye(4), n, 0, False)

@@ -52,7 +52,7 @@ class PoseEstimator:
         min_bits: int = 7,
         reprojection_px: float = 10.0,
         refine_iterations: int = 10,  # as good as 20 on val, half the cost
-        refine_on_all: bool = True,  # LM on the inliers among all correspondences (decoding)
+        refine_on_all: bool = False,  # LM on the inliers among all cells: a wash on val
         decode_threads: int = 2,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)

@@ -81,6 +81,25 @@ def test_gt_code_image_decodes_to_the_gt_pose(code, shape, brick, seed: int) -> 
     assert np.degrees(rotation_angle(est.cam_from_obj[:3, :3].T @ cam_from_obj[:3, :3])) < 0.1
 
 
+def test_refining_on_all_inliers_of_a_subsample_is_exact(code, shape, brick) -> None:
+    """RANSAC on 100 of the correspondences, LM on the inliers among all of them (the
+    ``refine_on_all`` option): exact codes give the GT pose, closer than LM on the 100
+    alone, and ``n_inliers`` counts the subsample."""
+    cam_from_obj = random_pose(np.random.default_rng(11))
+    roi, mask, codes = gt_code_image(code, shape, brick, cam_from_obj)
+    img, obj = correspondences(mask, codes, roi, code)
+    assert len(img) > 1000
+    angles = {}
+    for on_all in (False, True):
+        est = solve_pnp(img, obj, K, max_points=100, refine_on_all=on_all)
+        assert est.ok and est.n_correspondences == 100 and est.n_inliers <= 100
+        assert np.linalg.norm(est.cam_from_obj[:3, 3] - cam_from_obj[:3, 3]) < 1e-3
+        angles[on_all] = np.degrees(
+            rotation_angle(est.cam_from_obj[:3, :3].T @ cam_from_obj[:3, :3])
+        )
+    assert angles[True] < 0.1 and angles[True] < angles[False] < 0.5
+
+
 def test_raycast_points_lie_on_the_surface_and_reproject(shape, brick) -> None:
     cam_from_obj = random_pose(np.random.default_rng(7))
     uv = np.random.default_rng(0).uniform([200, 150], [440, 330], size=(2000, 2))
