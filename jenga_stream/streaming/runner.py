@@ -118,7 +118,11 @@ class Runner:
         imu = frame.imu
         if self._last_t is not None and frame.t_ns < self._last_t:  # the clock went back:
             self.gravity = GravityFilter(self.gravity.cfg)  # its samples would all be "old"
-            self._diagnose(frame.t_ns, "warning", f"frame {frame.index}: gravity filter reset")
+            note = "gravity filter reset"
+            if self.tracker is not None:  # a new log or a restarted camera: new identities
+                self.tracker.reset()
+                note += ", pick tracks restarted"
+            self._diagnose(frame.t_ns, "warning", f"frame {frame.index}: {note}")
         self._last_t = frame.t_ns
         self.gravity.update(imu.t_ns, imu.acc, imu.gyro)
         g = self.gravity.estimate(frame.t_ns, frame.cam_from_imu)

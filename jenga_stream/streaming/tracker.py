@@ -85,6 +85,13 @@ class PickTracker:
     _first: int | None = None  # identity of the last frame's first pick
     _next_id: int = 0
 
+    def reset(self) -> None:
+        """Forget every track (the stream restarted); identities are never reused and the
+        statistics go on."""
+        self._ids, self._pos = np.zeros(0, np.int64), np.zeros((0, 2))
+        self._misses, self._motion = np.zeros(0, np.int64), np.zeros(2)
+        self._first = None
+
     def __call__(self, result: FrameResult) -> FrameResult:
         """``result`` with ``track_ids`` and, where the rule applies, the first pick kept."""
         cfg = self.config

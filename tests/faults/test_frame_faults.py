@@ -271,6 +271,6 @@ def test_a_clock_that_jumps_or_resets_is_followed(
     assert f"{kind}:{tp.RS_COLOR_COMPRESSED} 1" in res.out
     assert res.saw("jumped ahead" if by > 0 else "went back in time")
     if by < 0:
-        assert res.saw("gravity filter reset")
+        assert res.saw("gravity filter reset, pick tracks restarted")
     late = [res.results[t] for t in sorted(good) if t >= t0 + by][-4:]
     assert all(r["gravity"]["valid"] for r in late)  # gravity follows the new clock

@@ -145,3 +145,16 @@ def test_a_near_tie_does_not_make_the_first_pick_flicker() -> None:
     est[other, :3, 3] += up * 0.05
     assert int(tracker2(make_result(est, up)).selection.picks[0]) == other
     assert tracker2.stats.first_pick_changes == 1
+
+
+def test_after_a_reset_the_same_bricks_get_new_identities() -> None:
+    wc = camera(0)
+    frames = [make_result(in_camera(wc, TOP), up_of(wc)) for _ in range(2)]
+    tracker = PickTracker()
+    first = tracker(frames[0]).track_ids
+    again = tracker(frames[1]).track_ids
+    assert first is not None and again is not None and (first == again).all()
+    tracker.reset()
+    after = tracker(frames[1]).track_ids
+    assert after is not None and not set(after.tolist()) & set(first.tolist())
+    assert tracker.stats.tracks == 18 and tracker.stats.frames == 3
