@@ -24,6 +24,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from jenga_stream.objects import ObjectModel
+
 F64 = NDArray[np.float64]
 #: ADD/ADD-S model points: 500 surface samples (about 15 mm apart on the NF brick).
 DEFAULT_POINTS = 500
@@ -174,9 +176,24 @@ def load_error_model(
     sym_arr = np.stack(syms)
     n_base = max(1, n_points // len(sym_arr))
     samples, _ = trimesh.sample.sample_surface(mesh, n_base, seed=seed)
-    return ErrorModel(
-        points=symmetric_points(np.asarray(samples, dtype=np.float64) / 1000.0, sym_arr),
-        vertices=np.asarray(mesh.vertices, dtype=np.float64) / 1000.0,
-        symmetries=sym_arr,
-        diameter=float(info["diameter"]) / 1000.0,
+    return _closed(
+        np.asarray(samples, dtype=np.float64) / 1000.0,
+        np.asarray(mesh.vertices, dtype=np.float64) / 1000.0,
+        sym_arr,
+        float(info["diameter"]) / 1000.0,
     )
+
+
+def error_model_of(
+    model: ObjectModel, *, n_points: int = DEFAULT_POINTS, seed: int = 0
+) -> ErrorModel:
+    """The error model of an object model (metres already; its own symmetries and BOP
+    diameter): what the streaming runner scores picks with, no dataset needed."""
+    syms = np.stack(model.symmetries)
+    base = model.sample_surface(max(1, n_points // len(syms)), seed=seed)
+    return _closed(base, model.vertices, syms, model.diameter)
+
+
+def _closed(samples: F64, vertices: F64, symmetries: F64, diameter: float) -> ErrorModel:
+    """``samples`` closed under ``symmetries`` (identity first) as the ADD-S points."""
+    return ErrorModel(symmetric_points(samples, symmetries), vertices, symmetries, diameter)

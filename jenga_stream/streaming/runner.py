@@ -21,11 +21,12 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Protocol
 
+from jenga_stream.evaluation.errors import error_model_of
 from jenga_stream.gravity import GravityEstimate, GravityFilter
 from jenga_stream.pipeline import FrameResult, Pipeline
 from jenga_stream.streaming.frames import CameraFrame
 from jenga_stream.streaming.run_summary import RunSummary
-from jenga_stream.streaming.selection_score import SelectionScore, error_model
+from jenga_stream.streaming.selection_score import SelectionScore
 from jenga_stream.streaming.tracker import PickTracker
 
 
@@ -225,7 +226,7 @@ class Runner:
         if model is None:  # a pipeline without an object model: nothing to score with
             return
         if self.score is None:
-            self.score = SelectionScore(error_model(model))
+            self.score = SelectionScore(error_model_of(model))
         try:
             self.score.update(result, frame.truth)
         except ValueError as exc:  # truth that does not fit (shapes): say so, keep running

@@ -14,24 +14,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from jenga_stream.evaluation import errors
-from jenga_stream.evaluation.errors import DEFAULT_POINTS, ErrorModel
+from jenga_stream.evaluation.errors import ErrorModel
 from jenga_stream.evaluation.matching import THRESHOLDS, match_image
-from jenga_stream.objects import ObjectModel
 from jenga_stream.pipeline import FrameResult
 from jenga_stream.streaming.frames import FrameTruth
-
-
-def error_model(model: ObjectModel, n_points: int = DEFAULT_POINTS, seed: int = 0) -> ErrorModel:
-    """The protocol's error model of an object model (surface samples closed under its
-    symmetries, mesh vertices, BOP diameter)."""
-    syms = np.stack(model.symmetries)
-    base = model.sample_surface(max(1, n_points // len(syms)), seed=seed)
-    return ErrorModel(
-        points=errors.symmetric_points(base, syms),
-        vertices=model.vertices,
-        symmetries=syms,
-        diameter=model.diameter,
-    )
 
 
 @dataclass
@@ -40,7 +26,6 @@ class SelectionScore:
     frames: int = 0  # frames with truth that the pipeline processed
     with_pick: int = 0
     selected: int = 0
-    graspable: int = 0
     top1_ok: int = 0
     tp_adds: np.ndarray = field(default_factory=lambda: np.zeros(len(THRESHOLDS), np.int64))
     tp_mssd: np.ndarray = field(default_factory=lambda: np.zeros(len(THRESHOLDS), np.int64))
@@ -57,7 +42,6 @@ class SelectionScore:
         self.frames += 1
         self.with_pick += int(len(picks) > 0)
         self.selected += m.n_selected
-        self.graspable += m.n_graspable
         self.top1_ok += int(m.top1_ok)
         self.tp_adds += m.tp_adds
         self.tp_mssd += m.tp_mssd
@@ -65,16 +49,16 @@ class SelectionScore:
     def as_dict(self) -> dict[str, float | int]:
         if self.frames == 0:
             return {"frames": 0}
-        n = max(self.selected, 1)
-        ap_a = float((self.tp_adds / n).mean()) if self.selected else 0.0
-        ap_m = float((self.tp_mssd / n).mean()) if self.selected else 0.0
+        n = max(self.selected, 1)  # nothing selected: every TP sum is 0, precision 0
+        ap_a = float((self.tp_adds / n).mean())
+        ap_m = float((self.tp_mssd / n).mean())
         return {
             "frames": self.frames,
             "picks": self.selected,
             "ap_adds": ap_a,
             "ap_mssd": ap_m,
             "map": (ap_a + ap_m) / 2,
-            "precision_adds_0.1d": float(self.tp_adds[1] / n) if self.selected else 0.0,
+            "precision_adds_0.1d": float(self.tp_adds[1] / n),
             "top1_success": self.top1_ok / self.frames,
             "coverage": self.with_pick / self.frames,
         }

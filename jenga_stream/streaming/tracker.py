@@ -54,7 +54,7 @@ class TrackerConfig:
 @dataclass
 class TrackStats:
     frames: int = 0
-    tracks: int = 0  # identities created
+    tracks: int = 0  # identities created (the next identity to hand out)
     first_pick_frames: int = 0  # consecutive frame pairs that both have a first pick
     first_pick_changes: int = 0  # ... whose first pick changed identity
     kept: int = 0  # times the anti-flicker rule kept the previous first pick
@@ -83,7 +83,6 @@ class PickTracker:
     _misses: I64 = field(default_factory=lambda: np.zeros(0, np.int64))
     _motion: F64 = field(default_factory=lambda: np.zeros(2))  # last frame-to-frame shift
     _first: int | None = None  # identity of the last frame's first pick
-    _next_id: int = 0
 
     def reset(self) -> None:
         """Forget every track (the stream restarted); identities are never reused and the
@@ -114,15 +113,14 @@ class PickTracker:
         pos = pred.copy()
         pos[rows] = obs[cols]
         new = np.setdiff1d(np.arange(len(cand)), cols)
-        new_ids = np.arange(self._next_id, self._next_id + len(new), dtype=np.int64)
-        self._next_id += len(new)
+        new_ids = np.arange(self.stats.tracks, self.stats.tracks + len(new), dtype=np.int64)
+        self.stats.tracks += len(new)
         ids[cand[new]] = new_ids
         alive = misses <= cfg.max_misses
         self._ids = np.concatenate([self._ids[alive], new_ids])
         self._pos = np.concatenate([pos[alive], obs[new]])
         self._misses = np.concatenate([misses[alive], np.zeros(len(new), np.int64)])
         self.stats.frames += 1
-        self.stats.tracks = self._next_id
 
         out = replace(result, track_ids=ids)
         out = self._keep_first_pick(out, ids)

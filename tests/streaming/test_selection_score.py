@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from jenga_stream.detections import Detections
+from jenga_stream.evaluation.errors import error_model_of
 from jenga_stream.geometry import make_transform
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.objects import cuboid_model
@@ -14,7 +15,7 @@ from jenga_stream.pose.infer import Poses
 from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import SelectionConfig
 from jenga_stream.streaming.frames import FrameTruth
-from jenga_stream.streaming.selection_score import SelectionScore, error_model
+from jenga_stream.streaming.selection_score import SelectionScore
 
 MODEL = cuboid_model()
 BOX = ObjectBox.from_vertices(MODEL.vertices)
@@ -47,7 +48,7 @@ def truth(graspable: list[bool]) -> FrameTruth:
 
 
 def test_exact_picks_of_graspable_bricks_score_one_and_wrong_ones_zero() -> None:
-    score = SelectionScore(error_model(MODEL))
+    score = SelectionScore(error_model_of(MODEL))
     r = result_with(bricks())
     assert r.selection.picks.tolist() == [1]  # the highest
     for _ in range(3):
@@ -55,13 +56,13 @@ def test_exact_picks_of_graspable_bricks_score_one_and_wrong_ones_zero() -> None
     d = score.as_dict()
     assert d["frames"] == 3 and d["map"] == pytest.approx(1.0) and d["top1_success"] == 1.0
     # the same pick when only the outer bricks are graspable: every pick a false positive
-    wrong = SelectionScore(error_model(MODEL))
+    wrong = SelectionScore(error_model_of(MODEL))
     wrong.update(r, truth([True, False, True]))
     assert wrong.as_dict()["map"] == 0.0 and wrong.as_dict()["top1_success"] == 0.0
 
 
 def test_pose_error_lowers_the_precision_by_threshold_and_no_pick_costs_coverage() -> None:
-    score = SelectionScore(error_model(MODEL))
+    score = SelectionScore(error_model_of(MODEL))
     off = bricks()
     off[1, 0, 3] += 0.03  # MSSD 3 cm = 0.11 of the diameter: a TP from 0.15 d on (8 of 10)
     score.update(result_with(off), truth([False, True, False]))
