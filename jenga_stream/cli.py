@@ -164,6 +164,11 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--limit", type=int, default=None, help="the first N images only")
     p.add_argument("--detector-weights", type=Path, default=None)
     p.add_argument("--pose-weights", type=Path, default=None)
+    p.add_argument(
+        "--no-depth-correction",
+        action="store_true",
+        help="keep the PnP depth (no mask-area correction, pose/depth.py)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_predict)
 
@@ -178,6 +183,7 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
 def _cmd_predict(args: argparse.Namespace) -> int:
     from jenga_stream.detector.infer import Detector
     from jenga_stream.pipeline import Pipeline
+    from jenga_stream.pose.depth import AreaDepthConfig
     from jenga_stream.pose.infer import PoseEstimator
     from jenga_stream.predict import predict_split
 
@@ -185,7 +191,10 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     if not split_dir.is_dir():
         raise UserError(f"{split_dir} does not exist")
     try:
-        pipeline = Pipeline(Detector(args.detector_weights), PoseEstimator(args.pose_weights))
+        depth = AreaDepthConfig(enabled=not args.no_depth_correction)
+        pipeline = Pipeline(
+            Detector(args.detector_weights), PoseEstimator(args.pose_weights, area_depth=depth)
+        )
     except ValueError as exc:
         raise UserError(str(exc)) from None
     summary = predict_split(
@@ -249,6 +258,11 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--out", type=Path, required=True, help="JSON file to write")
     v.add_argument("--weights", type=Path, default=None, help="default: the shipped pose weights")
     v.add_argument("--limit", type=int, default=None, help="evaluate the first N bricks only")
+    v.add_argument(
+        "--no-depth-correction",
+        action="store_true",
+        help="keep the PnP depth (no mask-area correction, pose/depth.py)",
+    )
     v.set_defaults(func=_cmd_evaluate_pose)
 
     e = sub.add_parser("evaluate-detector", help="COCO AP of the detector on a split")
@@ -307,13 +321,16 @@ def _cmd_train_pose(args: argparse.Namespace) -> int:
 def _cmd_evaluate_pose(args: argparse.Namespace) -> int:
     import json
 
+    from jenga_stream.pose.depth import AreaDepthConfig
     from jenga_stream.pose.evaluate import evaluate_pose
     from jenga_stream.pose.infer import PoseEstimator
 
     if not (args.data / args.split).is_dir():
         raise UserError(f"{args.data / args.split} does not exist")
     try:
-        estimator = PoseEstimator(args.weights)
+        estimator = PoseEstimator(
+            args.weights, area_depth=AreaDepthConfig(enabled=not args.no_depth_correction)
+        )
         detect = None
         if args.boxes == "detector":
             from jenga_stream.detector.infer import Detector

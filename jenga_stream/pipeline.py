@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 from jenga_stream.detections import Detections
 from jenga_stream.detector.infer import Detector
 from jenga_stream.gravity import GravityEstimate
-from jenga_stream.objects import ObjectModel, model_from_source
+from jenga_stream.objects import ObjectModel
 from jenga_stream.pose.infer import PoseEstimator, Poses
 from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import Selection, SelectionConfig, select
@@ -95,12 +95,8 @@ class Pipeline:
     ) -> None:
         self.detector = detector or Detector()
         self.pose = pose or PoseEstimator()
-        if model is None:
-            source = dict(self.pose.meta.get("object", {}))
-            source.pop("name", None)
-            model = model_from_source(source)
-        self.model = model
-        self.box = ObjectBox.from_vertices(model.vertices)
+        self.model = self.pose.object_model if model is None else model
+        self.box = ObjectBox.from_vertices(self.model.vertices)
         self.selection = selection or SelectionConfig()
 
     @property

@@ -32,6 +32,14 @@ class RoI:
         u, v = np.meshgrid(self.x0 + c, self.y0 + c)
         return np.stack([u, v], axis=-1)
 
+    def window(self, width: int, height: int) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1), exclusive ends: the pixels of a width x height image the RoI
+        touches (empty, x1 <= x0 or y1 <= y0, when it lies outside)."""
+        xa, ya = max(int(np.floor(self.x0)), 0), max(int(np.floor(self.y0)), 0)
+        xb = min(int(np.ceil(self.x0 + self.side)), width)
+        yb = min(int(np.ceil(self.y0 + self.side)), height)
+        return xa, ya, xb, yb
+
     @staticmethod
     def around(xyxy: np.ndarray, *, pad: float = 1.2) -> RoI:
         """The square RoI of a box (ZebraPose: side = pad x the longer box side)."""

@@ -11,6 +11,7 @@ the GT modal mask for bricks with ``visib_fract >= 0.5``.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -94,4 +95,5 @@ def evaluate_pose(
         "boxes": "gt" if detect is None else "detector",
         "n_images": len(by_image),
         "weights": estimator.weights_id,
+        "depth_correction": asdict(estimator.area_depth),
     }

@@ -15,8 +15,10 @@ from numpy.typing import NDArray
 
 from jenga_stream.detections import Detections
 from jenga_stream.detector.model import fuse_batchnorm
+from jenga_stream.objects import ObjectModel, model_from_source
 from jenga_stream.pose.config import PoseConfig
 from jenga_stream.pose.decoding import PoseEstimate, RoI, level_centres, prefix_points, solve_pnp
+from jenga_stream.pose.depth import AreaDepthConfig, depth_scales
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.samples import crop
 from jenga_stream.weights_io import file_id, load_weights
@@ -54,6 +56,7 @@ class PoseEstimator:
         refine_iterations: int = 10,  # as good as 20 on val, half the cost
         refine_on_all: bool = False,  # LM on the inliers among all cells: a wash on val
         decode_threads: int = 2,
+        area_depth: AreaDepthConfig | None = None,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
         blob = load_weights(path, "pose", required=("code_centres",))
@@ -84,6 +87,11 @@ class PoseEstimator:
         # and the network, which uses every core, is done by then
         self.decode_threads = max(1, int(decode_threads))
         self._pool: ThreadPoolExecutor | None = None
+        # the depth of each PnP pose is corrected from its mask's area (pose/depth.py)
+        self.area_depth = area_depth or AreaDepthConfig()
+        source = dict(self.meta.get("object", {}))
+        source.pop("name", None)
+        self.object_model: ObjectModel = model_from_source(source)
 
     @torch.inference_mode()
     def logits(self, rgb: np.ndarray, rois: list[RoI]) -> tuple[np.ndarray, np.ndarray]:
@@ -155,10 +163,24 @@ class PoseEstimator:
             estimates = list(self._pool.map(decode, range(len(rois))))
         else:
             estimates = [decode(i) for i in range(len(rois))]
+        cam_from_obj = (
+            np.stack([e.cam_from_obj for e in estimates]) if estimates else np.zeros((0, 4, 4))
+        )
+        ok = np.array([e.ok for e in estimates], bool)
+        scales = depth_scales(
+            self.object_model,
+            cam_from_obj,
+            ok,
+            masks,
+            camera_matrix,
+            self.area_depth,
+            [r.window(w, h) for r in rois],
+        )
+        cam_from_obj[:, :3, 3] *= scales[:, None]
         t2 = time.perf_counter()
         return Poses(
-            np.stack([e.cam_from_obj for e in estimates]) if estimates else np.zeros((0, 4, 4)),
-            np.array([e.ok for e in estimates], bool),
+            cam_from_obj,
+            ok,
             np.array([e.n_inliers for e in estimates], np.int64),
             np.array([e.confidence for e in estimates], np.float64),
             masks,
@@ -180,9 +202,7 @@ def paste_mask(
     a = roi.side / n  # image px per cell; cell centre c -> image u = x0 + (c + 0.5) a - 0.5
     if out is None:
         out = np.zeros((height, width), bool)
-    xa, ya = max(int(np.floor(roi.x0)), 0), max(int(np.floor(roi.y0)), 0)
-    xb = min(int(np.ceil(roi.x0 + roi.side)), width)
-    yb = min(int(np.ceil(roi.y0 + roi.side)), height)
+    xa, ya, xb, yb = roi.window(width, height)
     if xa >= xb or ya >= yb:
         return out
     m = np.array([[a, 0.0, roi.x0 + 0.5 * a - 0.5 - xa], [0.0, a, roi.y0 + 0.5 * a - 0.5 - ya]])

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from jenga_stream.geometry import project, transform_points
 
 BoolArray = NDArray[np.bool_]
+F64 = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
@@ -94,28 +95,106 @@ def convex_polygon_mask(polygon: np.ndarray, box: tuple[int, int, int, int]) -> 
     return inside
 
 
-def convex_polygon_count(polygon: np.ndarray, box: tuple[int, int, int, int]) -> int:
-    """``convex_polygon_mask(polygon, box).sum()`` without the mask: per row, the
-    half-planes bound x to an interval (rows x edges work instead of rows x cols x edges)."""
-    x0, y0, x1, y1 = box
-    hull = cv2.convexHull(polygon.astype(np.float32)).reshape(-1, 2).astype(np.float64)
-    n = len(hull)
-    a, b = hull, np.roll(hull, -1, axis=0)
-    area = float(np.sum(a[:, 0] * b[:, 1] - b[:, 0] * a[:, 1]))
-    sign = 1.0 if area >= 0 else -1.0
-    ys = np.arange(y0, y1 + 1, dtype=np.float64)[:, None]
-    ex, ey = (b - a)[:, 0][None], (b - a)[:, 1][None]
-    # inside: sign (ex (y - ay) - ey (x - ax)) >= -1e-9  <=>  c x >= rhs, c = -sign ey
-    c = np.broadcast_to(-sign * ey, (len(ys), n))
-    rhs = -1e-9 - sign * ex * (ys - a[:, 1][None]) - sign * ey * a[:, 0][None]
+def _interval_rows(
+    a: np.ndarray, b: np.ndarray, sign: np.ndarray, ys: np.ndarray, x0: np.ndarray, x1: np.ndarray
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(first, last) x of the pixel centres inside convex polygons, per row.
+
+    Batched over a leading axis: edges ``a -> b`` (B, E, 2) of hulls with orientation
+    ``sign`` (B,), rows ``ys`` (B, R), clipped to [x0, x1] (B,). An edge of zero length
+    constrains nothing (it pads hulls to a common E). The half-planes bound x to an
+    interval: rows x edges work instead of rows x cols x edges.
+    """
+    s = sign[:, None, None]
+    ex, ey = (b - a)[..., 0][:, None, :], (b - a)[..., 1][:, None, :]
+    ax, ay = a[..., 0][:, None, :], a[..., 1][:, None, :]
+    # inside: s (ex (y - ay) - ey (x - ax)) >= -1e-9  <=>  c x >= rhs, c = -s ey
+    c = np.broadcast_to(-s * ey, (*ys.shape, a.shape[1]))
+    rhs = -1e-9 - s * ex * (ys[..., None] - ay) - s * ey * ax
     with np.errstate(divide="ignore", invalid="ignore"):
         bound = rhs / c
-    lo = np.where(c > 0, bound, -np.inf).max(axis=1)  # c > 0: x >= bound
-    hi = np.where(c < 0, bound, np.inf).min(axis=1)  # c < 0: x <= bound
-    rows_ok = np.all(np.where(c == 0, rhs <= 0, True), axis=1)
-    first = np.maximum(np.ceil(lo - 1e-12), x0)
-    last = np.minimum(np.floor(hi + 1e-12), x1)
-    return int(np.sum(np.where(rows_ok, np.maximum(last - first + 1, 0), 0)))
+    lo = np.where(c > 0, bound, -np.inf).max(axis=-1)  # c > 0: x >= bound
+    hi = np.where(c < 0, bound, np.inf).min(axis=-1)  # c < 0: x <= bound
+    rows_ok = np.all(np.where(c == 0, rhs <= 0, True), axis=-1)
+    first = np.maximum(np.ceil(lo - 1e-12), x0[:, None])
+    last = np.where(rows_ok, np.minimum(np.floor(hi + 1e-12), x1[:, None]), first - 1)
+    return first.astype(np.int64), last.astype(np.int64)
+
+
+def _hull_edges(polygon: np.ndarray) -> tuple[F64, F64, float]:
+    """(edge starts, edge ends, orientation sign) of a point set's convex hull."""
+    hull = cv2.convexHull(polygon.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    nxt = np.concatenate([hull[1:], hull[:1]])
+    area = float(np.sum(hull[:, 0] * nxt[:, 1] - nxt[:, 0] * hull[:, 1]))
+    return hull, nxt, 1.0 if area >= 0 else -1.0
+
+
+def convex_polygon_rows(
+    polygon: np.ndarray, box: tuple[int, int, int, int]
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """Per row of ``box`` (x0, y0, x1, y1 inclusive): (y, first x, last x) of the pixel
+    centres inside a convex polygon, the same set as :func:`convex_polygon_mask`; an
+    empty row has last < first."""
+    x0, y0, x1, y1 = box
+    a, b, sign = _hull_edges(polygon)
+    ys = np.arange(y0, y1 + 1, dtype=np.float64)
+    first, last = _interval_rows(
+        a[None], b[None], np.array([sign]), ys[None], np.array([x0]), np.array([x1])
+    )
+    return ys.astype(np.int64), first[0], last[0]
+
+
+def convex_silhouette_rows_batch(
+    vertices: np.ndarray,
+    cam_from_objs: np.ndarray,
+    camera_matrix: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    margin: float = 1.0,
+) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`convex_silhouette_rows` for N poses at once: (valid (N,), y0 (N,),
+    first (N, R), last (N, R)); row r of pose i is image row y0[i] + r, and rows past a
+    pose's own box are empty (last < first). Not valid: the mesh crosses the camera
+    plane, or the silhouette misses the canvas (all rows empty)."""
+    t = np.asarray(cam_from_objs, np.float64).reshape(-1, 4, 4)
+    n = len(t)
+    pts = np.einsum("nij,vj->nvi", t[:, :3, :3], np.asarray(vertices, np.float64))
+    pts += t[:, None, :3, 3]
+    valid = np.isfinite(pts).all(axis=(1, 2)) & (pts[..., 2].min(axis=1, initial=np.inf) > 1e-4)
+    z = np.where(valid[:, None], pts[..., 2], 1.0)
+    k = np.asarray(camera_matrix, np.float64)
+    uv = np.stack(
+        [k[0, 0] * pts[..., 0] / z + k[0, 2], k[1, 1] * pts[..., 1] / z + k[1, 2]], axis=-1
+    )
+    uv[~valid] = 0.0
+    lo_x, lo_y = -margin * width, -margin * height
+    hi_x, hi_y = (1 + margin) * width - 1, (1 + margin) * height - 1
+    x0 = np.ceil(np.maximum(uv[..., 0].min(axis=1), lo_x)).astype(np.int64)
+    y0 = np.ceil(np.maximum(uv[..., 1].min(axis=1), lo_y)).astype(np.int64)
+    x1 = np.floor(np.minimum(uv[..., 0].max(axis=1), hi_x)).astype(np.int64)
+    y1 = np.floor(np.minimum(uv[..., 1].max(axis=1), hi_y)).astype(np.int64)
+    valid &= (x1 >= x0) & (y1 >= y0)
+    rows = int((y1 - y0 + 1)[valid].max(initial=0))
+    edges = [_hull_edges(uv[i]) for i in range(n)]
+    e_max = max((len(e[0]) for e in edges), default=1)
+    a = np.zeros((n, e_max, 2))
+    b = np.zeros((n, e_max, 2))
+    sign = np.ones(n)
+    for i, (ai, bi, si) in enumerate(edges):
+        a[i], b[i], sign[i] = ai[0], ai[0], si  # padding: zero-length edges
+        a[i, : len(ai)], b[i, : len(bi)] = ai, bi
+    ys = (y0[:, None] + np.arange(rows)[None]).astype(np.float64)
+    first, last = _interval_rows(a, b, sign, ys, x0, x1)
+    outside = (np.arange(rows)[None] > (y1 - y0)[:, None]) | ~valid[:, None]
+    last[outside] = first[outside] - 1
+    return valid, y0, first, last
+
+
+def convex_polygon_count(polygon: np.ndarray, box: tuple[int, int, int, int]) -> int:
+    """``convex_polygon_mask(polygon, box).sum()`` without the mask."""
+    _, first, last = convex_polygon_rows(polygon, box)
+    return int(np.maximum(last - first + 1, 0).sum())
 
 
 def silhouette(
@@ -153,6 +232,25 @@ def silhouette(
     return Silhouette(x0, y0, canvas.astype(bool))
 
 
+def convex_silhouette_rows(
+    vertices: np.ndarray,
+    cam_from_obj: np.ndarray,
+    camera_matrix: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    margin: float = 1.0,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None:
+    """The rows of ``silhouette(..., convex=True)`` as (y, first x, last x) on the extended
+    canvas (:func:`convex_polygon_rows`); None when it misses the canvas."""
+    pts = transform_points(cam_from_obj, vertices)
+    if float(pts[:, 2].min()) <= 1e-4:
+        raise ValueError("silhouette: mesh crosses the camera plane; not supported")
+    uv = project(camera_matrix, pts)
+    box = _canvas_box(uv, width, height, margin)
+    return None if box is None else convex_polygon_rows(uv, box)
+
+
 def convex_silhouette_count(
     vertices: np.ndarray,
     cam_from_obj: np.ndarray,
@@ -163,9 +261,7 @@ def convex_silhouette_count(
     margin: float = 1.0,
 ) -> int:
     """``silhouette(..., convex=True).count`` without building the mask."""
-    pts = transform_points(cam_from_obj, vertices)
-    if float(pts[:, 2].min()) <= 1e-4:
-        raise ValueError("silhouette: mesh crosses the camera plane; not supported")
-    uv = project(camera_matrix, pts)
-    box = _canvas_box(uv, width, height, margin)
-    return 0 if box is None else convex_polygon_count(uv, box)
+    rows = convex_silhouette_rows(
+        vertices, cam_from_obj, camera_matrix, width, height, margin=margin
+    )
+    return 0 if rows is None else int(np.maximum(rows[2] - rows[1] + 1, 0).sum())
