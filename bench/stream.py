@@ -39,7 +39,8 @@ def main() -> None:
     p.add_argument(
         "--variants",
         default="none,mcap,rerun,both",
-        help="comma-separated, in run order (the figures relative to 'none' need it first)",
+        help="comma-separated, in run order (the figures relative to 'none' need it first); "
+        "a '-thread' suffix writes those sinks from a worker thread (both-thread)",
     )
     args = p.parse_args()
     pipe = Pipeline()
@@ -62,9 +63,15 @@ def main() -> None:
                         code_bits=bits,
                     )
                     for name, (make, ext) in SINKS.items()
-                    if variant in (name, "both")
+                    if variant.removesuffix("-thread") in (name, "both")
                 ]
-                runner = Runner(McapSource(args.recording), pipe, sinks, progress=False)
+                runner = Runner(
+                    McapSource(args.recording),
+                    pipe,
+                    sinks,
+                    progress=False,
+                    sink_thread=variant.endswith("-thread"),
+                )
                 t, c = time.perf_counter(), time.process_time()
                 s = runner.run()
                 wall, cpu = time.perf_counter() - t, time.process_time() - c

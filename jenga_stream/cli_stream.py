@@ -28,6 +28,11 @@ def _outputs(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="no pick tracking: each frame's picks as the selection ranks them, no identities",
     )
+    p.add_argument(
+        "--sync-sinks",
+        action="store_true",
+        help="write the sinks in the frame loop, not from a worker thread (slower)",
+    )
     p.add_argument("--no-progress", action="store_true")
 
 
@@ -135,7 +140,14 @@ def _sinks(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -> lis
 def _run(args: argparse.Namespace, source: Any, pipeline: Any, sinks: list[Any]) -> int:
     from jenga_stream.streaming.runner import Runner
 
-    runner = Runner(source, pipeline, sinks, progress=not args.no_progress, track=not args.no_track)
+    runner = Runner(
+        source,
+        pipeline,
+        sinks,
+        progress=not args.no_progress,
+        track=not args.no_track,
+        sink_thread=not args.sync_sinks,
+    )
     summary = runner.run(
         max_frames=getattr(args, "max_frames", None) or getattr(args, "frames", None)
     )

@@ -27,6 +27,7 @@ from jenga_stream.pipeline import FrameResult, Pipeline
 from jenga_stream.streaming.frames import CameraFrame
 from jenga_stream.streaming.run_summary import RunSummary
 from jenga_stream.streaming.selection_score import SelectionScore
+from jenga_stream.streaming.sink_thread import SinkCloseError, SinkThread
 from jenga_stream.streaming.tracker import PickTracker
 
 
@@ -98,8 +99,13 @@ class Runner:
         *,
         progress: bool = True,
         track: bool = True,
+        sink_thread: bool = False,
     ) -> None:
-        self.source, self.pipeline, self.sinks = source, pipeline, sinks
+        self.source, self.pipeline = source, pipeline
+        # with ``sink_thread`` the sinks are written from a worker thread
+        # (streaming/sink_thread.py): "sinks" in the timings is then the time the frame
+        # loop waited for them, not their own time
+        self.sinks: list[Sink] = [SinkThread(sinks)] if sink_thread and sinks else list(sinks)
         self.gravity = gravity or GravityFilter()
         self.progress = progress
         self.tracker = PickTracker() if track else None
@@ -250,6 +256,8 @@ class Runner:
         for s in self.sinks:
             try:
                 s.close()
+            except SinkCloseError as exc:  # the threaded sinks: each is named already
+                errors.extend(exc.failures)
             except Exception as exc:  # finalise every sink even if one fails
                 errors.append(f"{type(s).__name__}: {exc}")
         close = getattr(self.source, "close", None)

@@ -120,9 +120,19 @@ class Source:
         self.closed += 1
 
 
-def run(source: Any, pipeline: Any, sinks: list[Any], **kw: Any) -> tuple[Runner, RunSummary]:
-    runner = Runner(source, pipeline, sinks, progress=False, track=False)  # a look-alike result
+def run(
+    source: Any, pipeline: Any, sinks: list[Any], *, sink_thread: bool = False, **kw: Any
+) -> tuple[Runner, RunSummary]:
+    runner = Runner(  # track=False: the fake pipeline returns a look-alike result
+        source, pipeline, sinks, progress=False, track=False, sink_thread=sink_thread
+    )
     return runner, runner.run(**kw)
+
+
+@pytest.fixture(params=[False, True], ids=["sync-sinks", "sink-thread"])
+def sink_thread(request: pytest.FixtureRequest) -> bool:
+    """Run the test with the sinks written in the frame loop and from the worker thread."""
+    return bool(request.param)
 
 
 def writes(log: list[tuple[Any, ...]], name: str) -> list[tuple[int, Any]]:
@@ -136,12 +146,12 @@ def restore_sigterm() -> Iterator[None]:
     signal.signal(signal.SIGTERM, before)
 
 
-def test_every_frame_reaches_every_sink_in_order() -> None:
+def test_every_frame_reaches_every_sink_in_order(sink_thread: bool) -> None:
     log: list[tuple[Any, ...]] = []
     sinks = [RecordingSink(log, "a"), RecordingSink(log, "b")]
     source = Source(5, dropped=2)
     pipeline = FakePipeline(picks=2)
-    runner, summary = run(source, pipeline, sinks)
+    runner, summary = run(source, pipeline, sinks, sink_thread=sink_thread)
     for name in ("a", "b"):
         assert writes(log, name) == [(i, i) for i in range(5)]
     # per frame: a then b; then both closed, once, after the last write
@@ -166,19 +176,25 @@ def test_every_frame_reaches_every_sink_in_order() -> None:
     assert summary.stage_ms["detect"].exact == [10.0, 11.0, 12.0, 13.0, 14.0]
 
 
-def test_max_frames_stops_early() -> None:
+def test_max_frames_stops_early(sink_thread: bool) -> None:
     log: list[tuple[Any, ...]] = []
     source = Source(10)
-    _, summary = run(source, FakePipeline(refuse={1}), [RecordingSink(log)], max_frames=3)
+    _, summary = run(
+        source,
+        FakePipeline(refuse={1}),
+        [RecordingSink(log)],
+        max_frames=3,
+        sink_thread=sink_thread,
+    )
     assert writes(log, "sink") == [(0, 0), (1, None), (2, 2)]
     assert (summary.frames, summary.skipped) == (2, 1)
     assert log[-1] == ("sink", "close") and source.closed == 1
 
 
-def test_a_frame_the_pipeline_refuses_is_skipped_and_said() -> None:
+def test_a_frame_the_pipeline_refuses_is_skipped_and_said(sink_thread: bool) -> None:
     log: list[tuple[Any, ...]] = []
     sinks = [RecordingSink(log, "a"), RecordingSink(log, "b")]
-    _, summary = run(Source(4), FakePipeline(refuse={2}), sinks)
+    _, summary = run(Source(4), FakePipeline(refuse={2}), sinks, sink_thread=sink_thread)
     assert writes(log, "a") == [(0, 0), (1, 1), (2, None), (3, 3)]
     assert writes(log, "b") == writes(log, "a")
     diag = [e for e in log if e[1] == "diagnostic"]
@@ -196,28 +212,28 @@ def test_a_frame_the_pipeline_refuses_is_skipped_and_said() -> None:
     assert len(summary.stage_ms["detect"]) == 3
 
 
-def test_frame_notes_become_warnings() -> None:
+def test_frame_notes_become_warnings(sink_thread: bool) -> None:
     log: list[tuple[Any, ...]] = []
     source = [frame(0, notes=("camera_info missing: last K used",)), frame(1)]
-    _, summary = run(source, FakePipeline(), [RecordingSink(log)])
+    _, summary = run(source, FakePipeline(), [RecordingSink(log)], sink_thread=sink_thread)
     assert [e for e in log if e[1] == "diagnostic"] == [
         ("sink", "diagnostic", T0, "warning", "frame 0: camera_info missing: last K used")
     ]
     assert summary.diagnostics == ["frame 0: camera_info missing: last K used"]
 
 
-def test_ctrl_c_mid_stream_closes_every_sink_once() -> None:
+def test_ctrl_c_mid_stream_closes_every_sink_once(sink_thread: bool) -> None:
     log: list[tuple[Any, ...]] = []
     sinks = [RecordingSink(log, "a"), RecordingSink(log, "b")]
     source = Source(6, after=3, how="sigint")
-    _, summary = run(source, FakePipeline(), sinks)
+    _, summary = run(source, FakePipeline(), sinks, sink_thread=sink_thread)
     assert summary.interrupted == "SIGINT" and summary.frames == 3
     assert writes(log, "a") == [(0, 0), (1, 1), (2, 2)]
     assert [s.closes for s in sinks] == [1, 1] and source.closed == 1
     assert "(stopped: SIGINT)" in summary.text()
 
 
-def test_ctrl_c_inside_the_pipeline_closes_every_sink_once() -> None:
+def test_ctrl_c_inside_the_pipeline_closes_every_sink_once(sink_thread: bool) -> None:
     class Interrupting(FakePipeline):
         def __call__(self, rgb: np.ndarray, k: np.ndarray, g: GravityEstimate) -> Any:
             if int(rgb[0, 0, 0]) == 1:
@@ -226,13 +242,15 @@ def test_ctrl_c_inside_the_pipeline_closes_every_sink_once() -> None:
 
     log: list[tuple[Any, ...]] = []
     sinks = [RecordingSink(log, "a"), RecordingSink(log, "b")]
-    _, summary = run(Source(4), Interrupting(), sinks)
+    _, summary = run(Source(4), Interrupting(), sinks, sink_thread=sink_thread)
     assert summary.interrupted == "SIGINT" and writes(log, "a") == [(0, 0)]
     assert [s.closes for s in sinks] == [1, 1]
 
 
 @pytest.mark.skipif(not hasattr(signal, "SIGTERM") or os.name == "nt", reason="POSIX signals")
-def test_sigterm_ends_the_run_cleanly_and_restores_the_handler(restore_sigterm: None) -> None:
+def test_sigterm_ends_the_run_cleanly_and_restores_the_handler(
+    restore_sigterm: None, sink_thread: bool
+) -> None:
     def previous(signum: int, frame: Any) -> None:  # must be back in place after the run
         raise AssertionError("the run's own handler should have been active")
 
@@ -240,7 +258,7 @@ def test_sigterm_ends_the_run_cleanly_and_restores_the_handler(restore_sigterm: 
     log: list[tuple[Any, ...]] = []
     sinks = [RecordingSink(log, "a"), RecordingSink(log, "b")]
     source = Source(6, after=2)
-    _, summary = run(source, FakePipeline(), sinks)
+    _, summary = run(source, FakePipeline(), sinks, sink_thread=sink_thread)
     assert summary.interrupted == "SIGTERM" and summary.frames == 2
     assert writes(log, "b") == [(0, 0), (1, 1)]
     assert [s.closes for s in sinks] == [1, 1] and source.closed == 1
@@ -249,35 +267,39 @@ def test_sigterm_ends_the_run_cleanly_and_restores_the_handler(restore_sigterm: 
 
 @pytest.mark.skipif(os.name == "nt", reason="POSIX signals")
 def test_a_second_sigterm_while_closing_does_not_abandon_the_sinks(
-    restore_sigterm: None,
+    restore_sigterm: None, sink_thread: bool
 ) -> None:
     log: list[tuple[Any, ...]] = []
     sinks = [SignalOnCloseSink(log, "a"), RecordingSink(log, "b")]
     source = Source(5, after=2)
-    _, summary = run(source, FakePipeline(), sinks)
+    _, summary = run(source, FakePipeline(), sinks, sink_thread=sink_thread)
     assert ("a", "close") in log and ("b", "close") in log  # a's close ran to its end
     assert [s.closes for s in sinks] == [1, 1] and source.closed == 1
     assert summary.interrupted == "SIGTERM"
 
 
-def test_a_sink_that_fails_to_close_does_not_stop_the_others(restore_sigterm: None) -> None:
+def test_a_sink_that_fails_to_close_does_not_stop_the_others(
+    restore_sigterm: None, sink_thread: bool
+) -> None:
     before = signal.getsignal(signal.SIGTERM)
     log: list[tuple[Any, ...]] = []
     sinks = [RecordingSink(log, "a"), FailingCloseSink(log, "b"), RecordingSink(log, "c")]
     source = Source(2)
-    runner = Runner(source, FakePipeline(), sinks, progress=False, track=False)
-    with pytest.raises(RuntimeError, match=r"FailingCloseSink: disk full"):
+    runner = Runner(
+        source, FakePipeline(), sinks, progress=False, track=False, sink_thread=sink_thread
+    )
+    with pytest.raises(RuntimeError, match=r"sinks failed to close: FailingCloseSink: disk full"):
         runner.run()
     assert [s.closes for s in sinks] == [1, 1, 1] and source.closed == 1
     assert runner.summary.frames == 2  # the summary is still there to report
     assert signal.getsignal(signal.SIGTERM) is before  # the run's handler is gone
 
 
-def test_a_frame_the_pipeline_fails_on_is_skipped_with_the_error_type() -> None:
+def test_a_frame_the_pipeline_fails_on_is_skipped_with_the_error_type(sink_thread: bool) -> None:
     log: list[tuple[Any, ...]] = []
     sinks = [RecordingSink(log, "a"), RecordingSink(log, "b")]
     source = Source(3)
-    _, summary = run(source, FakePipeline(fail={1}), sinks)
+    _, summary = run(source, FakePipeline(fail={1}), sinks, sink_thread=sink_thread)
     assert writes(log, "a") == [(0, 0), (1, None), (2, 2)]
     assert (summary.frames, summary.skipped) == (2, 1)
     assert "frame 1 skipped: RuntimeError: the network crashed" in summary.diagnostics
