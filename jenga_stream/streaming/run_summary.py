@@ -91,6 +91,9 @@ class RunSummary:
     wall_s: float = 0.0
     tracking: dict[str, int] | None = None  # streaming.tracker.TrackStats
     selection_vs_truth: dict[str, float | int] | None = None  # streaming.selection_score
+    # sinks on a worker thread (streaming/sink_thread.py): their own ms per frame, mean
+    # (the "sinks" stage is then the time the frame loop waited for them)
+    sink_worker_ms: float | None = None
 
     def add_timings(self, timings: Mapping[str, float]) -> None:
         for k, v in timings.items():
@@ -115,6 +118,11 @@ class RunSummary:
         if self.stage_ms:
             stages = ", ".join(f"{k} {v.median():.1f}" for k, v in self.stage_ms.items() if len(v))
             lines.append(f"ms per stage (p50): {stages}")
+        if self.sink_worker_ms is not None:
+            lines.append(
+                f"sinks on a worker thread: {self.sink_worker_ms:.1f} ms a frame of their own "
+                f"(the frame loop waited {self.stage_p50('sinks', 0.0):.1f} ms, p50)"
+            )
         if self.frames and self.wall_s:
             lines.append(f"{self.frames / self.wall_s:.2f} frames/s over {self.wall_s:.1f} s")
         if self.tracking and self.tracking.get("frames"):
@@ -154,4 +162,5 @@ class RunSummary:
             "interrupted": self.interrupted,
             "tracking": self.tracking,
             "selection_vs_truth": self.selection_vs_truth,
+            "sink_worker_ms": self.sink_worker_ms,
         }

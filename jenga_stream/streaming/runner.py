@@ -105,7 +105,8 @@ class Runner:
         # with ``sink_thread`` the sinks are written from a worker thread
         # (streaming/sink_thread.py): "sinks" in the timings is then the time the frame
         # loop waited for them, not their own time
-        self.sinks: list[Sink] = [SinkThread(sinks)] if sink_thread and sinks else list(sinks)
+        self._thread = SinkThread(sinks) if sink_thread and sinks else None
+        self.sinks: list[Sink] = [self._thread] if self._thread is not None else list(sinks)
         self.gravity = gravity or GravityFilter()
         self.progress = progress
         self.tracker = PickTracker() if track else None
@@ -221,6 +222,9 @@ class Runner:
                         self._close()
                 if got and not self.summary.interrupted:
                     self.summary.interrupted = signal.Signals(got[0]).name
+                if self._thread is not None:  # every queued frame is written by now
+                    n = self.summary.frames + self.summary.skipped
+                    self.summary.sink_worker_ms = 1000 * self._thread.busy_s / max(n, 1)
             finally:  # also when a sink failed to close: leave no handler of ours behind
                 for number, handler in previous.items():
                     signal.signal(number, handler)  # type: ignore[arg-type]
