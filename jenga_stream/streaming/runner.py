@@ -16,33 +16,19 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from types import FrameType
-from typing import Protocol
 
 from jenga_stream.evaluation.errors import error_model_of
-from jenga_stream.gravity import GravityEstimate, GravityFilter
+from jenga_stream.gravity import GravityFilter
 from jenga_stream.pipeline import FrameResult, Pipeline
 from jenga_stream.streaming.frames import CameraFrame
 from jenga_stream.streaming.run_summary import RunSummary
 from jenga_stream.streaming.selection_score import SelectionScore
+from jenga_stream.streaming.sink import Sink
 from jenga_stream.streaming.sink_thread import SinkCloseError, SinkThread
 from jenga_stream.streaming.tracker import PickTracker
-
-
-class Sink(Protocol):
-    def write(
-        self,
-        frame: CameraFrame,
-        result: FrameResult | None,
-        gravity: GravityEstimate | None,
-        timings_ms: Mapping[str, float],
-    ) -> None: ...
-
-    def diagnostic(self, t_ns: int, level: str, text: str) -> None: ...
-
-    def close(self) -> None: ...
 
 
 class Stop(BaseException):

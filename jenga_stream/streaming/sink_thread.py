@@ -19,26 +19,12 @@ import queue
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from typing import Any, Protocol
+from typing import Any
 
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
-
-
-class _Sink(Protocol):
-    def write(
-        self,
-        frame: CameraFrame,
-        result: FrameResult | None,
-        gravity: GravityEstimate | None,
-        timings_ms: Mapping[str, float],
-    ) -> None: ...
-
-    def diagnostic(self, t_ns: int, level: str, text: str) -> None: ...
-
-    def close(self) -> None: ...
-
+from jenga_stream.streaming.sink import Sink
 
 _STOP = object()
 
@@ -54,7 +40,7 @@ class SinkCloseError(RuntimeError):
 class SinkThread:
     """One sink made of ``sinks``, written from a worker thread."""
 
-    def __init__(self, sinks: Sequence[_Sink], *, depth: int = 2) -> None:
+    def __init__(self, sinks: Sequence[Sink], *, depth: int = 2) -> None:
         self.sinks = list(sinks)
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=max(1, depth))
         self._error: BaseException | None = None  # to raise in the caller, once
