@@ -56,13 +56,14 @@ class SelectionConfig:
 
     # chosen by `jenga-stream sweep` on the val split: the best mAP (top-1) among the
     # configurations that pick something in >= 95% of the images (docs/benchmark.md)
-    # (session 4, with the 512x384 detector: val mAP 0.816, coverage 0.970)
-    steps: tuple[str, ...] = ("confidence", "vision", "structural")
-    eps_vis: float = 0.8
+    # (session 6, poses with the mask-area depth: val mAP 0.826, coverage 0.970, its 95%
+    # lower bound 0.951; session 5's confidence >= 0.7 + vision 0.8 gives 0.809 / 0.990)
+    steps: tuple[str, ...] = ("vision", "structural")
+    eps_vis: float = 0.9
     layer_tol: float = 0.5
     struct_tol_m: float = 0.02
     assume_support: bool = True
-    min_pose_conf: float = 0.7
+    min_pose_conf: float = 0.0  # used by the "confidence" step only
     min_inliers: int = 150
     prefilter_k: int = 3
     k: int = 1
