@@ -1,9 +1,11 @@
 """Pose stage cost: network and PnP separately, for 1 and 40 RoIs a frame, eager fp32
-against the bf16 (AMX autocast + channels_last) variant, side by side in one run.
+against the bf16 (AMX autocast + channels_last) variant, and the shipped variant without
+the mask-area depth correction, side by side in one run.
 
     python bench/pose.py --data DATA/test [--weights PATH] [--frames 10]
 
-RoIs are the GT visible boxes of a rendered split (repeated to reach 40).
+RoIs are the GT visible boxes of a rendered split (repeated to reach 40; repeated RoIs
+cover each other, so the depth correction computes every silhouette, then declines them).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 
 from jenga_stream.detections import Detections
 from jenga_stream.detector.data import load_rgb
+from jenga_stream.pose.depth import AreaDepthConfig
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import read_instances
 
@@ -36,8 +39,13 @@ def main() -> None:
             break
     frames = list(by_image.values())[: args.frames]
     print(f"# {len(frames)} frames; RoIs from GT visible boxes")
-    for name, bf16 in (("eager fp32", False), ("bf16 channels_last", True)):
-        est = PoseEstimator(args.weights, bf16=bf16)
+    variants = (
+        ("eager fp32", False, True),
+        ("bf16 channels_last", True, True),  # shipped
+        ("bf16, no depth corr.", True, False),  # the cost of pose/depth.py, side by side
+    )
+    for name, bf16, depth in variants:
+        est = PoseEstimator(args.weights, bf16=bf16, area_depth=AreaDepthConfig(enabled=depth))
         for n_roi in (1, 40):
             net, pnp = [], []
             for insts in frames:
