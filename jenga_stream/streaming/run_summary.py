@@ -127,10 +127,12 @@ class RunSummary:
             lines.append(f"{self.frames / self.wall_s:.2f} frames/s over {self.wall_s:.1f} s")
         if self.tracking and self.tracking.get("frames"):
             t = self.tracking
+            below = t.get("kept_below_cut", 0)
+            why = f", {below} of them just below the visibility cut" if below else ""
             lines.append(
                 f"tracks: {t['tracks']} identities; the first pick changed identity in "
                 f"{t['first_pick_changes']} of {t['first_pick_frames']} consecutive frame "
-                f"pairs (kept {t['kept']} times against a near-tie)"
+                f"pairs (kept {t['kept']} times against a near-tie{why})"
             )
         v = self.selection_vs_truth
         if v and v.get("frames"):

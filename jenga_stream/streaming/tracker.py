@@ -22,9 +22,11 @@ image position of a brick that was missed in that frame takes over its identity.
 
 Candidates are the poses the selection accepted (reason not ``no_pose``/``weak_pose``).
 Anti-flicker: when the previous frame's first pick is still a survivor of every filter
-(picked or ``not_top_k``) and ranks within ``keep_margin_m`` (height; ``keep_margin_ratio``
-in vision-only mode) of the new best, it stays first — two top bricks at the same height
-no longer swap with pose noise. The other picks keep the selection's order.
+(picked or ``not_top_k``) — or fails only the visibility cut, by less than
+``keep_below_cut`` (hysteresis) — and ranks within ``keep_margin_m`` (height;
+``keep_margin_ratio`` in vision-only mode) of the new best, it stays first: two top
+bricks at the same height no longer swap with pose noise, and a brick near the cut
+does not drop in and out. The other picks keep the selection's order.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
 from jenga_stream.pipeline import FrameResult
-from jenga_stream.selection.select import NO_POSE, NOT_TOP_K, PICKED, WEAK_POSE
+from jenga_stream.selection.select import NO_POSE, NOT_TOP_K, PICKED, REASONS, WEAK_POSE
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -49,6 +51,10 @@ class TrackerConfig:
     max_misses: int = 10  # frames a track survives unseen (occlusion, a missed detection)
     keep_margin_m: float = 0.02  # the previous first pick stays first within this height
     keep_margin_ratio: float = 0.05  # ... or this visibility ratio in vision-only mode
+    # hysteresis on the visibility cut: the previous first pick, failing only the vision
+    # filter, stays eligible down to eps_vis minus this (its ratio wobbles with the
+    # frame's mask and pose: at eps 0.9 a top brick near the line dropped in and out)
+    keep_below_cut: float = 0.05
 
 
 @dataclass
@@ -58,6 +64,7 @@ class TrackStats:
     first_pick_frames: int = 0  # consecutive frame pairs that both have a first pick
     first_pick_changes: int = 0  # ... whose first pick changed identity
     kept: int = 0  # times the anti-flicker rule kept the previous first pick
+    kept_below_cut: int = 0  # ... of which it was just below the visibility cut
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -136,9 +143,12 @@ class PickTracker:
         if self._first is None or len(sel.picks) == 0 or ids[sel.picks[0]] == self._first:
             return result
         prev = np.flatnonzero(ids == self._first)
-        if len(prev) == 0 or sel.reasons[prev[0]] not in (PICKED, NOT_TOP_K):
+        if len(prev) == 0:
             return result
         j, best = int(prev[0]), int(sel.picks[0])
+        below_cut = self._just_below_the_cut(result, j)
+        if sel.reasons[j] not in (PICKED, NOT_TOP_K) and not below_cut:
+            return result
         if sel.mode == "full":
             value, margin = sel.heights, self.config.keep_margin_m
         else:
@@ -153,5 +163,16 @@ class PickTracker:
         for i in order:
             reasons[i] = PICKED
         self.stats.kept += 1
+        self.stats.kept_below_cut += int(below_cut)
         picks = np.array(order, np.int64)
         return replace(result, selection=replace(sel, picks=picks, reasons=tuple(reasons)))
+
+    def _just_below_the_cut(self, result: FrameResult, j: int) -> bool:
+        """Candidate ``j`` failed the vision filter only, by less than ``keep_below_cut``
+        (every filter's mask covers every candidate, so the others can be checked)."""
+        sel = result.selection
+        if sel.reasons[j] != REASONS["vision"] or "vision" not in sel.masks:
+            return False
+        if not all(bool(m[j]) for step, m in sel.masks.items() if step != "vision"):
+            return False
+        return bool(result.visib_ratio[j] >= sel.config.eps_vis - self.config.keep_below_cut)

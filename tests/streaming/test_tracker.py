@@ -147,6 +147,34 @@ def test_a_near_tie_does_not_make_the_first_pick_flicker() -> None:
     assert tracker2.stats.first_pick_changes == 1
 
 
+def test_a_first_pick_just_below_the_visibility_cut_stays_first() -> None:
+    wc = camera(0)
+    up = up_of(wc)
+    est = in_camera(wc, TOP)
+    cfg = SelectionConfig(steps=("vision", "structural"), eps_vis=0.9, k=1)
+    tracker = PickTracker()
+    first = int(tracker(make_result(est, up, cfg=cfg)).selection.picks[0])
+    for ratio, stays in ((0.87, True), (0.91, True), (0.86, True), (0.8, False)):
+        ratios = np.full(9, 0.95)
+        ratios[first] = ratio
+        r = make_result(est, up, ratios, cfg)
+        if ratio < 0.9:  # the selection alone drops it: it is "occluded" at this cut
+            assert r.selection.reasons[first] == "occluded"
+        out = tracker(r)
+        assert (int(out.selection.picks[0]) == first) == stays, ratio
+        assert sum(x == "" for x in out.selection.reasons) == 1
+    assert tracker.stats.kept_below_cut == 2
+    # a brick that fails another filter too is not rescued by the hysteresis
+    tracker2 = PickTracker()
+    first = int(tracker2(make_result(est, up, cfg=cfg)).selection.picks[0])
+    blocked = est.copy()
+    blocked[first, :3, 3] -= up * 0.2  # now below the others: not on top, blocked
+    ratios = np.full(9, 0.95)
+    ratios[first] = 0.88
+    r = make_result(blocked, up, ratios, cfg)
+    assert tracker2(r).selection.picks[0] != first
+
+
 def test_after_a_reset_the_same_bricks_get_new_identities() -> None:
     wc = camera(0)
     frames = [make_result(in_camera(wc, TOP), up_of(wc)) for _ in range(2)]
