@@ -163,13 +163,17 @@ def _run(args: argparse.Namespace, source: Any, pipeline: Any, sinks: list[Any])
 def _meta(pipeline: Any, source: str) -> dict[str, str]:
     from dataclasses import asdict
 
-    return {
+    meta = {
         "source": source,
         "weights": json.dumps(pipeline.versions),
         "selection": json.dumps(asdict(pipeline.selection)),
         "detector_config": json.dumps(pipeline.detector.config.to_dict()),
         "pose_config": json.dumps(pipeline.pose.config.to_dict()),
     }
+    depth = getattr(pipeline.pose, "area_depth", None)  # the pose stage's depth correction
+    if depth is not None:
+        meta["depth_correction"] = json.dumps(asdict(depth))
+    return meta
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
