@@ -13,7 +13,6 @@ which the Rerun SDK would otherwise hold for a whole batch.
 
 from __future__ import annotations
 
-import math
 import struct
 import threading
 import zlib
@@ -68,9 +67,8 @@ def fate_label_image(
     for i in order:
         ys, xs = (slice(0, height), slice(0, width))
         if len(rois) == len(masks):
-            roi = rois[i]
-            xs = slice(max(math.floor(roi.x0), 0), min(math.ceil(roi.x0 + roi.side), width))
-            ys = slice(max(math.floor(roi.y0), 0), min(math.ceil(roi.y0 + roi.side), height))
+            xa, ya, xb, yb = rois[i].window(width, height)
+            xs, ys = slice(xa, max(xb, xa)), slice(ya, max(yb, ya))
         window = labels[ys, xs]
         window[masks[i][ys, xs]] = FATE_CLASS.get(reasons[i], OTHER_CLASS)
     return labels

@@ -134,7 +134,8 @@ def convex_polygon_rows(
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
     """Per row of ``box`` (x0, y0, x1, y1 inclusive): (y, first x, last x) of the pixel
     centres inside a convex polygon, the same set as :func:`convex_polygon_mask`; an
-    empty row has last < first."""
+    empty row has last < first. (:func:`convex_silhouette_rows_batch` does this for many
+    posed meshes at once.)"""
     x0, y0, x1, y1 = box
     a, b, sign = _hull_edges(polygon)
     ys = np.arange(y0, y1 + 1, dtype=np.float64)
@@ -153,10 +154,11 @@ def convex_silhouette_rows_batch(
     *,
     margin: float = 1.0,
 ) -> tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
-    """:func:`convex_silhouette_rows` for N poses at once: (valid (N,), y0 (N,),
-    first (N, R), last (N, R)); row r of pose i is image row y0[i] + r, and rows past a
-    pose's own box are empty (last < first). Not valid: the mesh crosses the camera
-    plane, or the silhouette misses the canvas (all rows empty)."""
+    """The rows of ``silhouette(..., convex=True)`` for N poses at once, on the extended
+    canvas: (in_front (N,), y0 (N,), first (N, R), last (N, R)); row r of pose i is
+    image row y0[i] + r, and rows past a pose's own box are empty (last < first).
+    ``in_front`` is False where the mesh crosses the camera plane (or the pose is not
+    finite); a silhouette that misses the canvas is in front with every row empty."""
     t = np.asarray(cam_from_objs, np.float64).reshape(-1, 4, 4)
     n = len(t)
     pts = np.einsum("nij,vj->nvi", t[:, :3, :3], np.asarray(vertices, np.float64))
@@ -174,8 +176,8 @@ def convex_silhouette_rows_batch(
     y0 = np.ceil(np.maximum(uv[..., 1].min(axis=1), lo_y)).astype(np.int64)
     x1 = np.floor(np.minimum(uv[..., 0].max(axis=1), hi_x)).astype(np.int64)
     y1 = np.floor(np.minimum(uv[..., 1].max(axis=1), hi_y)).astype(np.int64)
-    valid &= (x1 >= x0) & (y1 >= y0)
-    rows = int((y1 - y0 + 1)[valid].max(initial=0))
+    on_canvas = valid & (x1 >= x0) & (y1 >= y0)
+    rows = int((y1 - y0 + 1)[on_canvas].max(initial=0))
     edges = [_hull_edges(uv[i]) for i in range(n)]
     e_max = max((len(e[0]) for e in edges), default=1)
     a = np.zeros((n, e_max, 2))
@@ -186,7 +188,7 @@ def convex_silhouette_rows_batch(
         a[i, : len(ai)], b[i, : len(bi)] = ai, bi
     ys = (y0[:, None] + np.arange(rows)[None]).astype(np.float64)
     first, last = _interval_rows(a, b, sign, ys, x0, x1)
-    outside = (np.arange(rows)[None] > (y1 - y0)[:, None]) | ~valid[:, None]
+    outside = (np.arange(rows)[None] > (y1 - y0)[:, None]) | ~on_canvas[:, None]
     last[outside] = first[outside] - 1
     return valid, y0, first, last
 
@@ -232,25 +234,6 @@ def silhouette(
     return Silhouette(x0, y0, canvas.astype(bool))
 
 
-def convex_silhouette_rows(
-    vertices: np.ndarray,
-    cam_from_obj: np.ndarray,
-    camera_matrix: np.ndarray,
-    width: int,
-    height: int,
-    *,
-    margin: float = 1.0,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None:
-    """The rows of ``silhouette(..., convex=True)`` as (y, first x, last x) on the extended
-    canvas (:func:`convex_polygon_rows`); None when it misses the canvas."""
-    pts = transform_points(cam_from_obj, vertices)
-    if float(pts[:, 2].min()) <= 1e-4:
-        raise ValueError("silhouette: mesh crosses the camera plane; not supported")
-    uv = project(camera_matrix, pts)
-    box = _canvas_box(uv, width, height, margin)
-    return None if box is None else convex_polygon_rows(uv, box)
-
-
 def convex_silhouette_count(
     vertices: np.ndarray,
     cam_from_obj: np.ndarray,
@@ -261,7 +244,27 @@ def convex_silhouette_count(
     margin: float = 1.0,
 ) -> int:
     """``silhouette(..., convex=True).count`` without building the mask."""
-    rows = convex_silhouette_rows(
-        vertices, cam_from_obj, camera_matrix, width, height, margin=margin
+    counts = convex_silhouette_counts(
+        vertices, np.asarray(cam_from_obj)[None], camera_matrix, width, height, margin=margin
     )
-    return 0 if rows is None else int(np.maximum(rows[2] - rows[1] + 1, 0).sum())
+    if not np.isfinite(counts[0]):
+        raise ValueError("silhouette: mesh crosses the camera plane; not supported")
+    return int(counts[0])
+
+
+def convex_silhouette_counts(
+    vertices: np.ndarray,
+    cam_from_objs: np.ndarray,
+    camera_matrix: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    margin: float = 1.0,
+) -> F64:
+    """:func:`convex_silhouette_count` of N poses in one batched pass (N,); NaN where the
+    mesh crosses the camera plane or the pose is not finite."""
+    in_front, _, first, last = convex_silhouette_rows_batch(
+        vertices, cam_from_objs, camera_matrix, width, height, margin=margin
+    )
+    counts = np.maximum(last - first + 1, 0).sum(axis=1).astype(np.float64)
+    return np.where(in_front, counts, np.nan)

@@ -10,13 +10,11 @@ counts it. Both counts use the same pixel-centre rule.
 
 from __future__ import annotations
 
-import contextlib
-
 import numpy as np
 from numpy.typing import NDArray
 
 from jenga_stream.objects import ObjectModel
-from jenga_stream.render.raster import Silhouette, convex_silhouette_count, silhouette
+from jenga_stream.render.raster import Silhouette, convex_silhouette_counts, silhouette
 
 F64 = NDArray[np.float64]
 
@@ -47,13 +45,17 @@ def amodal_counts(
     height: int,
 ) -> F64:
     """Amodal pixel count per pose (N,), NaN where the pose is not in front of the camera."""
+    if model.is_convex:  # the counts alone, all poses in one pass: per-row intervals, no mask
+        return convex_silhouette_counts(
+            model.vertices,
+            np.asarray(cam_from_objs).reshape(-1, 4, 4),
+            camera_matrix,
+            width,
+            height,
+        )
     out = np.full(len(cam_from_objs), np.nan)
     for i, t in enumerate(cam_from_objs):
         if not np.all(np.isfinite(t)):
-            continue
-        if model.is_convex:  # the count alone: per-row intervals, no mask
-            with contextlib.suppress(ValueError):  # behind the camera: stays NaN
-                out[i] = convex_silhouette_count(model.vertices, t, camera_matrix, width, height)
             continue
         s = amodal_silhouette(model, t, camera_matrix, width, height)
         if s is not None:
