@@ -22,7 +22,11 @@ from jenga_stream.objects import ObjectModel
 from jenga_stream.pose.infer import PoseEstimator, Poses
 from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import Selection, SelectionConfig, select
-from jenga_stream.selection.silhouette import amodal_counts, visibility_ratios
+from jenga_stream.selection.silhouette import (
+    amodal_counts,
+    contradicted_counts,
+    visibility_ratios,
+)
 
 F64 = NDArray[np.float64]
 
@@ -55,6 +59,9 @@ class FrameResult:
     #: (N,) identity of each candidate across frames, -1 for none; set by the streaming
     #: runner's tracker (jenga_stream.streaming.tracker), None for a single frame
     track_ids: NDArray[np.int64] | None = None
+    #: (N,) silhouette pixels on a farther brick's visible mask (selection.silhouette.
+    #: contradicted_counts), NaN without a pose; None where not computed
+    contradicted_px: F64 | None = None
 
     def __len__(self) -> int:
         return len(self.detections)
@@ -123,8 +130,17 @@ class Pipeline:
         visible = np.array([np.count_nonzero(m) for m in poses.masks], dtype=np.float64)
         amodal = amodal_counts(self.model, poses.cam_from_obj, k, w, h)
         ratio = visibility_ratios(visible, amodal)
+        contradicted = contradicted_counts(
+            self.model,
+            poses.cam_from_obj,
+            poses.masks,
+            k,
+            use=poses.ok & np.isfinite(ratio),
+            windows=[r.window(w, h) for r in poses.rois],
+        )
         t3 = time.perf_counter()
-        sel = select_poses(poses, ratio, gravity, self.box, selection or self.selection)
+        cfg = selection or self.selection
+        sel = select_poses(poses, ratio, gravity, self.box, cfg, contradicted / amodal)
         t4 = time.perf_counter()
         timings = {
             "detect": 1000 * (t1 - t0),
@@ -134,7 +150,19 @@ class Pipeline:
             "select": 1000 * (t4 - t3),
             "total": 1000 * (t4 - t0),
         }
-        return FrameResult((w, h), k, det, poses, visible, amodal, ratio, sel, gravity, timings)
+        return FrameResult(
+            (w, h),
+            k,
+            det,
+            poses,
+            visible,
+            amodal,
+            ratio,
+            sel,
+            gravity,
+            timings,
+            contradicted_px=contradicted,
+        )
 
 
 def select_poses(
@@ -143,10 +171,12 @@ def select_poses(
     gravity: GravityEstimate | None,
     box: ObjectBox,
     config: SelectionConfig,
+    contradicted: np.ndarray | None = None,
 ) -> Selection:
     """Stage 3 on a frame's poses: candidates are the successful poses with a finite
-    visibility ratio and enough PnP inliers; heights need a usable gravity estimate
-    (else vision-only)."""
+    visibility ratio, enough PnP inliers and (given ``contradicted``, the share of each
+    silhouette on a farther brick's mask) not contradicted; heights need a usable
+    gravity estimate (else vision-only)."""
     return select(
         poses.cam_from_obj[:, :3, :3],
         poses.cam_from_obj[:, :3, 3],
@@ -157,4 +187,5 @@ def select_poses(
         valid=poses.ok & np.isfinite(ratio),
         confidence=poses.confidence,
         n_inliers=poses.n_inliers,
+        contradicted=contradicted,
     )

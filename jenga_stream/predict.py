@@ -2,7 +2,8 @@
 
 Every candidate with a pose becomes a row (BOP results columns) with the
 extras the strategies replay the selection from: ``visib_ratio``,
-``height_mm``, ``pose_conf``, ``n_inliers``, ``amodal_px`` and the gravity
+``height_mm``, ``pose_conf``, ``n_inliers``, ``amodal_px``, ``contradicted_px``
+(silhouette pixels on a farther brick's visible mask) and the gravity
 estimate used, ``up_x, up_y, up_z`` (the dataset's accelerometer reading at
 the image, through ``cam_R_i2c``).
 """
@@ -28,6 +29,7 @@ COLUMNS = (
     "pose_conf",
     "n_inliers",
     "amodal_px",
+    "contradicted_px",
     "up_x",
     "up_y",
     "up_z",
@@ -48,6 +50,9 @@ def candidates(result: FrameResult) -> Candidates:
         "pose_conf": p.confidence[keep].astype(np.float64),
         "n_inliers": p.n_inliers[keep].astype(np.float64),
         "amodal_px": result.amodal_px[keep],
+        "contradicted_px": (
+            np.full(n, np.nan) if result.contradicted_px is None else result.contradicted_px[keep]
+        ),
         "up_x": np.full(n, up[0]),
         "up_y": np.full(n, up[1]),
         "up_z": np.full(n, up[2]),

@@ -39,6 +39,7 @@ OTHER_CLASS = len(FATE_COLOURS) + 1
 DRAW_ORDER = (
     "no_pose",
     "weak_pose",
+    "contradicted_pose",
     "uncertain_pose",
     "low_layer",
     "blocked",

@@ -16,6 +16,7 @@ FATE_COLOURS: dict[str, tuple[int, int, int]] = {
     "uncertain_pose": (200, 200, 200),  # low PnP confidence: grey
     "no_pose": (120, 120, 120),  # PnP failed: dark grey
     "weak_pose": (160, 110, 80),  # too few PnP inliers to trust: brown
+    "contradicted_pose": (220, 120, 200),  # would hide a brick that is seen: pink
 }
 FATE_LABELS = {
     "": "PICK",
@@ -26,6 +27,7 @@ FATE_LABELS = {
     "uncertain_pose": "uncertain pose",
     "no_pose": "no pose",
     "weak_pose": "weak pose",
+    "contradicted_pose": "contradicted pose",
 }
 
 

@@ -13,8 +13,10 @@ pipeline's default :class:`SelectionConfig` — the same code the pipeline runs.
 
 The pose hypotheses every strategy chooses from (the paper's Pi) are the poses
 the pipeline accepts: at least ``SelectionConfig.min_inliers`` PnP inliers
-(``n_inliers`` column; a file without it: every row). ``ours`` applies its own
-config's ``min_inliers`` inside ``select``; the baselines and the oracle
+(``n_inliers`` column; a file without it: every row) and at most
+``SelectionConfig.max_contradicted`` of the silhouette on a farther brick's mask
+(``contradicted_px / amodal_px``; a file without them: no such check). ``ours``
+applies its own config's rules inside ``select``; the baselines and the oracle
 selection get the same set through :func:`on_accepted_poses`.
 """
 
@@ -29,7 +31,7 @@ from numpy.typing import NDArray
 
 from jenga_stream.dataset.reader import ImageTruth
 from jenga_stream.evaluation.predictions import Candidates
-from jenga_stream.selection.filters import ObjectBox, pose_support
+from jenga_stream.selection.filters import ObjectBox, pose_support, uncontradicted
 from jenga_stream.selection.select import SelectionConfig, rank, select
 
 Index = NDArray[np.int64]
@@ -81,12 +83,31 @@ def visibility(c: Candidates) -> np.ndarray:
     return c.attrs["visib_ratio"]
 
 
-def accepted_poses(c: Candidates, min_inliers: int | None = None) -> Index:
-    """Rows with at least ``min_inliers`` (default: the pipeline's) PnP inliers."""
-    if "n_inliers" not in c.attrs:
-        return np.arange(len(c), dtype=np.int64)
-    minimum = SelectionConfig().min_inliers if min_inliers is None else min_inliers
-    return np.flatnonzero(pose_support(c.attrs["n_inliers"], minimum)).astype(np.int64)
+def contradicted_share(c: Candidates) -> np.ndarray | None:
+    """Each row's share of its silhouette on a farther brick's mask; None without the
+    ``contradicted_px`` and ``amodal_px`` columns."""
+    if "contradicted_px" not in c.attrs or "amodal_px" not in c.attrs:
+        return None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray(c.attrs["contradicted_px"] / c.attrs["amodal_px"], dtype=np.float64)
+
+
+def accepted_poses(
+    c: Candidates, min_inliers: int | None = None, max_contradicted: float | None = None
+) -> Index:
+    """Rows with at least ``min_inliers`` PnP inliers and at most ``max_contradicted``
+    of the silhouette contradicted (defaults: the pipeline's); a rule whose columns the
+    file lacks is not applied."""
+    default = SelectionConfig()
+    keep = np.ones(len(c), dtype=bool)
+    if "n_inliers" in c.attrs:
+        minimum = default.min_inliers if min_inliers is None else min_inliers
+        keep &= pose_support(c.attrs["n_inliers"], minimum)
+    share = contradicted_share(c)
+    limit = default.max_contradicted if max_contradicted is None else max_contradicted
+    if share is not None and limit < 1.0:
+        keep &= uncontradicted(share, limit)
+    return np.flatnonzero(keep).astype(np.int64)
 
 
 def on_accepted_poses(strategy: Strategy) -> Strategy:
@@ -146,6 +167,7 @@ def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None
         cfg,
         confidence=c.attrs.get("pose_conf"),
         n_inliers=c.attrs.get("n_inliers"),
+        contradicted=contradicted_share(c),
         heights=h,
     ).picks
 

@@ -44,6 +44,8 @@ COMPOSITIONS: tuple[tuple[str, ...], ...] = (
 
 #: PnP inliers a pose needs (of at most 400 sampled correspondences); 0 = any PnP success
 MIN_INLIERS = (0, 50, 100, 150, 200)
+#: the largest contradicted share of a silhouette a pose may have; 1 = no such check
+MAX_CONTRADICTED = (1.0, 0.3, 0.2, 0.1)
 
 
 def grid() -> list[SelectionConfig]:
@@ -54,7 +56,9 @@ def grid() -> list[SelectionConfig]:
         tols = (0.01, 0.02, 0.04) if "structural" in steps else (0.02,)
         support = (True, False) if "structural" in steps else (True,)
         conf = (0.3, 0.5, 0.7) if "confidence" in steps else (0.0,)
-        for e, tol, sup, c, inl in product(eps, tols, support, conf, MIN_INLIERS):
+        for e, tol, sup, c, inl, mc in product(
+            eps, tols, support, conf, MIN_INLIERS, MAX_CONTRADICTED
+        ):
             out.append(
                 SelectionConfig(
                     steps=steps,
@@ -63,6 +67,7 @@ def grid() -> list[SelectionConfig]:
                     assume_support=sup,
                     min_pose_conf=c,
                     min_inliers=inl,
+                    max_contradicted=mc,
                 )
             )
     return out
@@ -78,6 +83,8 @@ def label(cfg: SelectionConfig) -> str:
     if "confidence" in cfg.steps:
         parts.append(f"conf>={cfg.min_pose_conf:g}")
     parts.append(f"inliers>={cfg.min_inliers}")
+    if cfg.max_contradicted < 1.0:
+        parts.append(f"contradicted<={cfg.max_contradicted:g}")
     return " ".join(parts)
 
 
@@ -168,21 +175,28 @@ def write_sweep(
 def _plot(
     path: Path, results: list[tuple[SelectionConfig, MethodScores]], chosen: SelectionConfig
 ) -> None:
-    """Left: mAP against eps_vis per composition, at the chosen ``min_inliers``; right:
-    mAP against ``min_inliers`` for the chosen configuration's other settings."""
+    """Left: mAP against eps_vis per composition, at the chosen pose rules (``min_inliers``,
+    ``max_contradicted``); middle and right: mAP and coverage against each pose rule for
+    the chosen configuration's other settings."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5), width_ratios=(2, 1))
+    fig, (ax, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 5), width_ratios=(2, 1, 1))
     series: dict[str, list[tuple[float, float]]] = {}
-    here = [(c, s) for c, s in results if c.min_inliers == chosen.min_inliers]
+    here = [
+        (c, s)
+        for c, s in results
+        if c.min_inliers == chosen.min_inliers and c.max_contradicted == chosen.max_contradicted
+    ]
     for c, s in here:
         if "vision" not in c.steps:
             continue
         words = label(c).split(" ")
-        key = " ".join([words[0], *(w for w in words[2:] if not w.startswith("inliers"))])
+        key = " ".join(
+            [words[0], *(w for w in words[2:] if not w.startswith(("inliers", "contradicted")))]
+        )
         series.setdefault(key.strip(), []).append((c.eps_vis, s.map))
     for key, pts in sorted(series.items()):
         pts.sort()
@@ -193,22 +207,27 @@ def _plot(
     ax.set_xlabel("eps_vis (visibility threshold)")
     ax.set_ylabel("mAP (top-1)")
     ax.set_title(
-        f"inliers >= {chosen.min_inliers} (dotted: compositions without the vision filter)",
+        f"inliers >= {chosen.min_inliers}, contradicted <= {chosen.max_contradicted:g} "
+        "(dotted: compositions without the vision filter)",
         fontsize=9,
     )
     ax.legend(fontsize=6, loc="lower left")
     ax.grid(alpha=0.3)
-    line = sorted(
-        (c.min_inliers, s.map, s.coverage)
-        for c, s in results
-        if replace(c, min_inliers=chosen.min_inliers) == chosen
-    )
-    ax2.plot([p[0] for p in line], [p[1] for p in line], marker="o", label="mAP")
-    ax2.plot([p[0] for p in line], [p[2] for p in line], marker="s", label="coverage")
-    ax2.set_xlabel("PnP inliers a pose needs")
-    ax2.set_title(label(replace(chosen, min_inliers=0)).replace(" inliers>=0", ""), fontsize=8)
-    ax2.legend(fontsize=7)
-    ax2.grid(alpha=0.3)
+    for axis, field, xlabel in (
+        (ax2, "min_inliers", "PnP inliers a pose needs"),
+        (ax3, "max_contradicted", "largest contradicted share (1: off)"),
+    ):
+        line = sorted(
+            (getattr(c, field), s.map, s.coverage)
+            for c, s in results
+            if replace(c, **{field: getattr(chosen, field)}) == chosen
+        )
+        axis.plot([p[0] for p in line], [p[1] for p in line], marker="o", label="mAP")
+        axis.plot([p[0] for p in line], [p[2] for p in line], marker="s", label="coverage")
+        axis.set_xlabel(xlabel)
+        axis.legend(fontsize=7)
+        axis.grid(alpha=0.3)
+    ax2.set_title(label(chosen), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -24,7 +24,7 @@ comes from something else. One step: V hardly changes with the small correction.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -32,7 +32,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from jenga_stream.objects import ObjectModel
-from jenga_stream.render.raster import convex_silhouette_rows_batch, silhouette
+from jenga_stream.render.raster import (
+    convex_silhouette_rows_batch,
+    count_in_rows,
+    rows_in_image,
+    silhouette,
+)
 
 F64 = NDArray[np.float64]
 
@@ -129,21 +134,15 @@ def free_pixels(
     )
     valid &= use
     total[:] = np.where(valid, np.maximum(last - first + 1, 0).sum(axis=1), 0)
-    # the part inside the image
-    ys = y0[:, None] + np.arange(first.shape[1])[None]
-    first = np.maximum(first, 0)
-    last = np.where((ys >= 0) & (ys < h), np.minimum(last, w - 1), first - 1)
+    ys, first, last = rows_in_image(y0, first, last, w, h)
+
+    def blocked(i: int) -> Callable[[int, int, int, int], np.ndarray]:
+        def window(ya: int, yb: int, xa: int, xb: int) -> np.ndarray:
+            return np.asarray(count[ya:yb, xa:xb] > masks[i, ya:yb, xa:xb])
+
+        return window
+
     for i in np.flatnonzero(valid):
-        rows = np.flatnonzero(last[i] >= first[i])
-        if rows.size == 0:
-            continue
-        f, l_ = first[i, rows], last[i, rows]
-        # rows are consecutive: one window, a running count of blocked pixels per row
-        ya, yb = int(ys[i, rows[0]]), int(ys[i, rows[-1]]) + 1
-        xa, xb = int(f.min()), int(l_.max()) + 1
-        blocked = count[ya:yb, xa:xb] > masks[i, ya:yb, xa:xb]
-        cum = np.zeros((yb - ya, xb - xa + 1), np.int64)
-        np.cumsum(blocked, axis=1, out=cum[:, 1:])
-        r = rows - rows[0]
-        free[i] = int((l_ - f + 1).sum() - (cum[r, l_ - xa + 1] - cum[r, f - xa]).sum())
+        in_image = int(np.maximum(last[i] - first[i] + 1, 0).sum())
+        free[i] = in_image - count_in_rows(ys[i], first[i], last[i], blocked(int(i)))
     return free, total

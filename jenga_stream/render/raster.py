@@ -10,6 +10,7 @@ part outside the image is counted too.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -268,3 +269,41 @@ def convex_silhouette_counts(
     )
     counts = np.maximum(last - first + 1, 0).sum(axis=1).astype(np.float64)
     return np.where(in_front, counts, np.nan)
+
+
+def rows_in_image(
+    y0: NDArray[np.int64],
+    first: NDArray[np.int64],
+    last: NDArray[np.int64],
+    width: int,
+    height: int,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]:
+    """The rows of :func:`convex_silhouette_rows_batch` cut to the image: (ys, first,
+    last), each (N, R); rows outside the image are empty (last < first)."""
+    ys = y0[:, None] + np.arange(first.shape[1])[None]
+    first = np.maximum(first, 0)
+    last = np.where((ys >= 0) & (ys < height), np.minimum(last, width - 1), first - 1)
+    return ys, first, last
+
+
+def count_in_rows(
+    ys: NDArray[np.int64],
+    first: NDArray[np.int64],
+    last: NDArray[np.int64],
+    marked: Callable[[int, int, int, int], np.ndarray],
+) -> int:
+    """How many pixels of one silhouette's in-image rows (a pose's row of
+    :func:`rows_in_image`) are marked; ``marked(ya, yb, xa, xb)`` gives the marks of
+    that image window (exclusive ends) as a boolean array. One window over the
+    silhouette's box and a running count per row: no per-pose full-image mask."""
+    rows = np.flatnonzero(last >= first)
+    if rows.size == 0:
+        return 0
+    f, l_ = first[rows], last[rows]
+    # a convex silhouette's rows are consecutive
+    ya, yb = int(ys[rows[0]]), int(ys[rows[-1]]) + 1
+    xa, xb = int(f.min()), int(l_.max()) + 1
+    cum = np.zeros((yb - ya, xb - xa + 1), np.int64)
+    np.cumsum(marked(ya, yb, xa, xb), axis=1, out=cum[:, 1:])
+    r = rows - rows[0]
+    return int((cum[r, l_ - xa + 1] - cum[r, f - xa]).sum())

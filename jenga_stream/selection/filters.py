@@ -51,6 +51,14 @@ def pose_support(n_inliers: np.ndarray, minimum: int) -> Mask:
     return np.nan_to_num(np.asarray(n_inliers, dtype=np.float64), nan=-1.0) >= minimum
 
 
+def uncontradicted(fractions: np.ndarray, maximum: float) -> Mask:
+    """At most ``maximum`` of the silhouette contradicted by a farther brick's mask
+    (:func:`jenga_stream.selection.silhouette.contradicted_counts`); NaN (not measured)
+    passes."""
+    f = np.asarray(fractions, dtype=np.float64)
+    return ~(np.nan_to_num(f, nan=0.0) > maximum)
+
+
 def pose_confidence(confidence: np.ndarray, minimum: float) -> Mask:
     return np.nan_to_num(np.asarray(confidence, dtype=np.float64), nan=-1.0) >= minimum
 

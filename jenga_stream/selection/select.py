@@ -10,7 +10,10 @@ Before any step, a pose needs ``min_inliers`` PnP inliers (when the inlier count
 are given): fewer is a "weak_pose" — on val, most such poses are more than 0.1 d
 from every brick, and one floating above the stack wins any height ranking and
 blocks its real neighbours in the structural rule. A weak pose is nobody's
-neighbour and never defines the top.
+neighbour and never defines the top. Likewise a pose whose silhouette covers more
+than ``max_contradicted`` of itself with the visible mask of a farther brick is a
+"contradicted_pose" (it would hide what is seen; on val, mostly a wrong pose in
+front of the stack).
 
 Steps:
     ``confidence``   pose confidence (PnP inlier ratio) >= ``min_pose_conf``
@@ -48,6 +51,9 @@ REASONS = {
     "height_topk": "not_top_k",
 }
 NO_POSE, WEAK_POSE, NOT_TOP_K, PICKED = "no_pose", "weak_pose", "not_top_k", ""
+CONTRADICTED = "contradicted_pose"
+#: the reasons of candidates that are not pose hypotheses at all (before any step)
+NOT_A_HYPOTHESIS = frozenset({NO_POSE, WEAK_POSE, CONTRADICTED})
 
 
 @dataclass(frozen=True)
@@ -65,6 +71,8 @@ class SelectionConfig:
     assume_support: bool = True
     min_pose_conf: float = 0.0  # used by the "confidence" step only
     min_inliers: int = 150
+    # the largest share of a pose's silhouette on a farther brick's visible mask; 1: off
+    max_contradicted: float = 1.0
     prefilter_k: int = 3
     k: int = 1
 
@@ -76,6 +84,8 @@ class SelectionConfig:
             raise ValueError("k and prefilter_k must be at least 1")
         if self.min_inliers < 0:
             raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
+        if not 0.0 <= self.max_contradicted <= 1.0:
+            raise ValueError(f"max_contradicted must be in [0, 1], got {self.max_contradicted}")
 
 
 @dataclass(frozen=True)
@@ -109,13 +119,16 @@ def select(
     valid: np.ndarray | None = None,
     confidence: np.ndarray | None = None,
     n_inliers: np.ndarray | None = None,
+    contradicted: np.ndarray | None = None,
     heights: np.ndarray | None = None,
 ) -> Selection:
     """Select among N candidates (camera frame, metres).
 
     ``valid``: which candidates have a pose (default: all finite); the others are
     rejected as "no_pose"; ``n_inliers``: the PnP inlier counts (fewer than
-    ``cfg.min_inliers``: "weak_pose"; None: no such check). ``heights`` overrides
+    ``cfg.min_inliers``: "weak_pose"; None: no such check); ``contradicted``: the share
+    of each silhouette on a farther brick's mask (above ``cfg.max_contradicted``:
+    "contradicted_pose"; None: no such check). ``heights`` overrides
     ``up_cam . t`` (e.g. a file's height column).
     """
     rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
@@ -130,6 +143,10 @@ def select(
     if n_inliers is not None:
         weak = ok & ~filters.pose_support(n_inliers, cfg.min_inliers)
         ok &= ~weak
+    contra = np.zeros(n, dtype=bool)
+    if contradicted is not None and cfg.max_contradicted < 1.0:
+        contra = ok & ~filters.uncontradicted(contradicted, cfg.max_contradicted)
+        ok &= ~contra
     have_gravity = up_cam is not None and bool(np.all(np.isfinite(up_cam)))
     if heights is not None:
         h = np.asarray(heights, dtype=np.float64).copy()
@@ -140,7 +157,10 @@ def select(
     masks: dict[str, NDArray[np.bool_]] = {}
     missing = None
     unavailable = []
-    reasons = [PICKED if ok[i] else WEAK_POSE if weak[i] else NO_POSE for i in range(n)]
+    reasons = [
+        PICKED if ok[i] else WEAK_POSE if weak[i] else CONTRADICTED if contra[i] else NO_POSE
+        for i in range(n)
+    ]
     alive = ok.copy()
     for step in cfg.steps:
         if step in NEEDS_GRAVITY and not have_gravity:

@@ -6,15 +6,31 @@ of the projected mesh (:mod:`jenga_stream.render.raster`, no GL) on a canvas
 three image sizes wide, so the part outside the image is counted: a brick cut
 by the image border is partly unseen, exactly as the BOP ``visib_fract``
 counts it. Both counts use the same pixel-centre rule.
+
+A pose is contradicted where its silhouette lies on another brick's predicted
+visible mask although that brick's pose is farther from the camera: had the
+pose been right, it would hide the other brick there. On val, a pose with a
+fifth or more of its silhouette contradicted is usually a wrong one placed in
+front of the stack (docs/benchmark.md), and the highest such outlier is what a
+pure height ranking picks.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from jenga_stream.objects import ObjectModel
-from jenga_stream.render.raster import Silhouette, convex_silhouette_counts, silhouette
+from jenga_stream.render.raster import (
+    Silhouette,
+    convex_silhouette_counts,
+    convex_silhouette_rows_batch,
+    count_in_rows,
+    rows_in_image,
+    silhouette,
+)
 
 F64 = NDArray[np.float64]
 
@@ -74,3 +90,64 @@ def visibility_ratios(visible_counts: np.ndarray, amodal: np.ndarray) -> F64:
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.where(a > 0, v / a, np.nan)
     return np.clip(r, 0.0, 1.0)
+
+
+def contradicted_counts(
+    model: ObjectModel,
+    cam_from_objs: np.ndarray,
+    masks: NDArray[np.bool_],
+    camera_matrix: np.ndarray,
+    *,
+    use: NDArray[np.bool_] | None = None,
+    windows: Sequence[tuple[int, int, int, int]] | None = None,
+    margin_m: float = 0.0,
+) -> F64:
+    """Per pose (N,): the pixels of its silhouette, in the image and outside its own
+    mask, that belong to another pose's predicted mask whose centre is more than
+    ``margin_m`` farther along the optical axis (the nearest mask at a pixel decides).
+    NaN where the pose is not used (``use``, default: all finite) or not in front.
+
+    ``windows``: per mask, an image window (x0, y0, x1, y1; exclusive ends) outside
+    which it is all False (the pasted RoI); the whole image if not given."""
+    t = np.asarray(cam_from_objs, np.float64).reshape(-1, 4, 4)
+    n = len(t)
+    out = np.full(n, np.nan)
+    if n == 0:
+        return out
+    h, w = masks.shape[1:]
+    usable = np.asarray(np.isfinite(t).all(axis=(1, 2)), dtype=bool)
+    if use is not None:
+        usable &= np.asarray(use, dtype=bool)
+    z = t[:, 2, 3]
+    # the depth of the nearest pose whose mask covers each pixel (inf: no mask)
+    nearest = np.full((h, w), np.inf)
+    wins = [(0, 0, w, h)] * n if windows is None else list(windows)
+    for i in np.flatnonzero(usable):
+        xa, ya, xb, yb = wins[i]
+        if xa < xb and ya < yb:
+            part = nearest[ya:yb, xa:xb]  # a view: written in place
+            np.minimum(part, np.where(masks[i, ya:yb, xa:xb], z[i], np.inf), out=part)
+
+    def marked(i: int) -> Callable[[int, int, int, int], np.ndarray]:
+        def window(ya: int, yb: int, xa: int, xb: int) -> np.ndarray:
+            near = nearest[ya:yb, xa:xb]
+            own = masks[i, ya:yb, xa:xb]
+            return np.asarray((near > z[i] + margin_m) & np.isfinite(near) & ~own)
+
+        return window
+
+    if not model.is_convex:  # the general raster, one pose at a time
+        for i in np.flatnonzero(usable):
+            sil = amodal_silhouette(model, t[i], camera_matrix, w, h)
+            if sil is not None:
+                marks = marked(int(i))(0, h, 0, w)
+                out[i] = np.count_nonzero(sil.in_image(w, h) & marks)
+        return out
+    poses = np.where(usable[:, None, None], t, np.eye(4))
+    in_front, y0, first, last = convex_silhouette_rows_batch(
+        model.vertices, poses, camera_matrix, w, h
+    )
+    ys, first, last = rows_in_image(y0, first, last, w, h)
+    for i in np.flatnonzero(in_front & usable):
+        out[i] = count_in_rows(ys[i], first[i], last[i], marked(int(i)))
+    return out

@@ -20,7 +20,8 @@ centimetres between frames when a pose is an outlier (on the sample recording a 
 depth gate split identities: 46 instead of 34). The price: a false detection at the
 image position of a brick that was missed in that frame takes over its identity.
 
-Candidates are the poses the selection accepted (reason not ``no_pose``/``weak_pose``).
+Candidates are the poses the selection accepted (reason not in ``NOT_A_HYPOTHESIS``:
+no, weak or contradicted pose).
 Anti-flicker: when the previous frame's first pick is still a survivor of every filter
 (picked or ``not_top_k``) — or fails only the visibility cut, by less than
 ``keep_below_cut`` (hysteresis) — and ranks within ``keep_margin_m`` (height;
@@ -38,7 +39,7 @@ from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
 from jenga_stream.pipeline import FrameResult
-from jenga_stream.selection.select import NO_POSE, NOT_TOP_K, PICKED, REASONS, WEAK_POSE
+from jenga_stream.selection.select import NOT_A_HYPOTHESIS, NOT_TOP_K, PICKED, REASONS
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -103,7 +104,7 @@ class PickTracker:
         cfg = self.config
         sel = result.selection
         t = result.poses.cam_from_obj[:, :3, 3]
-        posed = np.array([r not in (NO_POSE, WEAK_POSE) for r in sel.reasons], dtype=bool)
+        posed = np.array([r not in NOT_A_HYPOTHESIS for r in sel.reasons], dtype=bool)
         cand = np.flatnonzero(posed & np.isfinite(t).all(axis=1))
         uvw = t[cand] @ result.camera_matrix.T
         obs = uvw[:, :2] / np.maximum(uvw[:, 2:3], 1e-9)

@@ -55,6 +55,18 @@ def test_weak_poses_are_no_baseline_s_choice() -> None:
         assert STRATEGIES[name](c2, ctx2).tolist() == [5], name
 
 
+def test_contradicted_poses_are_no_baseline_s_choice() -> None:
+    c, _ = _candidates(np.full(12, 400))
+    share = np.zeros(12)
+    share[5] = 0.5
+    attrs = {**c.attrs, "contradicted_px": share * 1000.0, "amodal_px": np.full(12, 1000.0)}
+    c = Candidates(c.rotations, c.translations, c.scores, attrs)
+    assert accepted_poses(c, max_contradicted=1.0).tolist() == list(range(12))
+    assert 5 not in accepted_poses(c, max_contradicted=0.3).tolist()
+    assert len(accepted_poses(c, max_contradicted=0.3)) == 11
+    assert accepted_poses(c, max_contradicted=0.5).tolist() == list(range(12))  # at most
+
+
 def test_without_an_inlier_column_every_row_is_a_hypothesis() -> None:
     c, ctx = _candidates(None)
     assert accepted_poses(c).tolist() == list(range(12))

@@ -40,3 +40,6 @@ def test_the_grid_varies_the_inlier_threshold_and_labels_say_so() -> None:
     assert {c.min_inliers for c in configs} >= {0, 150}
     assert len({label(c) for c in configs}) == len(configs)  # every row is told apart
     assert "inliers>=150" in label(SelectionConfig(min_inliers=150))
+    assert {c.max_contradicted for c in configs} >= {1.0, 0.2}
+    assert "contradicted<=0.2" in label(SelectionConfig(max_contradicted=0.2))
+    assert "contradicted" not in label(SelectionConfig())  # 1: the check is off

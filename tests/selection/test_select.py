@@ -145,3 +145,28 @@ def test_a_weak_pose_is_rejected_first_and_blocks_nobody(scene) -> None:
     assert s0.picks.tolist() == [18]
     with pytest.raises(ValueError, match="min_inliers"):
         SelectionConfig(min_inliers=-1)
+
+
+def test_a_contradicted_pose_is_no_hypothesis(scene) -> None:
+    """The same floater, with plenty of inliers but a silhouette that lies on a farther
+    brick's visible mask: above ``max_contradicted`` it is a "contradicted_pose" and
+    blocks nobody; unmeasured (NaN) shares and the default 1 (off) reject nothing."""
+    est, ratios, up = scene
+    world, _ = stack_3x3x2()
+    floater = world[TOP_CORNERS[1]].copy()
+    floater[2, 3] += 0.01 + BOX.extents[2] + 0.002
+    est = np.concatenate([est, in_camera(cameras()[1], floater[None])])
+    ratios = np.append(ratios, 0.95)
+    share = np.zeros(19)
+    share[18] = 0.4
+    cfg = SelectionConfig(steps=("vision", "structural"), k=1, max_contradicted=0.2)
+    args = (est[:, :3, :3], est[:, :3, 3], ratios, up, BOX, cfg)
+    s = select(*args, contradicted=share)
+    assert s.picks.tolist() == [TOP_CORNERS[1]]
+    assert s.reasons[18] == "contradicted_pose"
+    assert select(*args, contradicted=np.where(share > 0, np.nan, 0.0)).picks.tolist() == [18]
+    off = SelectionConfig(steps=cfg.steps, k=1)
+    assert off.max_contradicted == 1.0
+    assert select(*args[:-1], off, contradicted=share).picks.tolist() == [18]
+    with pytest.raises(ValueError, match="max_contradicted"):
+        SelectionConfig(max_contradicted=1.5)
