@@ -24,7 +24,7 @@ from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import Selection, SelectionConfig, select
 from jenga_stream.selection.silhouette import (
     amodal_counts,
-    contradicted_counts,
+    mask_disagreement,
     visibility_ratios,
 )
 
@@ -59,9 +59,12 @@ class FrameResult:
     #: (N,) identity of each candidate across frames, -1 for none; set by the streaming
     #: runner's tracker (jenga_stream.streaming.tracker), None for a single frame
     track_ids: NDArray[np.int64] | None = None
-    #: (N,) silhouette pixels on a farther brick's visible mask (selection.silhouette.
-    #: contradicted_counts), NaN without a pose; None where not computed
+    #: (N,) pixels of disagreement between each pose and the predicted masks
+    #: (selection.silhouette.mask_disagreement): its silhouette on a farther brick's
+    #: visible mask, its own mask outside its silhouette; NaN without a pose, None where
+    #: not computed
     contradicted_px: F64 | None = None
+    unexplained_px: F64 | None = None
 
     def __len__(self) -> int:
         return len(self.detections)
@@ -130,7 +133,7 @@ class Pipeline:
         visible = np.array([np.count_nonzero(m) for m in poses.masks], dtype=np.float64)
         amodal = amodal_counts(self.model, poses.cam_from_obj, k, w, h)
         ratio = visibility_ratios(visible, amodal)
-        contradicted = contradicted_counts(
+        contradicted, unexplained = mask_disagreement(
             self.model,
             poses.cam_from_obj,
             poses.masks,
@@ -140,7 +143,9 @@ class Pipeline:
         )
         t3 = time.perf_counter()
         cfg = selection or self.selection
-        sel = select_poses(poses, ratio, gravity, self.box, cfg, contradicted / amodal)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shares = (contradicted / amodal, unexplained / visible)
+        sel = select_poses(poses, ratio, gravity, self.box, cfg, *shares)
         t4 = time.perf_counter()
         timings = {
             "detect": 1000 * (t1 - t0),
@@ -162,6 +167,7 @@ class Pipeline:
             gravity,
             timings,
             contradicted_px=contradicted,
+            unexplained_px=unexplained,
         )
 
 
@@ -172,11 +178,13 @@ def select_poses(
     box: ObjectBox,
     config: SelectionConfig,
     contradicted: np.ndarray | None = None,
+    unexplained: np.ndarray | None = None,
 ) -> Selection:
     """Stage 3 on a frame's poses: candidates are the successful poses with a finite
-    visibility ratio, enough PnP inliers and (given ``contradicted``, the share of each
-    silhouette on a farther brick's mask) not contradicted; heights need a usable
-    gravity estimate (else vision-only)."""
+    visibility ratio, enough PnP inliers and (when given) neither ``contradicted`` (the
+    share of each silhouette on a farther brick's mask) nor ``unexplained`` (the share
+    of each mask outside its silhouette) beyond the config's limits; heights need a
+    usable gravity estimate (else vision-only)."""
     return select(
         poses.cam_from_obj[:, :3, :3],
         poses.cam_from_obj[:, :3, 3],
@@ -188,4 +196,5 @@ def select_poses(
         confidence=poses.confidence,
         n_inliers=poses.n_inliers,
         contradicted=contradicted,
+        unexplained=unexplained,
     )

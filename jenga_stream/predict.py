@@ -2,8 +2,9 @@
 
 Every candidate with a pose becomes a row (BOP results columns) with the
 extras the strategies replay the selection from: ``visib_ratio``,
-``height_mm``, ``pose_conf``, ``n_inliers``, ``amodal_px``, ``contradicted_px``
-(silhouette pixels on a farther brick's visible mask) and the gravity
+``height_mm``, ``pose_conf``, ``n_inliers``, ``amodal_px``, ``visible_px``,
+``contradicted_px`` (silhouette pixels on a farther brick's visible mask),
+``unexplained_px`` (mask pixels outside the silhouette) and the gravity
 estimate used, ``up_x, up_y, up_z`` (the dataset's accelerometer reading at
 the image, through ``cam_R_i2c``).
 """
@@ -29,11 +30,17 @@ COLUMNS = (
     "pose_conf",
     "n_inliers",
     "amodal_px",
+    "visible_px",
     "contradicted_px",
+    "unexplained_px",
     "up_x",
     "up_y",
     "up_z",
 )
+
+
+def _column(values: np.ndarray | None, keep: np.ndarray) -> np.ndarray:
+    return np.full(len(keep), np.nan) if values is None else values[keep]
 
 
 def candidates(result: FrameResult) -> Candidates:
@@ -50,9 +57,9 @@ def candidates(result: FrameResult) -> Candidates:
         "pose_conf": p.confidence[keep].astype(np.float64),
         "n_inliers": p.n_inliers[keep].astype(np.float64),
         "amodal_px": result.amodal_px[keep],
-        "contradicted_px": (
-            np.full(n, np.nan) if result.contradicted_px is None else result.contradicted_px[keep]
-        ),
+        "visible_px": result.visible_px[keep],
+        "contradicted_px": _column(result.contradicted_px, keep),
+        "unexplained_px": _column(result.unexplained_px, keep),
         "up_x": np.full(n, up[0]),
         "up_y": np.full(n, up[1]),
         "up_z": np.full(n, up[2]),

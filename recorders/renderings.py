@@ -40,6 +40,7 @@ DRAW_ORDER = (
     "no_pose",
     "weak_pose",
     "contradicted_pose",
+    "misfit_pose",
     "uncertain_pose",
     "low_layer",
     "blocked",

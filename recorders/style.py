@@ -17,6 +17,7 @@ FATE_COLOURS: dict[str, tuple[int, int, int]] = {
     "no_pose": (120, 120, 120),  # PnP failed: dark grey
     "weak_pose": (160, 110, 80),  # too few PnP inliers to trust: brown
     "contradicted_pose": (220, 120, 200),  # would hide a brick that is seen: pink
+    "misfit_pose": (150, 150, 60),  # its own mask lies outside its silhouette: olive
 }
 FATE_LABELS = {
     "": "PICK",
@@ -28,6 +29,7 @@ FATE_LABELS = {
     "no_pose": "no pose",
     "weak_pose": "weak pose",
     "contradicted_pose": "contradicted pose",
+    "misfit_pose": "misfit pose",
 }
 
 

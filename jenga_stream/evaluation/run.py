@@ -124,8 +124,9 @@ def protocol(seed: int, n_points: int, bootstrap: int) -> dict[str, Any]:
         "eps_vis": EPS_VIS,
         "pose_hypotheses": "the rows the pipeline accepts as poses: n_inliers >= "
         f"{SelectionConfig().min_inliers} (every row when the file has no n_inliers column) "
-        f"and contradicted_px / amodal_px <= {SelectionConfig().max_contradicted} (1: off; "
-        "not applied when the file lacks the columns); all methods choose among them",
+        f"contradicted_px / amodal_px <= {SelectionConfig().max_contradicted} and "
+        f"unexplained_px / visible_px <= {SelectionConfig().max_unexplained} (1: off; not "
+        "applied when the file lacks the columns); all methods choose among them",
         "ours": "the pipeline's selection (jenga_stream.selection.select), default config "
         f"{asdict(SelectionConfig())}, top-k",
         "vision_only": "highest visib_ratio among those >= eps_vis",

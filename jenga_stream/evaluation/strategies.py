@@ -13,9 +13,11 @@ pipeline's default :class:`SelectionConfig` — the same code the pipeline runs.
 
 The pose hypotheses every strategy chooses from (the paper's Pi) are the poses
 the pipeline accepts: at least ``SelectionConfig.min_inliers`` PnP inliers
-(``n_inliers`` column; a file without it: every row) and at most
+(``n_inliers`` column; a file without it: every row), at most
 ``SelectionConfig.max_contradicted`` of the silhouette on a farther brick's mask
-(``contradicted_px / amodal_px``; a file without them: no such check). ``ours``
+(``contradicted_px / amodal_px``) and at most ``SelectionConfig.max_unexplained``
+of the mask outside the silhouette (``unexplained_px / visible_px``); a file
+without those columns: no such check. ``ours``
 applies its own config's rules inside ``select``; the baselines and the oracle
 selection get the same set through :func:`on_accepted_poses`.
 """
@@ -31,7 +33,7 @@ from numpy.typing import NDArray
 
 from jenga_stream.dataset.reader import ImageTruth
 from jenga_stream.evaluation.predictions import Candidates
-from jenga_stream.selection.filters import ObjectBox, pose_support, uncontradicted
+from jenga_stream.selection.filters import ObjectBox, at_most, pose_support
 from jenga_stream.selection.select import SelectionConfig, rank, select
 
 Index = NDArray[np.int64]
@@ -83,30 +85,44 @@ def visibility(c: Candidates) -> np.ndarray:
     return c.attrs["visib_ratio"]
 
 
-def contradicted_share(c: Candidates) -> np.ndarray | None:
-    """Each row's share of its silhouette on a farther brick's mask; None without the
-    ``contradicted_px`` and ``amodal_px`` columns."""
-    if "contradicted_px" not in c.attrs or "amodal_px" not in c.attrs:
+def _share(c: Candidates, part: str, whole: str) -> np.ndarray | None:
+    if part not in c.attrs or whole not in c.attrs:
         return None
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.asarray(c.attrs["contradicted_px"] / c.attrs["amodal_px"], dtype=np.float64)
+        return np.asarray(c.attrs[part] / c.attrs[whole], dtype=np.float64)
+
+
+def contradicted_share(c: Candidates) -> np.ndarray | None:
+    """Each row's share of its silhouette on a farther brick's mask (None: no columns)."""
+    return _share(c, "contradicted_px", "amodal_px")
+
+
+def unexplained_share(c: Candidates) -> np.ndarray | None:
+    """Each row's share of its mask outside its silhouette (None: no columns)."""
+    return _share(c, "unexplained_px", "visible_px")
 
 
 def accepted_poses(
-    c: Candidates, min_inliers: int | None = None, max_contradicted: float | None = None
+    c: Candidates,
+    min_inliers: int | None = None,
+    max_contradicted: float | None = None,
+    max_unexplained: float | None = None,
 ) -> Index:
-    """Rows with at least ``min_inliers`` PnP inliers and at most ``max_contradicted``
-    of the silhouette contradicted (defaults: the pipeline's); a rule whose columns the
-    file lacks is not applied."""
+    """Rows with at least ``min_inliers`` PnP inliers, at most ``max_contradicted`` of
+    the silhouette contradicted and at most ``max_unexplained`` of the mask unexplained
+    (defaults: the pipeline's); a rule whose columns the file lacks is not applied."""
     default = SelectionConfig()
     keep = np.ones(len(c), dtype=bool)
     if "n_inliers" in c.attrs:
         minimum = default.min_inliers if min_inliers is None else min_inliers
         keep &= pose_support(c.attrs["n_inliers"], minimum)
-    share = contradicted_share(c)
-    limit = default.max_contradicted if max_contradicted is None else max_contradicted
-    if share is not None and limit < 1.0:
-        keep &= uncontradicted(share, limit)
+    for share, asked, limit in (
+        (contradicted_share(c), max_contradicted, default.max_contradicted),
+        (unexplained_share(c), max_unexplained, default.max_unexplained),
+    ):
+        limit = limit if asked is None else asked
+        if share is not None and limit < 1.0:
+            keep &= at_most(share, limit)
     return np.flatnonzero(keep).astype(np.int64)
 
 
@@ -168,6 +184,7 @@ def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None
         confidence=c.attrs.get("pose_conf"),
         n_inliers=c.attrs.get("n_inliers"),
         contradicted=contradicted_share(c),
+        unexplained=unexplained_share(c),
         heights=h,
     ).picks
 

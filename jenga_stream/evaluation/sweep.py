@@ -44,8 +44,16 @@ COMPOSITIONS: tuple[tuple[str, ...], ...] = (
 
 #: PnP inliers a pose needs (of at most 400 sampled correspondences); 0 = any PnP success
 MIN_INLIERS = (0, 50, 100, 150, 200)
-#: the largest contradicted share of a silhouette a pose may have; 1 = no such check
-MAX_CONTRADICTED = (1.0, 0.3, 0.2, 0.1)
+#: the largest share of a pose's silhouette contradicted, and of its mask unexplained,
+#: that it may have; 1 = no such check
+MAX_CONTRADICTED = (1.0, 0.3, 0.2)
+MAX_UNEXPLAINED = (1.0, 0.15, 0.1, 0.07)
+#: the rules that decide which poses are hypotheses at all, with their plot labels
+POSE_RULES = (
+    ("min_inliers", "PnP inliers a pose needs"),
+    ("max_contradicted", "largest contradicted share (1: off)"),
+    ("max_unexplained", "largest unexplained share (1: off)"),
+)
 
 
 def grid() -> list[SelectionConfig]:
@@ -56,8 +64,8 @@ def grid() -> list[SelectionConfig]:
         tols = (0.01, 0.02, 0.04) if "structural" in steps else (0.02,)
         support = (True, False) if "structural" in steps else (True,)
         conf = (0.3, 0.5, 0.7) if "confidence" in steps else (0.0,)
-        for e, tol, sup, c, inl, mc in product(
-            eps, tols, support, conf, MIN_INLIERS, MAX_CONTRADICTED
+        for e, tol, sup, c, inl, mc, mu in product(
+            eps, tols, support, conf, MIN_INLIERS, MAX_CONTRADICTED, MAX_UNEXPLAINED
         ):
             out.append(
                 SelectionConfig(
@@ -68,6 +76,7 @@ def grid() -> list[SelectionConfig]:
                     min_pose_conf=c,
                     min_inliers=inl,
                     max_contradicted=mc,
+                    max_unexplained=mu,
                 )
             )
     return out
@@ -85,6 +94,8 @@ def label(cfg: SelectionConfig) -> str:
     parts.append(f"inliers>={cfg.min_inliers}")
     if cfg.max_contradicted < 1.0:
         parts.append(f"contradicted<={cfg.max_contradicted:g}")
+    if cfg.max_unexplained < 1.0:
+        parts.append(f"unexplained<={cfg.max_unexplained:g}")
     return " ".join(parts)
 
 
@@ -175,27 +186,30 @@ def write_sweep(
 def _plot(
     path: Path, results: list[tuple[SelectionConfig, MethodScores]], chosen: SelectionConfig
 ) -> None:
-    """Left: mAP against eps_vis per composition, at the chosen pose rules (``min_inliers``,
-    ``max_contradicted``); middle and right: mAP and coverage against each pose rule for
-    the chosen configuration's other settings."""
+    """Left: mAP against eps_vis per composition, at the chosen pose rules
+    (:data:`POSE_RULES`); then mAP and coverage against each pose rule for the chosen
+    configuration's other settings."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, ax2, ax3) = plt.subplots(1, 3, figsize=(15, 5), width_ratios=(2, 1, 1))
+    fig, (ax, *rule_axes) = plt.subplots(1, 4, figsize=(18, 5), width_ratios=(2, 1, 1, 1))
     series: dict[str, list[tuple[float, float]]] = {}
     here = [
         (c, s)
         for c, s in results
-        if c.min_inliers == chosen.min_inliers and c.max_contradicted == chosen.max_contradicted
+        if all(getattr(c, f) == getattr(chosen, f) for f, _ in POSE_RULES)
     ]
     for c, s in here:
         if "vision" not in c.steps:
             continue
         words = label(c).split(" ")
         key = " ".join(
-            [words[0], *(w for w in words[2:] if not w.startswith(("inliers", "contradicted")))]
+            [
+                words[0],
+                *(w for w in words[2:] if not w.startswith(("inliers", "contradicted", "unex"))),
+            ]
         )
         series.setdefault(key.strip(), []).append((c.eps_vis, s.map))
     for key, pts in sorted(series.items()):
@@ -207,16 +221,13 @@ def _plot(
     ax.set_xlabel("eps_vis (visibility threshold)")
     ax.set_ylabel("mAP (top-1)")
     ax.set_title(
-        f"inliers >= {chosen.min_inliers}, contradicted <= {chosen.max_contradicted:g} "
-        "(dotted: compositions without the vision filter)",
+        f"inliers >= {chosen.min_inliers}, contradicted <= {chosen.max_contradicted:g}, "
+        f"unexplained <= {chosen.max_unexplained:g} (dotted: no vision filter)",
         fontsize=9,
     )
     ax.legend(fontsize=6, loc="lower left")
     ax.grid(alpha=0.3)
-    for axis, field, xlabel in (
-        (ax2, "min_inliers", "PnP inliers a pose needs"),
-        (ax3, "max_contradicted", "largest contradicted share (1: off)"),
-    ):
+    for axis, (field, xlabel) in zip(rule_axes, POSE_RULES, strict=True):
         line = sorted(
             (getattr(c, field), s.map, s.coverage)
             for c, s in results
@@ -227,7 +238,7 @@ def _plot(
         axis.set_xlabel(xlabel)
         axis.legend(fontsize=7)
         axis.grid(alpha=0.3)
-    ax2.set_title(label(chosen), fontsize=7)
+    rule_axes[0].set_title(label(chosen), fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -51,10 +51,10 @@ def pose_support(n_inliers: np.ndarray, minimum: int) -> Mask:
     return np.nan_to_num(np.asarray(n_inliers, dtype=np.float64), nan=-1.0) >= minimum
 
 
-def uncontradicted(fractions: np.ndarray, maximum: float) -> Mask:
-    """At most ``maximum`` of the silhouette contradicted by a farther brick's mask
-    (:func:`jenga_stream.selection.silhouette.contradicted_counts`); NaN (not measured)
-    passes."""
+def at_most(fractions: np.ndarray, maximum: float) -> Mask:
+    """A share (of the silhouette contradicted, of the mask unexplained: see
+    :func:`jenga_stream.selection.silhouette.mask_disagreement`) at most ``maximum``;
+    NaN (not measured) passes."""
     f = np.asarray(fractions, dtype=np.float64)
     return ~(np.nan_to_num(f, nan=0.0) > maximum)
 

@@ -10,10 +10,11 @@ Before any step, a pose needs ``min_inliers`` PnP inliers (when the inlier count
 are given): fewer is a "weak_pose" — on val, most such poses are more than 0.1 d
 from every brick, and one floating above the stack wins any height ranking and
 blocks its real neighbours in the structural rule. A weak pose is nobody's
-neighbour and never defines the top. Likewise a pose whose silhouette covers more
-than ``max_contradicted`` of itself with the visible mask of a farther brick is a
-"contradicted_pose" (it would hide what is seen; on val, mostly a wrong pose in
-front of the stack).
+neighbour and never defines the top. Likewise, checked against the predicted
+masks: a pose with more than ``max_contradicted`` of its silhouette on the visible
+mask of a farther brick is a "contradicted_pose" (it would hide what is seen; on
+val, mostly a wrong pose in front of the stack), and one with more than
+``max_unexplained`` of its own mask outside its silhouette a "misfit_pose".
 
 Steps:
     ``confidence``   pose confidence (PnP inlier ratio) >= ``min_pose_conf``
@@ -51,9 +52,9 @@ REASONS = {
     "height_topk": "not_top_k",
 }
 NO_POSE, WEAK_POSE, NOT_TOP_K, PICKED = "no_pose", "weak_pose", "not_top_k", ""
-CONTRADICTED = "contradicted_pose"
+CONTRADICTED, MISFIT = "contradicted_pose", "misfit_pose"
 #: the reasons of candidates that are not pose hypotheses at all (before any step)
-NOT_A_HYPOTHESIS = frozenset({NO_POSE, WEAK_POSE, CONTRADICTED})
+NOT_A_HYPOTHESIS = frozenset({NO_POSE, WEAK_POSE, CONTRADICTED, MISFIT})
 
 
 @dataclass(frozen=True)
@@ -71,8 +72,10 @@ class SelectionConfig:
     assume_support: bool = True
     min_pose_conf: float = 0.0  # used by the "confidence" step only
     min_inliers: int = 150
-    # the largest share of a pose's silhouette on a farther brick's visible mask; 1: off
+    # the largest share of a pose's silhouette on a farther brick's visible mask, and of
+    # its own mask outside its silhouette; 1: no such check
     max_contradicted: float = 1.0
+    max_unexplained: float = 1.0
     prefilter_k: int = 3
     k: int = 1
 
@@ -84,8 +87,9 @@ class SelectionConfig:
             raise ValueError("k and prefilter_k must be at least 1")
         if self.min_inliers < 0:
             raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
-        if not 0.0 <= self.max_contradicted <= 1.0:
-            raise ValueError(f"max_contradicted must be in [0, 1], got {self.max_contradicted}")
+        for name in ("max_contradicted", "max_unexplained"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -120,6 +124,7 @@ def select(
     confidence: np.ndarray | None = None,
     n_inliers: np.ndarray | None = None,
     contradicted: np.ndarray | None = None,
+    unexplained: np.ndarray | None = None,
     heights: np.ndarray | None = None,
 ) -> Selection:
     """Select among N candidates (camera frame, metres).
@@ -128,7 +133,9 @@ def select(
     rejected as "no_pose"; ``n_inliers``: the PnP inlier counts (fewer than
     ``cfg.min_inliers``: "weak_pose"; None: no such check); ``contradicted``: the share
     of each silhouette on a farther brick's mask (above ``cfg.max_contradicted``:
-    "contradicted_pose"; None: no such check). ``heights`` overrides
+    "contradicted_pose"; None: no such check); ``unexplained``: the share of each mask
+    outside its silhouette (above ``cfg.max_unexplained``: "misfit_pose"). ``heights``
+    overrides
     ``up_cam . t`` (e.g. a file's height column).
     """
     rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
@@ -145,8 +152,12 @@ def select(
         ok &= ~weak
     contra = np.zeros(n, dtype=bool)
     if contradicted is not None and cfg.max_contradicted < 1.0:
-        contra = ok & ~filters.uncontradicted(contradicted, cfg.max_contradicted)
+        contra = ok & ~filters.at_most(contradicted, cfg.max_contradicted)
         ok &= ~contra
+    misfit = np.zeros(n, dtype=bool)
+    if unexplained is not None and cfg.max_unexplained < 1.0:
+        misfit = ok & ~filters.at_most(unexplained, cfg.max_unexplained)
+        ok &= ~misfit
     have_gravity = up_cam is not None and bool(np.all(np.isfinite(up_cam)))
     if heights is not None:
         h = np.asarray(heights, dtype=np.float64).copy()
@@ -158,7 +169,15 @@ def select(
     missing = None
     unavailable = []
     reasons = [
-        PICKED if ok[i] else WEAK_POSE if weak[i] else CONTRADICTED if contra[i] else NO_POSE
+        PICKED
+        if ok[i]
+        else WEAK_POSE
+        if weak[i]
+        else CONTRADICTED
+        if contra[i]
+        else MISFIT
+        if misfit[i]
+        else NO_POSE
         for i in range(n)
     ]
     alive = ok.copy()

@@ -12,7 +12,9 @@ visible mask although that brick's pose is farther from the camera: had the
 pose been right, it would hide the other brick there. On val, a pose with a
 fifth or more of its silhouette contradicted is usually a wrong one placed in
 front of the stack (docs/benchmark.md), and the highest such outlier is what a
-pure height ranking picks.
+pure height ranking picks. And a pose fits its own mask badly when much of the
+mask lies outside its silhouette ("unexplained"): rotated or shifted off the brick
+the network segmented.
 """
 
 from __future__ import annotations
@@ -92,7 +94,7 @@ def visibility_ratios(visible_counts: np.ndarray, amodal: np.ndarray) -> F64:
     return np.clip(r, 0.0, 1.0)
 
 
-def contradicted_counts(
+def mask_disagreement(
     model: ObjectModel,
     cam_from_objs: np.ndarray,
     masks: NDArray[np.bool_],
@@ -101,19 +103,22 @@ def contradicted_counts(
     use: NDArray[np.bool_] | None = None,
     windows: Sequence[tuple[int, int, int, int]] | None = None,
     margin_m: float = 0.0,
-) -> F64:
-    """Per pose (N,): the pixels of its silhouette, in the image and outside its own
-    mask, that belong to another pose's predicted mask whose centre is more than
-    ``margin_m`` farther along the optical axis (the nearest mask at a pixel decides).
-    NaN where the pose is not used (``use``, default: all finite) or not in front.
+) -> tuple[F64, F64]:
+    """How far each pose (N,) disagrees with the predicted visible masks, in pixels:
 
+    - contradicted: pixels of its silhouette, in the image and outside its own mask,
+      that belong to another pose's mask whose centre is more than ``margin_m`` farther
+      along the optical axis (the nearest mask at a pixel decides);
+    - unexplained: pixels of its own mask outside its silhouette.
+
+    NaN where the pose is not used (``use``, default: all finite) or not in front.
     ``windows``: per mask, an image window (x0, y0, x1, y1; exclusive ends) outside
     which it is all False (the pasted RoI); the whole image if not given."""
     t = np.asarray(cam_from_objs, np.float64).reshape(-1, 4, 4)
     n = len(t)
-    out = np.full(n, np.nan)
+    contradicted, unexplained = np.full(n, np.nan), np.full(n, np.nan)
     if n == 0:
-        return out
+        return contradicted, unexplained
     h, w = masks.shape[1:]
     usable = np.asarray(np.isfinite(t).all(axis=(1, 2)), dtype=bool)
     if use is not None:
@@ -121,33 +126,41 @@ def contradicted_counts(
     z = t[:, 2, 3]
     # the depth of the nearest pose whose mask covers each pixel (inf: no mask)
     nearest = np.full((h, w), np.inf)
+    areas = np.zeros(n, np.int64)
     wins = [(0, 0, w, h)] * n if windows is None else list(windows)
     for i in np.flatnonzero(usable):
         xa, ya, xb, yb = wins[i]
         if xa < xb and ya < yb:
+            mine = masks[i, ya:yb, xa:xb]
+            areas[i] = np.count_nonzero(mine)
             part = nearest[ya:yb, xa:xb]  # a view: written in place
-            np.minimum(part, np.where(masks[i, ya:yb, xa:xb], z[i], np.inf), out=part)
+            np.minimum(part, np.where(mine, z[i], np.inf), out=part)
 
-    def marked(i: int) -> Callable[[int, int, int, int], np.ndarray]:
+    def behind(i: int) -> Callable[[int, int, int, int], np.ndarray]:
         def window(ya: int, yb: int, xa: int, xb: int) -> np.ndarray:
             near = nearest[ya:yb, xa:xb]
-            own = masks[i, ya:yb, xa:xb]
-            return np.asarray((near > z[i] + margin_m) & np.isfinite(near) & ~own)
+            mine = masks[i, ya:yb, xa:xb]
+            return np.asarray((near > z[i] + margin_m) & np.isfinite(near) & ~mine)
 
         return window
+
+    def own(i: int) -> Callable[[int, int, int, int], np.ndarray]:
+        return lambda ya, yb, xa, xb: masks[i, ya:yb, xa:xb]
 
     if not model.is_convex:  # the general raster, one pose at a time
         for i in np.flatnonzero(usable):
             sil = amodal_silhouette(model, t[i], camera_matrix, w, h)
             if sil is not None:
-                marks = marked(int(i))(0, h, 0, w)
-                out[i] = np.count_nonzero(sil.in_image(w, h) & marks)
-        return out
+                inside = sil.in_image(w, h)
+                contradicted[i] = np.count_nonzero(inside & behind(int(i))(0, h, 0, w))
+                unexplained[i] = areas[i] - np.count_nonzero(inside & masks[i])
+        return contradicted, unexplained
     poses = np.where(usable[:, None, None], t, np.eye(4))
     in_front, y0, first, last = convex_silhouette_rows_batch(
         model.vertices, poses, camera_matrix, w, h
     )
     ys, first, last = rows_in_image(y0, first, last, w, h)
     for i in np.flatnonzero(in_front & usable):
-        out[i] = count_in_rows(ys[i], first[i], last[i], marked(int(i)))
-    return out
+        contradicted[i] = count_in_rows(ys[i], first[i], last[i], behind(int(i)))
+        unexplained[i] = areas[i] - count_in_rows(ys[i], first[i], last[i], own(int(i)))
+    return contradicted, unexplained

@@ -65,6 +65,10 @@ def test_contradicted_poses_are_no_baseline_s_choice() -> None:
     assert 5 not in accepted_poses(c, max_contradicted=0.3).tolist()
     assert len(accepted_poses(c, max_contradicted=0.3)) == 11
     assert accepted_poses(c, max_contradicted=0.5).tolist() == list(range(12))  # at most
+    attrs = {**c.attrs, "unexplained_px": share * 500.0, "visible_px": np.full(12, 500.0)}
+    c = Candidates(c.rotations, c.translations, c.scores, attrs)
+    assert 5 not in accepted_poses(c, max_contradicted=1.0, max_unexplained=0.2).tolist()
+    assert len(accepted_poses(c, max_contradicted=1.0, max_unexplained=1.0)) == 12
 
 
 def test_without_an_inlier_column_every_row_is_a_hypothesis() -> None:

@@ -42,4 +42,6 @@ def test_the_grid_varies_the_inlier_threshold_and_labels_say_so() -> None:
     assert "inliers>=150" in label(SelectionConfig(min_inliers=150))
     assert {c.max_contradicted for c in configs} >= {1.0, 0.2}
     assert "contradicted<=0.2" in label(SelectionConfig(max_contradicted=0.2))
-    assert "contradicted" not in label(SelectionConfig())  # 1: the check is off
+    assert "contradicted" not in label(SelectionConfig(max_contradicted=1.0))  # 1: off
+    assert {c.max_unexplained for c in configs} >= {1.0, 0.1}
+    assert "unexplained<=0.1" in label(SelectionConfig(max_unexplained=0.1))

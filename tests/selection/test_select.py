@@ -170,3 +170,7 @@ def test_a_contradicted_pose_is_no_hypothesis(scene) -> None:
     assert select(*args[:-1], off, contradicted=share).picks.tolist() == [18]
     with pytest.raises(ValueError, match="max_contradicted"):
         SelectionConfig(max_contradicted=1.5)
+    # a pose that misfits its own mask: "misfit_pose"
+    misfit = SelectionConfig(steps=cfg.steps, k=1, max_unexplained=0.1)
+    s = select(*args[:-1], misfit, unexplained=share)
+    assert s.picks.tolist() == [TOP_CORNERS[1]] and s.reasons[18] == "misfit_pose"

@@ -61,6 +61,12 @@ def test_visibility_ratio_is_a_clipped_fraction() -> None:
     assert np.isnan(r[3])
 
 
+def contradicted(*args, **kwargs) -> np.ndarray:
+    from jenga_stream.selection.silhouette import mask_disagreement
+
+    return mask_disagreement(*args, **kwargs)[0]
+
+
 def _silhouette(model, pose: np.ndarray) -> np.ndarray:
     from jenga_stream.render.raster import silhouette
 
@@ -72,19 +78,17 @@ def test_a_pose_in_front_of_a_brick_that_is_seen_is_contradicted(brick) -> None:
     brick; the masks are exact modal masks. Then a wrong pose of the near brick, moved
     onto the left brick (still near): its silhouette covers the left brick's visible
     mask, which it would hide. Only it is contradicted, by exactly that overlap."""
-    from jenga_stream.selection.silhouette import contradicted_counts
-
     left = make_transform(np.eye(3), [-0.16, 0.0, 1.0])
     right = make_transform(np.eye(3), [0.16, 0.0, 1.0])
     near = make_transform(np.eye(3), [0.22, 0.05, 0.8])
     sil = [_silhouette(brick, p) for p in (left, right, near)]
     masks = np.stack([sil[0], sil[1] & ~sil[2], sil[2]])
     poses = np.stack([left, right, near])
-    counts = contradicted_counts(brick, poses, masks, K)
+    counts = contradicted(brick, poses, masks, K)
     assert counts.tolist() == [0, 0, 0]
     wrong = make_transform(np.eye(3), [-0.10, 0.02, 0.8])  # in front of the left brick
     poses_w = np.stack([left, right, wrong])
-    counts_w = contradicted_counts(brick, poses_w, masks, K)
+    counts_w = contradicted(brick, poses_w, masks, K)
     overlap = int((_silhouette(brick, wrong) & masks[0]).sum())
     assert overlap > 1000
     assert counts_w.tolist() == [0, 0, overlap]
@@ -93,26 +97,39 @@ def test_a_pose_in_front_of_a_brick_that_is_seen_is_contradicted(brick) -> None:
     for m in masks:
         ys, xs = np.nonzero(m)
         boxes.append((int(xs.min()), int(ys.min()), int(xs.max()) + 1, int(ys.max()) + 1))
-    windowed = contradicted_counts(brick, poses_w, masks, K, windows=boxes)
+    windowed = contradicted(brick, poses_w, masks, K, windows=boxes)
     assert windowed.tolist() == counts_w.tolist()
     # the margin: a brick 0.2 m farther no longer counts when 0.25 m is asked for
-    assert contradicted_counts(brick, poses_w, masks, K, margin_m=0.25).tolist() == [0, 0, 0]
+    assert contradicted(brick, poses_w, masks, K, margin_m=0.25).tolist() == [0, 0, 0]
     # unused poses are NaN and lend no mask
-    used = contradicted_counts(brick, poses_w, masks, K, use=np.array([False, True, True]))
+    used = contradicted(brick, poses_w, masks, K, use=np.array([False, True, True]))
     assert np.isnan(used[0]) and used[2] == 0
 
 
 def test_contradiction_counts_only_the_part_in_the_image(brick) -> None:
     """A pose cut by the left border (its rows start off the image): only the visible
     pixels that lie on the farther mask count, whatever lies left of the image."""
-    from jenga_stream.selection.silhouette import contradicted_counts
-
     far = make_transform(rot_z(0.3), [-0.45, 0.0, 1.2])
     wrong = make_transform(rot_z(0.3), [-0.40, 0.03, 0.9])
     far_sil, wrong_sil = _silhouette(brick, far), _silhouette(brick, wrong)
     assert not wrong_sil[:, -1].any() and wrong_sil[:, 0].any()  # cut by the left border
     masks = np.stack([far_sil, np.zeros_like(far_sil)])
-    counts = contradicted_counts(brick, np.stack([far, wrong]), masks, K)
+    counts = contradicted(brick, np.stack([far, wrong]), masks, K)
     expected = int((wrong_sil & far_sil).sum())
     assert expected > 500
     assert counts.tolist() == [0, expected]
+
+
+def test_the_part_of_a_mask_outside_the_silhouette_is_unexplained(brick) -> None:
+    """A pose shifted sideways off its exact mask: the mask pixels its silhouette no
+    longer covers are unexplained (the true pose explains all of them)."""
+    from jenga_stream.selection.silhouette import mask_disagreement
+
+    true = make_transform(rot_z(0.2), [0.05, 0.0, 1.0])
+    mask = _silhouette(brick, true)[None]
+    shifted = make_transform(rot_z(0.2), [0.09, 0.0, 1.0])
+    off = int((mask[0] & ~_silhouette(brick, shifted)).sum())
+    for pose, expected in ((true, 0), (shifted, off)):
+        _, unexplained = mask_disagreement(brick, pose[None], mask, K)
+        assert unexplained.tolist() == [expected]
+    assert expected > 0.2 * mask.sum()
