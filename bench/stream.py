@@ -7,9 +7,9 @@ pipeline with the shipped weights) -> sinks: none, the annotated MCAP, Rerun
 (.rrd), and both. Prints frames/s, pipeline ms per frame (p50), the sinks' own ms
 per frame (p50, timed by the runner around their ``write``) over the pipeline's, and
 two whole-run figures that also count the sinks' background threads (compression,
-file writes) and their effect on the pipeline: wall time per frame and process CPU
-time per frame, each relative to the run without sinks. Outputs go to a temporary
-directory.
+file writes) and their effect on the pipeline: wall time per frame and CPU time per
+frame (the process's, plus a sink process's after its start), each relative to the
+run without sinks. Outputs go to a temporary directory.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from jenga_stream.pipeline import Pipeline
 from jenga_stream.streaming.mcap_source import McapSource
 from jenga_stream.streaming.runner import Runner
+from jenga_stream.streaming.sink import Sink
+from jenga_stream.streaming.sink_process import SinkProcess, SinkSpec
 from recorders.mcap_sink import McapSink
 from recorders.rerun_sink import RerunSink
 
@@ -40,7 +42,8 @@ def main() -> None:
         "--variants",
         default="none,mcap,rerun,both",
         help="comma-separated, in run order (the figures relative to 'none' need it first); "
-        "a '-thread' suffix writes those sinks from a worker thread (both-thread)",
+        "a '-thread' suffix writes those sinks from a worker thread (both-thread), a "
+        "'-process' suffix from a child process (both-process)",
     )
     args = p.parse_args()
     pipe = Pipeline()
@@ -56,15 +59,20 @@ def main() -> None:
         base: tuple[float, float] | None = None
         for v_index, variant in enumerate(args.variants.split(",")):
             for run in range(args.repeat):
-                sinks = [
-                    make(
-                        Path(tmp) / f"{v_index}{variant}{run}{ext}",
-                        object_extents=extents,
-                        code_bits=bits,
+                base_name = variant.removesuffix("-thread").removesuffix("-process")
+                specs = [
+                    SinkSpec(
+                        make,
+                        (Path(tmp) / f"{v_index}{variant}{run}{ext}",),
+                        {"object_extents": extents, "code_bits": bits},
                     )
                     for name, (make, ext) in SINKS.items()
-                    if variant.removesuffix("-thread") in (name, "both")
+                    if base_name in (name, "both")
                 ]
+                if variant.endswith("-process"):
+                    sinks: list[Sink] = [SinkProcess(specs)] if specs else []
+                else:
+                    sinks = [sp.factory(*sp.args, **sp.kwargs) for sp in specs]
                 runner = Runner(
                     McapSource(args.recording),
                     pipe,
@@ -75,6 +83,8 @@ def main() -> None:
                 t, c = time.perf_counter(), time.process_time()
                 s = runner.run()
                 wall, cpu = time.perf_counter() - t, time.process_time() - c
+                # a sink process's CPU after its start (its imports are not the sinks')
+                cpu += sum(getattr(sk, "cpu_s", 0.0) for sk in sinks)
             total = s.stage_p50("total")
             sink_ms = s.stage_p50("sinks")
             fps = s.frames / wall

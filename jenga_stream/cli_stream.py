@@ -28,10 +28,17 @@ def _outputs(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="no pick tracking: each frame's picks as the selection ranks them, no identities",
     )
-    p.add_argument(
+    how = p.add_mutually_exclusive_group()
+    how.add_argument(
         "--sync-sinks",
         action="store_true",
         help="write the sinks in the frame loop, not from a worker thread (slower)",
+    )
+    how.add_argument(
+        "--sink-process",
+        action="store_true",
+        help="write the sinks from a child process at low priority, off the pipeline's GIL "
+        "(docs/streaming.md)",
     )
     p.add_argument("--no-progress", action="store_true")
 
@@ -109,6 +116,8 @@ def _sinks(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -> lis
     ex = pipeline.box.extents
     extents = (float(ex[0]), float(ex[1]), float(ex[2]))
     bits = pipeline.pose.config.model.bits
+    if getattr(args, "sink_process", False):
+        return _sink_process(args, meta, extents, bits)
     if args.mcap is not None:
         from recorders.mcap_sink import McapSink
 
@@ -137,6 +146,50 @@ def _sinks(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -> lis
     return sinks
 
 
+def _sink_process(
+    args: argparse.Namespace, meta: dict[str, str], extents: tuple[float, float, float], bits: int
+) -> list[Any]:
+    """The same sinks, built and written in a child process (streaming/sink_process.py)."""
+    import ipaddress
+
+    from jenga_stream.streaming.sink_process import SinkFailure, SinkProcess, SinkSpec
+
+    specs = []
+    if args.mcap is not None:
+        from recorders.mcap_sink import McapSink
+
+        kw = {"metadata": meta, "object_extents": extents, "code_bits": bits}
+        specs.append(SinkSpec(McapSink, (args.mcap,), kw))
+    if args.rrd is not None or args.serve:
+        from recorders.rerun_sink import DEFAULT_GRPC_PORT, RerunSink
+
+        if args.serve:
+            try:
+                ipaddress.ip_address(args.bind)
+            except ValueError:
+                raise StreamError(
+                    f"bind must be an IP address such as 127.0.0.1, got {args.bind!r}"
+                ) from None
+        kw = {
+            "serve": args.serve,
+            "bind": args.bind,
+            "port": args.port,
+            "object_extents": extents,
+            "code_bits": bits,
+        }
+        specs.append(SinkSpec(RerunSink, (args.rrd,), kw))
+        if args.serve:
+            port = DEFAULT_GRPC_PORT if args.port is None else args.port
+            print(f"Rerun viewer: rerun rerun+http://{args.bind}:{port}/proxy", file=sys.stderr)
+    if not specs:
+        print("note: no --rrd, --mcap or --serve: results are only summarised", file=sys.stderr)
+        return []
+    try:
+        return [SinkProcess(specs)]
+    except SinkFailure as exc:
+        raise StreamError(f"the sink process did not start: {exc}") from None
+
+
 def _run(args: argparse.Namespace, source: Any, pipeline: Any, sinks: list[Any]) -> int:
     from jenga_stream.streaming.runner import Runner
 
@@ -146,11 +199,16 @@ def _run(args: argparse.Namespace, source: Any, pipeline: Any, sinks: list[Any])
         sinks,
         progress=not args.no_progress,
         track=not args.no_track,
-        sink_thread=not args.sync_sinks,
+        sink_thread=not args.sync_sinks and not getattr(args, "sink_process", False),
     )
-    summary = runner.run(
-        max_frames=getattr(args, "max_frames", None) or getattr(args, "frames", None)
-    )
+    from jenga_stream.streaming.sink_process import SinkFailure
+
+    try:
+        summary = runner.run(
+            max_frames=getattr(args, "max_frames", None) or getattr(args, "frames", None)
+        )
+    except SinkFailure as exc:  # the outputs are closed with the frames written before it
+        raise StreamError(f"a sink failed: {exc}; the outputs keep the frames before") from None
     print(summary.text())
     for p in (args.rrd, args.mcap):
         if p is not None:

@@ -267,3 +267,30 @@ def test_no_track_turns_the_tracker_off(
     assert tracking["frames"] == 3 and all(r["picks"][0]["track_id"] >= 0 for r in recs)
     tracking, recs = got[("--no-track",)]
     assert tracking is None and all(r["picks"][0]["track_id"] == -1 for r in recs)
+
+
+def test_the_sink_process_writes_the_same_picks_as_the_worker_thread(
+    tmp_path: Path, capsys, monkeypatch, recordings: dict[str, Path]
+) -> None:
+    from jenga_stream import cli_stream
+    from jenga_stream.streaming.fake_pipeline import FakePipeline
+
+    monkeypatch.setattr(cli_stream, "_pipeline", lambda args: FakePipeline())
+    picks = {}
+    for flag in ((), ("--sink-process",)):
+        rrd, mcap = tmp_path / f"p{len(flag)}.rrd", tmp_path / f"p{len(flag)}.mcap"
+        args = ["replay", str(recordings["ros2"]), "--rrd", str(rrd), "--mcap", str(mcap)]
+        assert main([*args, "--max-frames", "3", "--no-progress", *flag]) == 0
+        assert_outputs_readable(rrd, mcap, 3)
+        with open(mcap, "rb") as f:
+            picks[flag] = [
+                json.loads(m.data)["picks"]
+                for _, c, m in make_reader(f).iter_messages()
+                if c.topic == "/pipeline/result"
+            ]
+    capsys.readouterr()
+    assert picks[()] == picks[("--sink-process",)] and len(picks[()]) == 3
+    # one way of writing the sinks at a time
+    with pytest.raises(SystemExit):
+        main(["replay", str(recordings["ros2"]), "--sync-sinks", "--sink-process"])
+    capsys.readouterr()

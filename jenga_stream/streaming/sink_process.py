@@ -1,0 +1,239 @@
+"""The sinks in a child process, so that their Python work does not hold the GIL the
+pipeline needs.
+
+Why: on these 2-core machines the pipeline leaves about half a core idle, which the
+sinks' ~10 ms of CPU a frame would fit into; but on a worker thread
+(``sink_thread.py``) most of that time is Python (building Rerun archetypes,
+Foxglove messages, JSON) and holds the GIL, which stalls the pipeline's own Python
+(PnP loops, rasters, the selection) for as long. A child process has its own
+interpreter: only the transfer (a pickle of the frame and the result, ~1-2 MB) is
+paid in the pipeline's process.
+
+The sinks are built in the child from :class:`SinkSpec` (a class and its arguments),
+so nothing that owns a file or a socket crosses the process boundary. Order is
+kept (one queue); the queue is short (``depth`` frames), so a slow sink makes
+``write`` wait and nothing is dropped. A sink's failure is reported back and raised
+in the caller at the next ``write``, ``diagnostic`` or ``close`` as
+:class:`SinkFailure`; after one, the child passes no more frames to the sinks, and
+``close`` still closes every one of them (their files are finalised with what they
+had). The visible masks travel as their RoI windows only (a full (N, H, W) stack
+would be ~12 MB a frame).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import multiprocessing as mp
+import os
+import queue
+import time
+import traceback
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from jenga_stream.gravity import GravityEstimate
+from jenga_stream.pipeline import FrameResult
+from jenga_stream.streaming.frames import CameraFrame
+from jenga_stream.streaming.sink import Sink
+from jenga_stream.streaming.sink_thread import SinkCloseError
+
+_STOP = "stop"
+
+
+class SinkFailure(RuntimeError):
+    """A sink failed in the sink process; the message names the sink and the error."""
+
+
+@dataclass(frozen=True)
+class SinkSpec:
+    """How to build one sink in the child: ``factory(*args, **kwargs)``; ``factory``
+    must be importable (a class or a module-level function)."""
+
+    factory: Any
+    args: tuple[Any, ...] = ()
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return str(getattr(self.factory, "__name__", self.factory))
+
+
+@dataclass(frozen=True)
+class _PackedMasks:
+    """The visible masks as their RoI windows: (x0, y0, x1, y1) and the crop of each."""
+
+    shape: tuple[int, int, int]
+    windows: tuple[tuple[int, int, int, int], ...]
+    crops: tuple[np.ndarray, ...]
+
+
+def pack(result: FrameResult | None) -> tuple[FrameResult | None, _PackedMasks | None]:
+    """``result`` without its full-size mask stack, and the masks' windows."""
+    if result is None:
+        return None, None
+    masks = result.poses.masks
+    n, h, w = masks.shape
+    if len(result.poses.rois) != n:  # no windows to trust: send the stack as it is
+        return result, None
+    windows = tuple(r.window(w, h) for r in result.poses.rois)
+    crops = tuple(
+        masks[i, ya:yb, xa:xb].copy() if xa < xb and ya < yb else np.zeros((0, 0), bool)
+        for i, (xa, ya, xb, yb) in enumerate(windows)
+    )
+    empty = np.zeros((n, 0, 0), bool)
+    return replace(result, poses=replace(result.poses, masks=empty)), _PackedMasks(
+        (n, h, w), windows, crops
+    )
+
+
+def unpack(result: FrameResult | None, packed: _PackedMasks | None) -> FrameResult | None:
+    if result is None or packed is None:
+        return result
+    masks = np.zeros(packed.shape, bool)
+    for i, ((xa, ya, xb, yb), crop) in enumerate(zip(packed.windows, packed.crops, strict=True)):
+        if crop.size:
+            masks[i, ya:yb, xa:xb] = crop
+    return replace(result, poses=replace(result.poses, masks=masks))
+
+
+def _child(specs: Sequence[SinkSpec], inbox: Any, outbox: Any, nice: int) -> None:
+    """Build the sinks, write what arrives, close them; report failures and busy time."""
+    if nice:
+        with contextlib.suppress(OSError):
+            os.nice(nice)
+    sinks: list[Sink] = []
+    failed = False
+    busy = 0.0
+    try:
+        for spec in specs:
+            sinks.append(spec.factory(*spec.args, **dict(spec.kwargs)))
+    except BaseException as exc:
+        failed = True
+        outbox.put(("error", f"{spec.name} could not start: {type(exc).__name__}: {exc}"))
+    outbox.put(("ready", None))
+    cpu0 = time.process_time()
+    while True:
+        item = inbox.get()
+        if item == _STOP:
+            break
+        if failed:
+            continue  # a sink failed: the rest of the stream is not passed on
+        kind, args = item
+        t0 = time.perf_counter()
+        sink = None
+        try:
+            if kind == "write":
+                frame, result, packed, gravity, timings = args
+                args = (frame, unpack(result, packed), gravity, timings)
+            for sink in sinks:
+                getattr(sink, kind)(*args)
+        except BaseException as exc:
+            failed = True
+            name = type(sink).__name__ if sink is not None else "sink"
+            detail = traceback.format_exception_only(type(exc), exc)[-1].strip()
+            outbox.put(("error", f"{name}: {detail}"))
+        busy += time.perf_counter() - t0
+    errors = []
+    for s in sinks:
+        try:
+            s.close()
+        except Exception as exc:  # finalise every sink even if one fails
+            errors.append(f"{type(s).__name__}: {exc}")
+    outbox.put(("closed", (errors, busy, time.process_time() - cpu0)))
+
+
+class SinkProcess:
+    """One sink made of the sinks ``specs`` build, written from a child process."""
+
+    def __init__(
+        self,
+        specs: Sequence[SinkSpec],
+        *,
+        depth: int = 2,
+        nice: int = 10,
+        start_timeout_s: float = 120.0,
+    ) -> None:
+        """``nice``: the child's niceness increment: it then takes the CPU the pipeline
+        leaves idle rather than competing with the networks' threads."""
+        # spawn, not fork: the parent runs torch and OpenCV thread pools
+        ctx = mp.get_context("spawn")
+        self._inbox: Any = ctx.Queue(maxsize=max(1, depth))
+        self._outbox: Any = ctx.Queue()
+        self._closed = False
+        self._errors: list[str] = []  # reported by the child, raised at the next call
+        self.busy_s = 0.0  # the child's time in the sinks (known after close)
+        self.cpu_s = 0.0  # the child's CPU time after it started (known after close)
+        self._process = ctx.Process(
+            target=_child,
+            args=(list(specs), self._inbox, self._outbox, nice),
+            name="sinks",
+            daemon=True,
+        )
+        self._process.start()
+        self._wait_for("ready", start_timeout_s)
+
+    def _wait_for(self, kind: str, timeout_s: float) -> Any:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                got, payload = self._outbox.get(timeout=max(0.0, deadline - time.monotonic()))
+            except queue.Empty:
+                raise SinkFailure(
+                    f"the sink process did not answer in {timeout_s:.0f} s "
+                    f"(alive: {self._process.is_alive()})"
+                ) from None
+            if got == kind:
+                return payload
+            self._errors.append(payload)  # an error: raised by the caller's next call
+
+    def _raise_pending(self) -> None:
+        while True:
+            try:
+                got, payload = self._outbox.get_nowait()
+            except queue.Empty:
+                break
+            if got == "error":
+                self._errors.append(payload)
+        if self._errors:
+            message, self._errors = "; ".join(self._errors), []
+            raise SinkFailure(message)
+
+    def _put(self, item: Any) -> None:
+        if self._closed:
+            raise RuntimeError("the sinks are closed")
+        self._raise_pending()
+        if not self._process.is_alive():
+            raise SinkFailure(f"the sink process died (exit code {self._process.exitcode})")
+        self._inbox.put(item)
+
+    def write(
+        self,
+        frame: CameraFrame,
+        result: FrameResult | None,
+        gravity: GravityEstimate | None,
+        timings_ms: Mapping[str, float],
+    ) -> None:
+        lean, packed = pack(result)
+        self._put(("write", (frame, lean, packed, gravity, dict(timings_ms))))
+
+    def diagnostic(self, t_ns: int, level: str, text: str) -> None:
+        self._put(("diagnostic", (t_ns, level, text)))
+
+    def close(self, timeout_s: float = 600.0) -> None:
+        """Wait for the queued frames, then close every sink (each, even if one fails)."""
+        if self._closed:
+            return
+        self._closed = True
+        errors: list[str] = []
+        if self._process.is_alive():
+            self._inbox.put(_STOP)
+            errors, self.busy_s, self.cpu_s = self._wait_for("closed", timeout_s)
+        self._process.join(timeout=30)
+        if self._process.is_alive():
+            self._process.kill()
+        self._raise_pending()
+        if errors:
+            raise SinkCloseError(errors)

@@ -1,0 +1,90 @@
+"""The sinks in a child process: order kept, the masks arrive whole, a sink's error
+raised in the caller, every sink closed."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from sink_probe import ProbeSink, digest, read
+
+from jenga_stream.gravity import GravityEstimate
+from jenga_stream.streaming.fake_pipeline import FakePipeline
+from jenga_stream.streaming.sink_process import SinkFailure, SinkProcess, SinkSpec, pack, unpack
+from jenga_stream.streaming.sink_thread import SinkCloseError
+
+K = np.array([[615.0, 0, 320.0], [0, 615.0, 240.0], [0, 0, 1]])
+
+
+def _results(n: int) -> list:
+    pipe = FakePipeline()
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    return [pipe(rgb, K, GravityEstimate.from_up(np.array([0.0, -1.0, 0.0]))) for _ in range(n)]
+
+
+def test_packing_keeps_the_masks_and_sends_only_their_windows() -> None:
+    (result,) = _results(1)
+    lean, packed = pack(result)
+    assert lean is not None and packed is not None
+    assert lean.poses.masks.size == 0
+    assert sum(c.size for c in packed.crops) < result.poses.masks.size / 10
+    back = unpack(lean, packed)
+    assert back is not None and np.array_equal(back.poses.masks, result.poses.masks)
+    assert pack(None) == (None, None) and unpack(None, None) is None
+
+
+def test_writes_and_diagnostics_arrive_in_order_in_another_process(tmp_path: Path) -> None:
+    results = _results(6)
+    a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    sinks = SinkProcess([SinkSpec(ProbeSink, (a,)), SinkSpec(ProbeSink, (b,))], depth=2)
+    for i, r in enumerate(results):
+        timings = {"total": float(i)}
+        sinks.write(i, r if i != 2 else None, None, timings)  # type: ignore[arg-type]
+        timings["sinks"] = 1.0  # the runner adds this after the write: not seen by sinks
+        if i == 3:
+            sinks.diagnostic(33, "info", "note")
+    sinks.close()
+    for path in (a, b):
+        got = read(path)
+        assert [g["call"] for g in got] == ["write"] * 4 + ["diagnostic"] + ["write"] * 2 + [
+            "close"
+        ]
+        writes = [g for g in got if g["call"] == "write"]
+        assert [w["frame"] for w in writes] == list(range(6))
+        assert all(w["pid"] != os.getpid() for w in writes)
+        assert [w["timings"] for w in writes] == [{"total": float(i)} for i in range(6)]
+        for w, r in zip(writes, results, strict=True):
+            if w["frame"] == 2:
+                assert w["masks"] is None and w["picks"] is None
+            else:
+                assert w["masks"] == [list(r.poses.masks.shape), digest(r.poses.masks)]
+                assert w["picks"] == r.selection.picks.tolist()
+    assert sinks.cpu_s >= 0.0
+    with pytest.raises(RuntimeError, match="closed"):
+        sinks.write(99, None, None, {})  # type: ignore[arg-type]
+
+
+def test_a_failing_sink_is_reported_and_every_sink_still_closes(tmp_path: Path) -> None:
+    bad, good = tmp_path / "bad.jsonl", tmp_path / "good.jsonl"
+    sinks = SinkProcess(
+        [SinkSpec(ProbeSink, (bad,), {"fail_at": 3}), SinkSpec(ProbeSink, (good,))], depth=1
+    )
+    with pytest.raises(SinkFailure, match="ProbeSink: OSError: disk full"):
+        for i in range(200):
+            sinks.write(i, None, None, {})  # type: ignore[arg-type]
+        sinks.close()
+    sinks.close()  # nothing more to raise: the failure was reported once
+    # nothing after the failing frame reached either sink; both were closed
+    assert [g.get("frame") for g in read(good)] == [0, 1, 2, None]
+    assert read(bad)[-1] == {"call": "close"}
+
+
+def test_a_sink_that_cannot_start_or_close_is_named(tmp_path: Path) -> None:
+    sinks = SinkProcess([SinkSpec(ProbeSink, (tmp_path,))])  # a directory: cannot open
+    with pytest.raises(SinkFailure, match="ProbeSink could not start: IsADirectoryError"):
+        sinks.write(0, None, None, {})  # type: ignore[arg-type]
+    sinks.close()
+    closing = SinkProcess([SinkSpec(ProbeSink, (tmp_path / "c.jsonl",), {"fail_close": True})])
+    closing.write(0, None, None, {})  # type: ignore[arg-type]
+    with pytest.raises(SinkCloseError, match="ProbeSink: cannot finalise"):
+        closing.close()
