@@ -25,6 +25,7 @@ from jenga_stream.selection.select import Selection, SelectionConfig, select
 from jenga_stream.selection.silhouette import (
     amodal_counts,
     mask_disagreement,
+    silhouette_rows,
     visibility_ratios,
 )
 
@@ -131,7 +132,8 @@ class Pipeline:
         poses = self.pose(rgb, k, det)
         t2 = time.perf_counter()
         visible = np.array([np.count_nonzero(m) for m in poses.masks], dtype=np.float64)
-        amodal = amodal_counts(self.model, poses.cam_from_obj, k, w, h)
+        rows = silhouette_rows(self.model, poses.cam_from_obj, k, w, h)  # one raster, two uses
+        amodal = amodal_counts(self.model, poses.cam_from_obj, k, w, h, rows=rows)
         ratio = visibility_ratios(visible, amodal)
         contradicted, unexplained = mask_disagreement(
             self.model,
@@ -140,6 +142,7 @@ class Pipeline:
             k,
             use=poses.ok & np.isfinite(ratio),
             windows=[r.window(w, h) for r in poses.rois],
+            rows=rows,
         )
         t3 = time.perf_counter()
         cfg = selection or self.selection

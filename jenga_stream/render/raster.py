@@ -286,24 +286,34 @@ def rows_in_image(
     return ys, first, last
 
 
+def rows_window(
+    ys: NDArray[np.int64], first: NDArray[np.int64], last: NDArray[np.int64]
+) -> tuple[tuple[int, int, int, int], BoolArray] | None:
+    """One silhouette's in-image rows (a pose's row of :func:`rows_in_image`) as its box
+    (x0, y0, x1, y1; exclusive ends) and the silhouette inside it; None when empty."""
+    rows = np.flatnonzero(last >= first)
+    if rows.size == 0:
+        return None
+    # a convex silhouette's rows are consecutive
+    ya, yb = int(ys[rows[0]]), int(ys[rows[-1]]) + 1
+    f, l_ = first[rows[0] : rows[-1] + 1], last[rows[0] : rows[-1] + 1]
+    xa, xb = int(f[l_ >= f].min()), int(l_.max()) + 1
+    cols = np.arange(xa, xb)
+    return (xa, ya, xb, yb), (cols >= f[:, None]) & (cols <= l_[:, None])
+
+
 def count_in_rows(
     ys: NDArray[np.int64],
     first: NDArray[np.int64],
     last: NDArray[np.int64],
     marked: Callable[[int, int, int, int], np.ndarray],
 ) -> int:
-    """How many pixels of one silhouette's in-image rows (a pose's row of
-    :func:`rows_in_image`) are marked; ``marked(ya, yb, xa, xb)`` gives the marks of
-    that image window (exclusive ends) as a boolean array. One window over the
-    silhouette's box and a running count per row: no per-pose full-image mask."""
-    rows = np.flatnonzero(last >= first)
-    if rows.size == 0:
+    """How many pixels of one silhouette's in-image rows (see :func:`rows_window`) are
+    marked; ``marked(ya, yb, xa, xb)`` gives the marks of that image window (exclusive
+    ends) as a boolean array. One window over the silhouette's box: no per-pose
+    full-image mask."""
+    got = rows_window(ys, first, last)
+    if got is None:
         return 0
-    f, l_ = first[rows], last[rows]
-    # a convex silhouette's rows are consecutive
-    ya, yb = int(ys[rows[0]]), int(ys[rows[-1]]) + 1
-    xa, xb = int(f.min()), int(l_.max()) + 1
-    cum = np.zeros((yb - ya, xb - xa + 1), np.int64)
-    np.cumsum(marked(ya, yb, xa, xb), axis=1, out=cum[:, 1:])
-    r = rows - rows[0]
-    return int((cum[r, l_ - xa + 1] - cum[r, f - xa]).sum())
+    (xa, ya, xb, yb), inside = got
+    return int(np.count_nonzero(inside & marked(ya, yb, xa, xb)))

@@ -29,8 +29,8 @@ from jenga_stream.render.raster import (
     Silhouette,
     convex_silhouette_counts,
     convex_silhouette_rows_batch,
-    count_in_rows,
     rows_in_image,
+    rows_window,
     silhouette,
 )
 
@@ -55,14 +55,44 @@ def amodal_silhouette(
         return None
 
 
+Rows = tuple[NDArray[np.bool_], NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]]
+
+
+def silhouette_rows(
+    model: ObjectModel,
+    cam_from_objs: np.ndarray,
+    camera_matrix: np.ndarray,
+    width: int,
+    height: int,
+) -> Rows | None:
+    """All poses' silhouette rows in one pass (``convex_silhouette_rows_batch``), to share
+    between :func:`amodal_counts` and :func:`mask_disagreement`; None for a non-convex
+    model (they raster each pose themselves)."""
+    if not model.is_convex:
+        return None
+    t = np.asarray(cam_from_objs, np.float64).reshape(-1, 4, 4)
+    finite = np.asarray(np.isfinite(t).all(axis=(1, 2)), dtype=bool)
+    valid, y0, first, last = convex_silhouette_rows_batch(
+        model.vertices, np.where(finite[:, None, None], t, np.eye(4)), camera_matrix, width, height
+    )
+    return valid & finite, y0, first, last
+
+
 def amodal_counts(
     model: ObjectModel,
     cam_from_objs: np.ndarray,
     camera_matrix: np.ndarray,
     width: int,
     height: int,
+    *,
+    rows: Rows | None = None,
 ) -> F64:
-    """Amodal pixel count per pose (N,), NaN where the pose is not in front of the camera."""
+    """Amodal pixel count per pose (N,), NaN where the pose is not in front of the camera.
+    ``rows``: :func:`silhouette_rows` of the same poses, if already made."""
+    if rows is not None:
+        in_front, _, first, last = rows
+        counts = np.maximum(last - first + 1, 0).sum(axis=1).astype(np.float64)
+        return np.where(in_front, counts, np.nan)
     if model.is_convex:  # the counts alone, all poses in one pass: per-row intervals, no mask
         return convex_silhouette_counts(
             model.vertices,
@@ -103,6 +133,7 @@ def mask_disagreement(
     use: NDArray[np.bool_] | None = None,
     windows: Sequence[tuple[int, int, int, int]] | None = None,
     margin_m: float = 0.0,
+    rows: Rows | None = None,
 ) -> tuple[F64, F64]:
     """How far each pose (N,) disagrees with the predicted visible masks, in pixels:
 
@@ -113,7 +144,8 @@ def mask_disagreement(
 
     NaN where the pose is not used (``use``, default: all finite) or not in front.
     ``windows``: per mask, an image window (x0, y0, x1, y1; exclusive ends) outside
-    which it is all False (the pasted RoI); the whole image if not given."""
+    which it is all False (the pasted RoI); the whole image if not given. ``rows``:
+    :func:`silhouette_rows` of the same poses, if already made."""
     t = np.asarray(cam_from_objs, np.float64).reshape(-1, 4, 4)
     n = len(t)
     contradicted, unexplained = np.full(n, np.nan), np.full(n, np.nan)
@@ -125,7 +157,7 @@ def mask_disagreement(
         usable &= np.asarray(use, dtype=bool)
     z = t[:, 2, 3]
     # the depth of the nearest pose whose mask covers each pixel (inf: no mask)
-    nearest = np.full((h, w), np.inf)
+    nearest = np.full((h, w), np.inf, np.float32)
     areas = np.zeros(n, np.int64)
     wins = [(0, 0, w, h)] * n if windows is None else list(windows)
     for i in np.flatnonzero(usable):
@@ -134,7 +166,7 @@ def mask_disagreement(
             mine = masks[i, ya:yb, xa:xb]
             areas[i] = np.count_nonzero(mine)
             part = nearest[ya:yb, xa:xb]  # a view: written in place
-            np.minimum(part, np.where(mine, z[i], np.inf), out=part)
+            np.minimum(part, np.float32(z[i]), out=part, where=mine)
 
     def behind(i: int) -> Callable[[int, int, int, int], np.ndarray]:
         def window(ya: int, yb: int, xa: int, xb: int) -> np.ndarray:
@@ -144,9 +176,6 @@ def mask_disagreement(
 
         return window
 
-    def own(i: int) -> Callable[[int, int, int, int], np.ndarray]:
-        return lambda ya, yb, xa, xb: masks[i, ya:yb, xa:xb]
-
     if not model.is_convex:  # the general raster, one pose at a time
         for i in np.flatnonzero(usable):
             sil = amodal_silhouette(model, t[i], camera_matrix, w, h)
@@ -155,12 +184,16 @@ def mask_disagreement(
                 contradicted[i] = np.count_nonzero(inside & behind(int(i))(0, h, 0, w))
                 unexplained[i] = areas[i] - np.count_nonzero(inside & masks[i])
         return contradicted, unexplained
-    poses = np.where(usable[:, None, None], t, np.eye(4))
-    in_front, y0, first, last = convex_silhouette_rows_batch(
-        model.vertices, poses, camera_matrix, w, h
-    )
+    made = rows if rows is not None else silhouette_rows(model, t, camera_matrix, w, h)
+    assert made is not None  # a convex model has rows
+    in_front, y0, first, last = made
     ys, first, last = rows_in_image(y0, first, last, w, h)
     for i in np.flatnonzero(in_front & usable):
-        contradicted[i] = count_in_rows(ys[i], first[i], last[i], behind(int(i)))
-        unexplained[i] = areas[i] - count_in_rows(ys[i], first[i], last[i], own(int(i)))
+        got = rows_window(ys[i], first[i], last[i])
+        if got is None:  # nothing of it in the image
+            contradicted[i], unexplained[i] = 0, areas[i]
+            continue
+        (xa, ya, xb, yb), inside = got
+        contradicted[i] = np.count_nonzero(inside & behind(int(i))(ya, yb, xa, xb))
+        unexplained[i] = areas[i] - np.count_nonzero(inside & masks[i, ya:yb, xa:xb])
     return contradicted, unexplained
