@@ -26,6 +26,7 @@ import contextlib
 import multiprocessing as mp
 import os
 import queue
+import signal
 import time
 import traceback
 from collections.abc import Mapping, Sequence
@@ -100,7 +101,15 @@ def unpack(result: FrameResult | None, packed: _PackedMasks | None) -> FrameResu
 
 
 def _child(specs: Sequence[SinkSpec], inbox: Any, outbox: Any, nice: int) -> None:
-    """Build the sinks, write what arrives, close them; report failures and busy time."""
+    """Build the sinks, write what arrives, close them; report failures and busy time.
+
+    Ctrl-C and SIGTERM reach the whole process group: the child ignores them, and the
+    parent's runner stops and closes the sinks in order. If the parent dies without
+    closing, the child notices (its parent changes), closes the sinks (the files are
+    finalised with what they had) and exits."""
+    for number in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(number, signal.SIG_IGN)
+    parent = os.getppid()
     if nice:
         with contextlib.suppress(OSError):
             os.nice(nice)
@@ -116,7 +125,12 @@ def _child(specs: Sequence[SinkSpec], inbox: Any, outbox: Any, nice: int) -> Non
     outbox.put(("ready", None))
     cpu0 = time.process_time()
     while True:
-        item = inbox.get()
+        try:
+            item = inbox.get(timeout=1.0)
+        except queue.Empty:
+            if os.getppid() != parent:  # orphaned: finalise and go
+                break
+            continue
         if item == _STOP:
             break
         if failed:

@@ -88,3 +88,39 @@ def test_a_sink_that_cannot_start_or_close_is_named(tmp_path: Path) -> None:
     closing.write(0, None, None, {})  # type: ignore[arg-type]
     with pytest.raises(SinkCloseError, match="ProbeSink: cannot finalise"):
         closing.close()
+
+
+def test_the_child_outlives_a_ctrl_c_and_finalises_when_orphaned(tmp_path: Path) -> None:
+    """Ctrl-C reaches the whole process group: the child ignores it (the runner closes
+    the sinks in order). With its parent gone, it closes the sinks and exits."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    script = f"""
+import sys, time
+sys.path.insert(0, {str(Path(__file__).parent)!r})
+from sink_probe import ProbeSink
+from jenga_stream.streaming.sink_process import SinkProcess, SinkSpec
+s = SinkProcess([SinkSpec(ProbeSink, ({str(tmp_path / "o.jsonl")!r},))])
+s.write(1, None, None, {{}})
+print(s._process.pid, flush=True)
+time.sleep(60)
+"""
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert parent.stdout is not None
+    child = int(parent.stdout.readline())
+    os.kill(child, signal.SIGINT)  # as a terminal's Ctrl-C would, to the child too
+    time.sleep(0.5)
+    os.kill(child, 0)  # still alive
+    parent.kill()  # no close(): the child must notice and finalise by itself
+    parent.wait()
+    parent.stdout.close()
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        got = read(tmp_path / "o.jsonl") if (tmp_path / "o.jsonl").exists() else []
+        if got and got[-1] == {"call": "close"}:
+            break
+        time.sleep(0.2)
+    assert [g["call"] for g in got] == ["write", "close"]
