@@ -6,10 +6,12 @@ Each variant replays the whole recording through McapSource -> Runner (gravity,
 pipeline with the shipped weights) -> sinks: none, the annotated MCAP, Rerun
 (.rrd), and both. Prints frames/s, pipeline ms per frame (p50), the sinks' own ms
 per frame (p50, timed by the runner around their ``write``) over the pipeline's, and
-two whole-run figures that also count the sinks' background threads (compression,
-file writes) and their effect on the pipeline: wall time per frame and CPU time per
-frame (the process's, plus a sink process's after its start), each relative to the
-run without sinks. Outputs go to a temporary directory.
+figures that also count the sinks' background threads or process (compression, file
+writes) and their effect on the pipeline: the frame loop's wall time per frame (until
+the last frame is handed to the sinks), the whole run's (with the sinks' close, which
+waits for what they still have queued), and CPU time per frame (the process's, plus a
+sink process's after its start), each relative to the run without sinks. Outputs go
+to a temporary directory.
 """
 
 from __future__ import annotations
@@ -53,10 +55,10 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         print(f"# {args.recording}, shipped weights {pipe.versions}")
         print(
-            "sinks       frames/s  pipeline ms  sinks ms  sinks/pipeline  "
-            "wall ms/frame (+vs none)  CPU ms/frame (+vs none)"
+            "sinks        frames/s  pipeline ms  sinks ms  sinks/pipeline  "
+            "loop ms/frame (+vs none)  wall ms/frame (+vs none)  CPU ms/frame (+vs none)"
         )
-        base: tuple[float, float] | None = None
+        base: tuple[float, float, float] | None = None
         for v_index, variant in enumerate(args.variants.split(",")):
             for run in range(args.repeat):
                 base_name = variant.removesuffix("-thread").removesuffix("-process")
@@ -88,14 +90,16 @@ def main() -> None:
             total = s.stage_p50("total")
             sink_ms = s.stage_p50("sinks")
             fps = s.frames / wall
+            loop_ms = 1000 * s.wall_s / s.frames
             wall_ms, cpu_ms = 1000 * wall / s.frames, 1000 * cpu / s.frames
             if variant == "none":
-                base = (wall_ms, cpu_ms)
-            base = base or (wall_ms, cpu_ms)
+                base = (loop_ms, wall_ms, cpu_ms)
+            base = base or (loop_ms, wall_ms, cpu_ms)
             print(
-                f"{variant:<10} {fps:9.2f} {total:12.1f} {sink_ms:9.1f} {sink_ms / total:14.0%}  "
-                f"{wall_ms:13.1f} ({wall_ms / base[0] - 1:+4.0%})  "
-                f"{cpu_ms:12.1f} ({cpu_ms / base[1] - 1:+4.0%})",
+                f"{variant:<12} {fps:9.2f} {total:12.1f} {sink_ms:9.1f} {sink_ms / total:14.0%}  "
+                f"{loop_ms:13.1f} ({loop_ms / base[0] - 1:+4.0%})  "
+                f"{wall_ms:13.1f} ({wall_ms / base[1] - 1:+4.0%})  "
+                f"{cpu_ms:12.1f} ({cpu_ms / base[2] - 1:+4.0%})",
                 flush=True,
             )
 

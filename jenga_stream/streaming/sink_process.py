@@ -18,6 +18,10 @@ in the caller at the next ``write``, ``diagnostic`` or ``close`` as
 ``close`` still closes every one of them (their files are finalised with what they
 had). The visible masks travel as their RoI windows only (a full (N, H, W) stack
 would be ~12 MB a frame).
+
+The child is started with "spawn" (the parent runs torch and OpenCV thread pools,
+which do not survive a fork), so, as for any spawned process, a script that makes a
+:class:`SinkProcess` needs the ``if __name__ == "__main__":`` guard.
 """
 
 from __future__ import annotations
@@ -157,6 +161,11 @@ def _child(specs: Sequence[SinkSpec], inbox: Any, outbox: Any, nice: int) -> Non
         except Exception as exc:  # finalise every sink even if one fails
             errors.append(f"{type(s).__name__}: {exc}")
     outbox.put(("closed", (errors, busy, time.process_time() - cpu0)))
+    # the sinks are closed and their files final: skip the interpreter's teardown (the
+    # SDKs' exit hooks cost ~1 s), once the message above is through the pipe
+    outbox.close()
+    outbox.join_thread()
+    os._exit(0)
 
 
 class SinkProcess:
@@ -193,12 +202,19 @@ class SinkProcess:
         deadline = time.monotonic() + timeout_s
         while True:
             try:
-                got, payload = self._outbox.get(timeout=max(0.0, deadline - time.monotonic()))
+                got, payload = self._outbox.get(timeout=0.5)
             except queue.Empty:
-                raise SinkFailure(
-                    f"the sink process did not answer in {timeout_s:.0f} s "
-                    f"(alive: {self._process.is_alive()})"
-                ) from None
+                if not self._process.is_alive():
+                    raise SinkFailure(
+                        f"the sink process exited (code {self._process.exitcode}) before "
+                        f"'{kind}' (a script that starts one needs the "
+                        '`if __name__ == "__main__":` guard)'
+                    ) from None
+                if time.monotonic() > deadline:
+                    raise SinkFailure(
+                        f"the sink process did not answer in {timeout_s:.0f} s"
+                    ) from None
+                continue
             if got == kind:
                 return payload
             self._errors.append(payload)  # an error: raised by the caller's next call
