@@ -21,6 +21,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from statistics import median
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
@@ -59,6 +60,7 @@ def main() -> None:
             "loop ms/frame (+vs none)  wall ms/frame (+vs none)  CPU ms/frame (+vs none)"
         )
         base: tuple[float, float, float] | None = None
+        ratios: dict[str, list[tuple[float, float]]] = {}
         for v_index, variant in enumerate(args.variants.split(",")):
             for run in range(args.repeat):
                 base_name = variant.removesuffix("-thread").removesuffix("-process")
@@ -92,6 +94,10 @@ def main() -> None:
             fps = s.frames / wall
             loop_ms = 1000 * s.wall_s / s.frames
             wall_ms, cpu_ms = 1000 * wall / s.frames, 1000 * cpu / s.frames
+            if variant != "none" and base is not None:
+                ratios.setdefault(variant, []).append(
+                    (loop_ms / base[0] - 1, wall_ms / base[1] - 1)
+                )
             if variant == "none":
                 base = (loop_ms, wall_ms, cpu_ms)
             base = base or (loop_ms, wall_ms, cpu_ms)
@@ -102,6 +108,16 @@ def main() -> None:
                 f"{cpu_ms:12.1f} ({cpu_ms / base[2] - 1:+4.0%})",
                 flush=True,
             )
+        if any(len(v) > 1 for v in ratios.values()):
+            print("# median over the runs of each variant, each against the 'none' run before it")
+            for variant, rs in ratios.items():
+                loop = sorted(r[0] for r in rs)
+                whole = sorted(r[1] for r in rs)
+                print(
+                    f"{variant:<12} runs {len(rs)}  loop {median(loop):+.1%} "
+                    f"(range {loop[0]:+.0%}..{loop[-1]:+.0%})  whole run {median(whole):+.1%} "
+                    f"(range {whole[0]:+.0%}..{whole[-1]:+.0%})"
+                )
 
 
 if __name__ == "__main__":
