@@ -91,7 +91,8 @@ class RunSummary:
     wall_s: float = 0.0
     tracking: dict[str, int] | None = None  # streaming.tracker.TrackStats
     selection_vs_truth: dict[str, float | int] | None = None  # streaming.selection_score
-    # sinks on a worker thread (streaming/sink_thread.py): their own ms per frame, mean
+    # sinks on a worker thread or in a child process (streaming/sink_thread.py,
+    # sink_process.py): their own ms per frame, mean
     # (the "sinks" stage is then the time the frame loop waited for them)
     sink_worker_ms: float | None = None
 
@@ -120,7 +121,7 @@ class RunSummary:
             lines.append(f"ms per stage (p50): {stages}")
         if self.sink_worker_ms is not None:
             lines.append(
-                f"sinks on a worker thread: {self.sink_worker_ms:.1f} ms a frame of their own "
+                f"sinks off the loop: {self.sink_worker_ms:.1f} ms a frame of their own "
                 f"(the frame loop waited {self.stage_p50('sinks', 0.0):.1f} ms, p50)"
             )
         if self.frames and self.wall_s:

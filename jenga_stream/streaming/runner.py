@@ -208,9 +208,11 @@ class Runner:
                         self._close()
                 if got and not self.summary.interrupted:
                     self.summary.interrupted = signal.Signals(got[0]).name
-                if self._thread is not None:  # every queued frame is written by now
+                # a worker thread's or sink process's own time: every frame is written now
+                worker = self._thread or next((s for s in self.sinks if hasattr(s, "busy_s")), None)
+                if worker is not None:
                     n = self.summary.frames + self.summary.skipped
-                    self.summary.sink_worker_ms = 1000 * self._thread.busy_s / max(n, 1)
+                    self.summary.sink_worker_ms = 1000 * float(worker.busy_s) / max(n, 1)
             finally:  # also when a sink failed to close: leave no handler of ours behind
                 for number, handler in previous.items():
                     signal.signal(number, handler)  # type: ignore[arg-type]
