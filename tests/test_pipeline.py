@@ -36,6 +36,16 @@ def test_frame_result_holds_every_stage_consistently(pipeline, small_dataset) ->
     ok = r.poses.ok
     assert np.allclose(r.heights[ok], r.poses.cam_from_obj[ok, :3, 3] @ truth.up_cam)
     assert r.selection.mode == "full" and r.selection.unavailable == ()
+    # the pose-mask checks: pixel counts within their wholes, where there is a silhouette
+    assert r.contradicted_px is not None and r.unexplained_px is not None
+    has = ok & np.isfinite(r.visib_ratio)
+    assert has.sum() >= 5
+    assert (r.contradicted_px[has] >= 0).all()
+    assert (r.contradicted_px[has] <= r.amodal_px[has]).all()
+    assert (r.unexplained_px[has] >= 0).all()
+    assert (r.unexplained_px[has] <= r.visible_px[has]).all()
+    # a right pose explains its own mask: most poses here leave little of it unexplained
+    assert np.median(r.unexplained_px[has] / r.visible_px[has]) < 0.1
     for stage in ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total"):
         assert r.timings_ms[stage] >= 0
     for pick in r.picks:
