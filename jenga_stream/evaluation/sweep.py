@@ -57,16 +57,15 @@ POSE_RULES = (
 
 
 def grid() -> list[SelectionConfig]:
-    """The configurations tried: each composition over the thresholds it uses."""
+    """The configurations of the first stage: each composition over the thresholds it
+    uses, the pose-mask checks off (the second stage: :func:`pose_rule_grid`)."""
     out: list[SelectionConfig] = []
     for steps in COMPOSITIONS:
         eps = (0.5, 0.6, 0.7, 0.8, 0.9) if "vision" in steps else (0.8,)
         tols = (0.01, 0.02, 0.04) if "structural" in steps else (0.02,)
         support = (True, False) if "structural" in steps else (True,)
         conf = (0.3, 0.5, 0.7) if "confidence" in steps else (0.0,)
-        for e, tol, sup, c, inl, mc, mu in product(
-            eps, tols, support, conf, MIN_INLIERS, MAX_CONTRADICTED, MAX_UNEXPLAINED
-        ):
+        for e, tol, sup, c, inl in product(eps, tols, support, conf, MIN_INLIERS):
             out.append(
                 SelectionConfig(
                     steps=steps,
@@ -75,11 +74,21 @@ def grid() -> list[SelectionConfig]:
                     assume_support=sup,
                     min_pose_conf=c,
                     min_inliers=inl,
-                    max_contradicted=mc,
-                    max_unexplained=mu,
+                    max_contradicted=1.0,
+                    max_unexplained=1.0,
                 )
             )
     return out
+
+
+def pose_rule_grid(configs: list[SelectionConfig]) -> list[SelectionConfig]:
+    """Each configuration with every setting of the pose-mask checks but its own."""
+    return [
+        replace(c, max_contradicted=mc, max_unexplained=mu)
+        for c in configs
+        for mc, mu in product(MAX_CONTRADICTED, MAX_UNEXPLAINED)
+        if (mc, mu) != (c.max_contradicted, c.max_unexplained)
+    ]
 
 
 def label(cfg: SelectionConfig) -> str:
@@ -99,22 +108,40 @@ def label(cfg: SelectionConfig) -> str:
     return " ".join(parts)
 
 
+#: the first stage's best feasible configurations that the second stage refines
+REFINE_TOP = 30
+
+
 def sweep(
     data: Path, split: str, predictions: Path, configs: list[SelectionConfig] | None = None
 ) -> list[tuple[SelectionConfig, MethodScores]]:
-    configs = configs if configs is not None else grid()
+    """``configs`` given: exactly those. Otherwise two stages (the full cross product
+    would be 12x the first stage, ~2 h on these 2 cores): :func:`grid`, then the
+    ``REFINE_TOP`` best configurations with a coverage lower bound >= ``MIN_COVERAGE``
+    crossed with the pose-mask checks (:func:`pose_rule_grid`); both stages' rows are
+    returned."""
     model = load_error_model(data / "models")
-    strategies: dict[str, Strategy] = {
-        str(i): partial(ours, k=1, cfg=c) for i, c in enumerate(configs)
-    }
-    ev = Evaluation(model, strategies=strategies, oracle_pose={})
     pred = read_predictions(predictions)
-    for truth in iter_split(data / split):
-        ev.update(truth, pred.get(truth.key))
-    scores = ev.compute(bootstrap=0)
-    if ev.unavailable:
-        raise ValueError(f"the predictions cannot replay the selection: {ev.unavailable}")
-    return [(c, scores[str(i)]) for i, c in enumerate(configs)]
+    truths = list(iter_split(data / split))
+
+    def run(cfgs: list[SelectionConfig]) -> list[tuple[SelectionConfig, MethodScores]]:
+        strategies: dict[str, Strategy] = {
+            str(i): partial(ours, k=1, cfg=c) for i, c in enumerate(cfgs)
+        }
+        ev = Evaluation(model, strategies=strategies, oracle_pose={})
+        for truth in truths:
+            ev.update(truth, pred.get(truth.key))
+        scores = ev.compute(bootstrap=0)
+        if ev.unavailable:
+            raise ValueError(f"the predictions cannot replay the selection: {ev.unavailable}")
+        return [(c, scores[str(i)]) for i, c in enumerate(cfgs)]
+
+    if configs is not None:
+        return run(configs)
+    first = run(grid())
+    feasible = [r for r in first if coverage_lower_bound(r[1]) >= MIN_COVERAGE] or first
+    top = sorted(feasible, key=lambda r: -r[1].map)[:REFINE_TOP]
+    return first + run(pose_rule_grid([c for c, _ in top]))
 
 
 MIN_COVERAGE = 0.95

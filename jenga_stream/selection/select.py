@@ -73,9 +73,11 @@ class SelectionConfig:
     min_pose_conf: float = 0.0  # used by the "confidence" step only
     min_inliers: int = 150
     # the largest share of a pose's silhouette on a farther brick's visible mask, and of
-    # its own mask outside its silhouette; 1: no such check
+    # its own mask outside its silhouette; 1: no such check (session 7's sweep on val:
+    # unexplained <= 0.1 gives mAP 0.833 (coverage 0.972) against 0.826 (0.970); the
+    # contradiction check, 0.831 (0.984) beside it, lost by 0.001 and stays off)
     max_contradicted: float = 1.0
-    max_unexplained: float = 1.0
+    max_unexplained: float = 0.1
     prefilter_k: int = 3
     k: int = 1
 

@@ -5,7 +5,16 @@ import math
 import pytest
 
 from jenga_stream.evaluation.scores import MethodScores
-from jenga_stream.evaluation.sweep import MIN_COVERAGE, best, coverage_lower_bound, grid, label
+from jenga_stream.evaluation.sweep import (
+    MAX_CONTRADICTED,
+    MAX_UNEXPLAINED,
+    MIN_COVERAGE,
+    best,
+    coverage_lower_bound,
+    grid,
+    label,
+    pose_rule_grid,
+)
 from jenga_stream.selection.select import SelectionConfig
 
 
@@ -40,8 +49,13 @@ def test_the_grid_varies_the_inlier_threshold_and_labels_say_so() -> None:
     assert {c.min_inliers for c in configs} >= {0, 150}
     assert len({label(c) for c in configs}) == len(configs)  # every row is told apart
     assert "inliers>=150" in label(SelectionConfig(min_inliers=150))
-    assert {c.max_contradicted for c in configs} >= {1.0, 0.2}
+    # the first stage has the pose-mask checks off; the second crosses them in
+    assert {(c.max_contradicted, c.max_unexplained) for c in configs} == {(1.0, 1.0)}
+    refined = pose_rule_grid(configs[:2])
+    assert len(refined) == 2 * (len(MAX_CONTRADICTED) * len(MAX_UNEXPLAINED) - 1)
+    assert {c.max_contradicted for c in refined} >= {1.0, 0.2}
+    assert {c.max_unexplained for c in refined} >= {1.0, 0.1}
+    assert len({label(c) for c in configs + refined}) == len(configs) + len(refined)
     assert "contradicted<=0.2" in label(SelectionConfig(max_contradicted=0.2))
     assert "contradicted" not in label(SelectionConfig(max_contradicted=1.0))  # 1: off
-    assert {c.max_unexplained for c in configs} >= {1.0, 0.1}
     assert "unexplained<=0.1" in label(SelectionConfig(max_unexplained=0.1))

@@ -176,7 +176,7 @@ def test_every_frame_reaches_every_sink_in_order(sink_thread: bool) -> None:
     assert summary.stage_ms["detect"].exact == [10.0, 11.0, 12.0, 13.0, 14.0]
     # threaded: the worker's own time is reported beside the loop's wait
     assert (summary.sink_worker_ms is not None) == sink_thread
-    assert ("sinks on a worker thread" in summary.text()) == sink_thread
+    assert ("sinks off the loop" in summary.text()) == sink_thread
 
 
 def test_max_frames_stops_early(sink_thread: bool) -> None:
