@@ -197,6 +197,10 @@ class SinkProcess:
         )
         self._process.start()
         self._wait_for("ready", start_timeout_s)
+        if self._errors:  # a sink could not start: say so now, before any frame is run
+            message, self._errors = "; ".join(self._errors), []
+            self.close()
+            raise SinkFailure(message)
 
     def _wait_for(self, kind: str, timeout_s: float) -> Any:
         deadline = time.monotonic() + timeout_s

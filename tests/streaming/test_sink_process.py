@@ -80,10 +80,8 @@ def test_a_failing_sink_is_reported_and_every_sink_still_closes(tmp_path: Path) 
 
 
 def test_a_sink_that_cannot_start_or_close_is_named(tmp_path: Path) -> None:
-    sinks = SinkProcess([SinkSpec(ProbeSink, (tmp_path,))])  # a directory: cannot open
     with pytest.raises(SinkFailure, match="ProbeSink could not start: IsADirectoryError"):
-        sinks.write(0, None, None, {})  # type: ignore[arg-type]
-    sinks.close()
+        SinkProcess([SinkSpec(ProbeSink, (tmp_path,))])  # a directory: cannot open
     closing = SinkProcess([SinkSpec(ProbeSink, (tmp_path / "c.jsonl",), {"fail_close": True})])
     closing.write(0, None, None, {})  # type: ignore[arg-type]
     with pytest.raises(SinkCloseError, match="ProbeSink: cannot finalise"):

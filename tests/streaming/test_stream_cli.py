@@ -294,3 +294,19 @@ def test_the_sink_process_writes_the_same_picks_as_the_worker_thread(
     with pytest.raises(SystemExit):
         main(["replay", str(recordings["ros2"]), "--sync-sinks", "--sink-process"])
     capsys.readouterr()
+
+
+def test_a_sink_that_cannot_start_in_the_sink_process_is_one_error_line(
+    tmp_path: Path, capsys, monkeypatch, recordings: dict[str, Path]
+) -> None:
+    from jenga_stream import cli_stream
+    from jenga_stream.streaming.fake_pipeline import FakePipeline
+
+    monkeypatch.setattr(cli_stream, "_pipeline", lambda args: FakePipeline())
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    out = blocker / "x.mcap"  # its parent is a file: the sink cannot open it
+    args = ["replay", str(recordings["ros2"]), "--mcap", str(out), "--sink-process"]
+    assert main([*args, "--no-progress"]) == 2
+    line = one_error_line(capsys, "replay")
+    assert "the sink process did not start" in line and "McapSink" in line
