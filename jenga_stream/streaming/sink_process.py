@@ -12,12 +12,12 @@ paid in the pipeline's process.
 The sinks are built in the child from :class:`SinkSpec` (a class and its arguments),
 so nothing that owns a file or a socket crosses the process boundary. Order is
 kept (one queue); the queue is short (``depth`` frames), so a slow sink makes
-``write`` wait and nothing is dropped. A sink's failure is reported back and raised
-in the caller at the next ``write``, ``diagnostic`` or ``close`` as
-:class:`SinkFailure`; after one, the child passes no more frames to the sinks, and
-``close`` still closes every one of them (their files are finalised with what they
-had). The visible masks travel as their RoI windows only (a full (N, H, W) stack
-would be ~12 MB a frame).
+``write`` wait and nothing is dropped. A sink that cannot start fails the
+constructor (:class:`SinkFailure`, before any frame); a later failure is reported
+back and raised in the caller at the next ``write``, ``diagnostic`` or ``close``.
+After one, the child passes no more frames to the sinks, and ``close`` still closes
+every one of them (their files are finalised with what they had). The visible masks
+travel as their RoI windows only (a full (N, H, W) stack would be ~12 MB a frame).
 
 The child is started with "spawn" (the parent runs torch and OpenCV thread pools,
 which do not survive a fork), so, as for any spawned process, a script that makes a
