@@ -24,6 +24,7 @@ from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import Selection, SelectionConfig, select
 from jenga_stream.selection.silhouette import (
     amodal_counts,
+    mask_areas,
     mask_disagreement,
     silhouette_rows,
     visibility_ratios,
@@ -131,7 +132,8 @@ class Pipeline:
         t1 = time.perf_counter()
         poses = self.pose(rgb, k, det)
         t2 = time.perf_counter()
-        visible = np.array([np.count_nonzero(m) for m in poses.masks], dtype=np.float64)
+        windows = [r.window(w, h) for r in poses.rois]  # each mask is zero outside its RoI
+        visible = mask_areas(poses.masks, windows)
         rows = silhouette_rows(self.model, poses.cam_from_obj, k, w, h)  # one raster, two uses
         amodal = amodal_counts(self.model, poses.cam_from_obj, k, w, h, rows=rows)
         ratio = visibility_ratios(visible, amodal)
@@ -141,8 +143,9 @@ class Pipeline:
             poses.masks,
             k,
             use=poses.ok & np.isfinite(ratio),
-            windows=[r.window(w, h) for r in poses.rois],
+            windows=windows,
             rows=rows,
+            areas=visible,
         )
         t3 = time.perf_counter()
         cfg = selection or self.selection

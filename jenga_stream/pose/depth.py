@@ -24,7 +24,7 @@ comes from something else. One step: V hardly changes with the small correction.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -34,8 +34,8 @@ from numpy.typing import NDArray
 from jenga_stream.objects import ObjectModel
 from jenga_stream.render.raster import (
     convex_silhouette_rows_batch,
-    count_in_rows,
     rows_in_image,
+    rows_window,
     silhouette,
 )
 
@@ -135,14 +135,11 @@ def free_pixels(
     valid &= use
     total[:] = np.where(valid, np.maximum(last - first + 1, 0).sum(axis=1), 0)
     ys, first, last = rows_in_image(y0, first, last, w, h)
-
-    def blocked(i: int) -> Callable[[int, int, int, int], np.ndarray]:
-        def window(ya: int, yb: int, xa: int, xb: int) -> np.ndarray:
-            return np.asarray(count[ya:yb, xa:xb] > masks[i, ya:yb, xa:xb])
-
-        return window
-
     for i in np.flatnonzero(valid):
-        in_image = int(np.maximum(last[i] - first[i] + 1, 0).sum())
-        free[i] = in_image - count_in_rows(ys[i], first[i], last[i], blocked(int(i)))
+        got = rows_window(ys[i], first[i], last[i])
+        if got is None:  # nothing of it in the image
+            continue
+        (xa, ya, xb, yb), inside = got
+        blocked = count[ya:yb, xa:xb] > masks[i, ya:yb, xa:xb]
+        free[i] = np.count_nonzero(inside & ~blocked)
     return free, total

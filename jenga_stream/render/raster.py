@@ -10,7 +10,6 @@ part outside the image is counted too.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import cv2
@@ -267,6 +266,14 @@ def convex_silhouette_counts(
     in_front, _, first, last = convex_silhouette_rows_batch(
         vertices, cam_from_objs, camera_matrix, width, height, margin=margin
     )
+    return rows_counts(in_front, first, last)
+
+
+def rows_counts(
+    in_front: NDArray[np.bool_], first: NDArray[np.int64], last: NDArray[np.int64]
+) -> F64:
+    """Pixels per pose (N,) of :func:`convex_silhouette_rows_batch` rows (or of
+    :func:`rows_in_image` rows, for the part in the image); NaN where not in front."""
     counts = np.maximum(last - first + 1, 0).sum(axis=1).astype(np.float64)
     return np.where(in_front, counts, np.nan)
 
@@ -300,20 +307,3 @@ def rows_window(
     xa, xb = int(f[l_ >= f].min()), int(l_.max()) + 1
     cols = np.arange(xa, xb)
     return (xa, ya, xb, yb), (cols >= f[:, None]) & (cols <= l_[:, None])
-
-
-def count_in_rows(
-    ys: NDArray[np.int64],
-    first: NDArray[np.int64],
-    last: NDArray[np.int64],
-    marked: Callable[[int, int, int, int], np.ndarray],
-) -> int:
-    """How many pixels of one silhouette's in-image rows (see :func:`rows_window`) are
-    marked; ``marked(ya, yb, xa, xb)`` gives the marks of that image window (exclusive
-    ends) as a boolean array. One window over the silhouette's box: no per-pose
-    full-image mask."""
-    got = rows_window(ys, first, last)
-    if got is None:
-        return 0
-    (xa, ya, xb, yb), inside = got
-    return int(np.count_nonzero(inside & marked(ya, yb, xa, xb)))

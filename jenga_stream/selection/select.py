@@ -137,8 +137,7 @@ def select(
     of each silhouette on a farther brick's mask (above ``cfg.max_contradicted``:
     "contradicted_pose"; None: no such check); ``unexplained``: the share of each mask
     outside its silhouette (above ``cfg.max_unexplained``: "misfit_pose"). ``heights``
-    overrides
-    ``up_cam . t`` (e.g. a file's height column).
+    overrides ``up_cam . t`` (e.g. a file's height column).
     """
     rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     t = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
@@ -148,18 +147,19 @@ def select(
     )
     if valid is not None:
         ok &= np.asarray(valid, dtype=bool)
-    weak = np.zeros(n, dtype=bool)
+    # the pose-hypothesis checks, in order: a candidate failing one gets its reason
+    checks: list[tuple[str, NDArray[np.bool_]]] = []
     if n_inliers is not None:
-        weak = ok & ~filters.pose_support(n_inliers, cfg.min_inliers)
-        ok &= ~weak
-    contra = np.zeros(n, dtype=bool)
+        checks.append((WEAK_POSE, filters.pose_support(n_inliers, cfg.min_inliers)))
     if contradicted is not None and cfg.max_contradicted < 1.0:
-        contra = ok & ~filters.at_most(contradicted, cfg.max_contradicted)
-        ok &= ~contra
-    misfit = np.zeros(n, dtype=bool)
+        checks.append((CONTRADICTED, filters.at_most(contradicted, cfg.max_contradicted)))
     if unexplained is not None and cfg.max_unexplained < 1.0:
-        misfit = ok & ~filters.at_most(unexplained, cfg.max_unexplained)
-        ok &= ~misfit
+        checks.append((MISFIT, filters.at_most(unexplained, cfg.max_unexplained)))
+    reasons = [PICKED if ok[i] else NO_POSE for i in range(n)]
+    for reason, passes in checks:
+        for i in np.flatnonzero(ok & ~passes):
+            reasons[i] = reason
+        ok &= passes
     have_gravity = up_cam is not None and bool(np.all(np.isfinite(up_cam)))
     if heights is not None:
         h = np.asarray(heights, dtype=np.float64).copy()
@@ -170,18 +170,6 @@ def select(
     masks: dict[str, NDArray[np.bool_]] = {}
     missing = None
     unavailable = []
-    reasons = [
-        PICKED
-        if ok[i]
-        else WEAK_POSE
-        if weak[i]
-        else CONTRADICTED
-        if contra[i]
-        else MISFIT
-        if misfit[i]
-        else NO_POSE
-        for i in range(n)
-    ]
     alive = ok.copy()
     for step in cfg.steps:
         if step in NEEDS_GRAVITY and not have_gravity:

@@ -19,7 +19,7 @@ the network segmented.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,8 +27,8 @@ from numpy.typing import NDArray
 from jenga_stream.objects import ObjectModel
 from jenga_stream.render.raster import (
     Silhouette,
-    convex_silhouette_counts,
     convex_silhouette_rows_batch,
+    rows_counts,
     rows_in_image,
     rows_window,
     silhouette,
@@ -89,18 +89,15 @@ def amodal_counts(
 ) -> F64:
     """Amodal pixel count per pose (N,), NaN where the pose is not in front of the camera.
     ``rows``: :func:`silhouette_rows` of the same poses, if already made."""
-    if rows is not None:
-        in_front, _, first, last = rows
-        counts = np.maximum(last - first + 1, 0).sum(axis=1).astype(np.float64)
-        return np.where(in_front, counts, np.nan)
     if model.is_convex:  # the counts alone, all poses in one pass: per-row intervals, no mask
-        return convex_silhouette_counts(
-            model.vertices,
-            np.asarray(cam_from_objs).reshape(-1, 4, 4),
-            camera_matrix,
-            width,
-            height,
+        made = (
+            rows
+            if rows is not None
+            else silhouette_rows(model, cam_from_objs, camera_matrix, width, height)
         )
+        assert made is not None  # a convex model has rows
+        in_front, _, first, last = made
+        return rows_counts(in_front, first, last)
     out = np.full(len(cam_from_objs), np.nan)
     for i, t in enumerate(cam_from_objs):
         if not np.all(np.isfinite(t)):
@@ -109,6 +106,22 @@ def amodal_counts(
         if s is not None:
             out[i] = s.count
     return out
+
+
+def mask_areas(
+    masks: NDArray[np.bool_], windows: Sequence[tuple[int, int, int, int]] | None = None
+) -> F64:
+    """Pixels of each mask (N,), counted inside its window (x0, y0, x1, y1; exclusive
+    ends) outside which it is all False (the pasted RoI; whole image if not given)."""
+    n, h, w = masks.shape
+    wins = [(0, 0, w, h)] * n if windows is None else windows
+    return np.array(
+        [
+            np.count_nonzero(m[ya:yb, xa:xb])
+            for m, (xa, ya, xb, yb) in zip(masks, wins, strict=True)
+        ],
+        dtype=np.float64,
+    )
 
 
 def visibility_ratios(visible_counts: np.ndarray, amodal: np.ndarray) -> F64:
@@ -134,6 +147,7 @@ def mask_disagreement(
     windows: Sequence[tuple[int, int, int, int]] | None = None,
     margin_m: float = 0.0,
     rows: Rows | None = None,
+    areas: np.ndarray | None = None,
 ) -> tuple[F64, F64]:
     """How far each pose (N,) disagrees with the predicted visible masks, in pixels:
 
@@ -145,7 +159,8 @@ def mask_disagreement(
     NaN where the pose is not used (``use``, default: all finite) or not in front.
     ``windows``: per mask, an image window (x0, y0, x1, y1; exclusive ends) outside
     which it is all False (the pasted RoI); the whole image if not given. ``rows``:
-    :func:`silhouette_rows` of the same poses, if already made."""
+    :func:`silhouette_rows` of the same poses, ``areas``: :func:`mask_areas` of the
+    masks, if already made."""
     t = np.asarray(cam_from_objs, np.float64).reshape(-1, 4, 4)
     n = len(t)
     contradicted, unexplained = np.full(n, np.nan), np.full(n, np.nan)
@@ -158,30 +173,27 @@ def mask_disagreement(
     z = t[:, 2, 3]
     # the depth of the nearest pose whose mask covers each pixel (inf: no mask)
     nearest = np.full((h, w), np.inf, np.float32)
-    areas = np.zeros(n, np.int64)
     wins = [(0, 0, w, h)] * n if windows is None else list(windows)
+    if areas is None:
+        areas = mask_areas(masks, wins)
     for i in np.flatnonzero(usable):
         xa, ya, xb, yb = wins[i]
         if xa < xb and ya < yb:
-            mine = masks[i, ya:yb, xa:xb]
-            areas[i] = np.count_nonzero(mine)
             part = nearest[ya:yb, xa:xb]  # a view: written in place
-            np.minimum(part, np.float32(z[i]), out=part, where=mine)
+            np.minimum(part, np.float32(z[i]), out=part, where=masks[i, ya:yb, xa:xb])
 
-    def behind(i: int) -> Callable[[int, int, int, int], np.ndarray]:
-        def window(ya: int, yb: int, xa: int, xb: int) -> np.ndarray:
-            near = nearest[ya:yb, xa:xb]
-            mine = masks[i, ya:yb, xa:xb]
-            return np.asarray((near > z[i] + margin_m) & np.isfinite(near) & ~mine)
-
-        return window
+    def behind(i: int, ya: int, yb: int, xa: int, xb: int) -> np.ndarray:
+        """Pixels of the window on a mask whose pose is farther than pose i's."""
+        near = nearest[ya:yb, xa:xb]
+        mine = masks[i, ya:yb, xa:xb]
+        return np.asarray((near > z[i] + margin_m) & np.isfinite(near) & ~mine)
 
     if not model.is_convex:  # the general raster, one pose at a time
         for i in np.flatnonzero(usable):
             sil = amodal_silhouette(model, t[i], camera_matrix, w, h)
             if sil is not None:
                 inside = sil.in_image(w, h)
-                contradicted[i] = np.count_nonzero(inside & behind(int(i))(0, h, 0, w))
+                contradicted[i] = np.count_nonzero(inside & behind(int(i), 0, h, 0, w))
                 unexplained[i] = areas[i] - np.count_nonzero(inside & masks[i])
         return contradicted, unexplained
     made = rows if rows is not None else silhouette_rows(model, t, camera_matrix, w, h)
@@ -194,6 +206,6 @@ def mask_disagreement(
             contradicted[i], unexplained[i] = 0, areas[i]
             continue
         (xa, ya, xb, yb), inside = got
-        contradicted[i] = np.count_nonzero(inside & behind(int(i))(ya, yb, xa, xb))
+        contradicted[i] = np.count_nonzero(inside & behind(int(i), ya, yb, xa, xb))
         unexplained[i] = areas[i] - np.count_nonzero(inside & masks[i, ya:yb, xa:xb])
     return contradicted, unexplained
