@@ -111,83 +111,54 @@ def _pipeline(args: argparse.Namespace) -> Any:
         raise StreamError(f"cannot load the networks: {exc}") from None
 
 
-def _sinks(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -> list[Any]:
-    sinks: list[Any] = []
+def _sink_specs(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -> list[Any]:
+    """What the outputs asked for, as sinks to build (here or in the sink process)."""
+    from jenga_stream.streaming.sink_process import SinkSpec
+
     ex = pipeline.box.extents
     extents = (float(ex[0]), float(ex[1]), float(ex[2]))
-    bits = pipeline.pose.config.model.bits
-    if getattr(args, "sink_process", False):
-        return _sink_process(args, meta, extents, bits)
-    if args.mcap is not None:
-        from recorders.mcap_sink import McapSink
-
-        sinks.append(McapSink(args.mcap, metadata=meta, object_extents=extents, code_bits=bits))
-    if args.rrd is not None or args.serve:
-        from recorders.rerun_sink import RerunSink
-
-        try:
-            sink = RerunSink(
-                args.rrd,
-                serve=args.serve,
-                bind=args.bind,
-                port=args.port,
-                object_extents=extents,
-                code_bits=bits,
-            )
-        except ValueError as exc:
-            for s in sinks:
-                s.close()
-            raise StreamError(str(exc)) from None
-        if args.serve:
-            print(f"Rerun viewer: rerun {sink.url}", file=sys.stderr)
-        sinks.append(sink)
-    if not sinks:
-        print("note: no --rrd, --mcap or --serve: results are only summarised", file=sys.stderr)
-    return sinks
-
-
-def _sink_process(
-    args: argparse.Namespace, meta: dict[str, str], extents: tuple[float, float, float], bits: int
-) -> list[Any]:
-    """The same sinks, built and written in a child process (streaming/sink_process.py)."""
-    import ipaddress
-
-    from jenga_stream.streaming.sink_process import SinkFailure, SinkProcess, SinkSpec
-
+    common = {"object_extents": extents, "code_bits": pipeline.pose.config.model.bits}
     specs = []
     if args.mcap is not None:
         from recorders.mcap_sink import McapSink
 
-        kw = {"metadata": meta, "object_extents": extents, "code_bits": bits}
-        specs.append(SinkSpec(McapSink, (args.mcap,), kw))
+        specs.append(SinkSpec(McapSink, (args.mcap,), {"metadata": meta, **common}))
     if args.rrd is not None or args.serve:
-        from recorders.rerun_sink import DEFAULT_GRPC_PORT, RerunSink
+        from recorders.rerun_sink import RerunSink
 
-        if args.serve:
-            try:
-                ipaddress.ip_address(args.bind)
-            except ValueError:
-                raise StreamError(
-                    f"bind must be an IP address such as 127.0.0.1, got {args.bind!r}"
-                ) from None
-        kw = {
-            "serve": args.serve,
-            "bind": args.bind,
-            "port": args.port,
-            "object_extents": extents,
-            "code_bits": bits,
-        }
+        kw = {"serve": args.serve, "bind": args.bind, "port": args.port, **common}
         specs.append(SinkSpec(RerunSink, (args.rrd,), kw))
-        if args.serve:
-            port = DEFAULT_GRPC_PORT if args.port is None else args.port
-            print(f"Rerun viewer: rerun rerun+http://{args.bind}:{port}/proxy", file=sys.stderr)
+    return specs
+
+
+def _sinks(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -> list[Any]:
+    """The sinks, built here, or one sink process that builds them
+    (``--sink-process``, streaming/sink_process.py)."""
+    from jenga_stream.streaming.sink_process import SinkFailure, SinkProcess
+
+    specs = _sink_specs(args, pipeline, meta)
     if not specs:
         print("note: no --rrd, --mcap or --serve: results are only summarised", file=sys.stderr)
         return []
-    try:
-        return [SinkProcess(specs)]
-    except SinkFailure as exc:
-        raise StreamError(f"the sink process did not start: {exc}") from None
+    sinks: list[Any] = []
+    if getattr(args, "sink_process", False):
+        try:
+            sinks.append(SinkProcess(specs))
+        except SinkFailure as exc:
+            raise StreamError(f"the sink process did not start: {exc}") from None
+    else:
+        for spec in specs:
+            try:
+                sinks.append(spec.factory(*spec.args, **spec.kwargs))
+            except ValueError as exc:  # e.g. a bind address that is not an IP literal
+                for s in sinks:
+                    s.close()
+                raise StreamError(str(exc)) from None
+    if args.serve:
+        from recorders.rerun_sink import viewer_url
+
+        print(f"Rerun viewer: rerun {viewer_url(args.bind, args.port)}", file=sys.stderr)
+    return sinks
 
 
 def _run(args: argparse.Namespace, source: Any, pipeline: Any, sinks: list[Any]) -> int:

@@ -98,6 +98,14 @@ LOG = "log"
 STAGE_ENTITIES = (BOXES, MASKS, CODES, BRICKS, PICKS, TRUTH)
 
 DEFAULT_GRPC_PORT = 9876  # what `rerun` connects to without arguments
+
+
+def viewer_url(bind: str, port: int | None) -> str:
+    """The address ``RerunSink(serve=True, bind=, port=)`` serves (its ``url``; the same
+    string the SDK's server sink reports), for a caller that does not hold the sink."""
+    return f"rerun+http://{bind}:{DEFAULT_GRPC_PORT if port is None else port}/proxy"
+
+
 CAMERA_UP = np.array([0.0, -1.0, 0.0])  # OpenCV optical frame: image up is -y
 PICK_ARROW_M = 0.10
 MASK_OPACITY = 0.6  # the fate-coloured masks over the camera image

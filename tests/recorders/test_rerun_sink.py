@@ -26,7 +26,7 @@ from jenga_stream.selection.select import Selection, SelectionConfig
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
 from recorders import rerun_sink, style
 from recorders.renderings import FATE_CLASS, code_image, fate_label_image, mask_image
-from recorders.rerun_sink import RerunSink, make_sinks
+from recorders.rerun_sink import RerunSink, make_sinks, viewer_url
 from recorders.style import FATE_COLOURS, code_colours, code_mosaic, code_palette, colour_codes
 
 W, H = 160, 120
@@ -516,5 +516,6 @@ def test_a_real_server_listens_on_loopback_only(tmp_path: Path) -> None:
     with RerunSink(tmp_path / "s.rrd", serve=True, port=port) as sink:
         sink.write(camera_frame(0), frame_result(gravity_estimate()), gravity_estimate(), {})
         assert sink.url is not None and "127.0.0.1" in sink.url
+        assert sink.url == viewer_url("127.0.0.1", port)  # what the CLI prints for a process
         assert listening(port) == {"0100007F"}  # 127.0.0.1, and not 00000000 (0.0.0.0)
     assert any("viewer: rerun" in txt for _, _, txt in texts(tmp_path / "s.rrd"))
