@@ -42,11 +42,15 @@ def main() -> None:
     p.add_argument("--recording", type=Path, default=Path("recordings/sample.mcap"))
     p.add_argument("--repeat", type=int, default=2, help="runs per variant (the last is kept)")
     p.add_argument(
+        "--rounds", type=int, default=1, help="run the whole --variants list this many times"
+    )
+    p.add_argument(
         "--variants",
         default="none,mcap,rerun,both",
         help="comma-separated, in run order (the figures relative to 'none' need it first); "
         "a '-thread' suffix writes those sinks from a worker thread (both-thread), a "
-        "'-process' suffix from a child process (both-process)",
+        "'-process' suffix from a child process at idle priority (both-process; "
+        "both-process-nice and both-process-normal: at niceness +10 or as this one)",
     )
     args = p.parse_args()
     pipe = Pipeline()
@@ -60,10 +64,11 @@ def main() -> None:
             "loop ms/frame (+vs none)  wall ms/frame (+vs none)  CPU ms/frame (+vs none)"
         )
         base: tuple[float, float, float] | None = None
-        ratios: dict[str, list[tuple[float, float]]] = {}
-        for v_index, variant in enumerate(args.variants.split(",")):
+        runs: list[tuple[str, float, float]] = []
+        for v_index, variant in enumerate(args.variants.split(",") * args.rounds):
             for run in range(args.repeat):
-                base_name = variant.removesuffix("-thread").removesuffix("-process")
+                base_name, _, priority = variant.removesuffix("-thread").partition("-process")
+                in_process = variant != base_name and not variant.endswith("-thread")
                 specs = [
                     SinkSpec(
                         make,
@@ -73,8 +78,9 @@ def main() -> None:
                     for name, (make, ext) in SINKS.items()
                     if base_name in (name, "both")
                 ]
-                if variant.endswith("-process"):
-                    sinks: list[Sink] = [SinkProcess(specs)] if specs else []
+                if in_process:
+                    level = priority.lstrip("-") or "idle"
+                    sinks: list[Sink] = [SinkProcess(specs, priority=level)] if specs else []
                 else:
                     sinks = [sp.factory(*sp.args, **sp.kwargs) for sp in specs]
                 runner = Runner(
@@ -94,10 +100,7 @@ def main() -> None:
             fps = s.frames / wall
             loop_ms = 1000 * s.wall_s / s.frames
             wall_ms, cpu_ms = 1000 * wall / s.frames, 1000 * cpu / s.frames
-            if variant != "none" and base is not None:
-                ratios.setdefault(variant, []).append(
-                    (loop_ms / base[0] - 1, wall_ms / base[1] - 1)
-                )
+            runs.append((variant, loop_ms, wall_ms))
             if variant == "none":
                 base = (loop_ms, wall_ms, cpu_ms)
             base = base or (loop_ms, wall_ms, cpu_ms)
@@ -108,16 +111,36 @@ def main() -> None:
                 f"{cpu_ms:12.1f} ({cpu_ms / base[2] - 1:+4.0%})",
                 flush=True,
             )
-        if any(len(v) > 1 for v in ratios.values()):
-            print("# median over the runs of each variant, each against the 'none' run before it")
-            for variant, rs in ratios.items():
-                loop = sorted(r[0] for r in rs)
-                whole = sorted(r[1] for r in rs)
-                print(
-                    f"{variant:<12} runs {len(rs)}  loop {median(loop):+.1%} "
-                    f"(range {loop[0]:+.0%}..{loop[-1]:+.0%})  whole run {median(whole):+.1%} "
-                    f"(range {whole[0]:+.0%}..{whole[-1]:+.0%})"
-                )
+        summarise(runs)
+
+
+def summarise(runs: list[tuple[str, float, float]]) -> None:
+    """Per variant, the median over its runs of (loop, whole-run) ms per frame against
+    the mean of the nearest 'none' runs on either side: the VM's speed drifts by 10-30%
+    over minutes, and a bracketing reference cancels a linear drift."""
+    nones = [i for i, (v, _, _) in enumerate(runs) if v == "none"]
+    ratios: dict[str, list[tuple[float, float]]] = {}
+    for i, (variant, loop_ms, wall_ms) in enumerate(runs):
+        before = [j for j in nones if j < i][-1:]
+        after = [j for j in nones if j > i][:1]
+        if variant == "none" or not before + after:
+            continue
+        ref = [runs[j] for j in before + after]
+        ref_loop = sum(r[1] for r in ref) / len(ref)
+        ref_wall = sum(r[2] for r in ref) / len(ref)
+        ratios.setdefault(variant, []).append((loop_ms / ref_loop - 1, wall_ms / ref_wall - 1))
+    if not any(len(v) > 1 for v in ratios.values()):
+        return
+    print("# median over the runs of each variant, each against the mean of the 'none' runs")
+    print("# just before and just after it")
+    for variant, rs in ratios.items():
+        loop = sorted(r[0] for r in rs)
+        whole = sorted(r[1] for r in rs)
+        print(
+            f"{variant:<12} runs {len(rs)}  loop {median(loop):+.1%} "
+            f"(range {loop[0]:+.0%}..{loop[-1]:+.0%})  whole run {median(whole):+.1%} "
+            f"(range {whole[0]:+.0%}..{whole[-1]:+.0%})"
+        )
 
 
 if __name__ == "__main__":

@@ -37,8 +37,16 @@ def _outputs(p: argparse.ArgumentParser) -> None:
     how.add_argument(
         "--sink-process",
         action="store_true",
-        help="write the sinks from a child process at low priority, off the pipeline's GIL "
-        "(docs/streaming.md)",
+        help="write the sinks from a child process, off the pipeline's GIL and, at the "
+        "default --sink-priority, off its CPU (docs/streaming.md)",
+    )
+    p.add_argument(
+        "--sink-priority",
+        choices=("idle", "nice", "normal"),
+        default="idle",
+        help="with --sink-process: idle (SCHED_IDLE: only CPU time nothing else wants; the "
+        "default), nice (+10), or normal. On a machine that other work keeps busy, idle sinks "
+        "fall behind and the pipeline waits for them",
     )
     p.add_argument("--no-progress", action="store_true")
 
@@ -143,7 +151,7 @@ def _sinks(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -> lis
     sinks: list[Any] = []
     if getattr(args, "sink_process", False):
         try:
-            sinks.append(SinkProcess(specs))
+            sinks.append(SinkProcess(specs, priority=args.sink_priority))
         except SinkFailure as exc:
             raise StreamError(f"the sink process did not start: {exc}") from None
     else:

@@ -15,7 +15,8 @@ z up, origin at the camera; quaternions x, y, z, w):
     /diagnostics             foxglove.Log               faults and notes
     metadata "jenga-stream"  configuration and weights versions
 
-Chunks are zstd-compressed and closed at least every ``flush_s`` seconds of
+Chunks are LZ4-compressed (cheaper than zstd for a few % more bytes: the images are
+already compressed) and closed at least every ``flush_s`` seconds of
 wall time (and at ``chunk_size`` bytes) — by ``write`` when one is due, and by a
 background thread when nothing has been written for that long (a stalled pipeline)
 — so a writer killed mid-run leaves every chunk older than about ``flush_s``
@@ -28,6 +29,7 @@ import json
 import threading
 import time
 from collections.abc import Mapping
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -101,7 +103,9 @@ def _ts(t_ns: int) -> Any:
     return Timestamp(int(t_ns // 1_000_000_000), int(t_ns % 1_000_000_000))
 
 
+@cache
 def _colour(rgb: tuple[int, int, int], a: float = 1.0) -> Any:
+    """One Color object per colour, shared by every message (the SDK copies it)."""
     return Color(r=rgb[0] / 255, g=rgb[1] / 255, b=rgb[2] / 255, a=a)
 
 
@@ -131,7 +135,8 @@ def result_record(
     gravity: GravityEstimate | None,
     timings: Mapping[str, float],
 ) -> dict[str, Any]:
-    """The per-frame result as plain JSON (metres, radians, ns; matrices row-major)."""
+    """The per-frame result as plain JSON (metres, radians, ns; matrices row-major).
+    A NaN may remain: :func:`result_json` makes it strict."""
     rec: dict[str, Any] = {
         "t_ns": int(frame.t_ns),
         "frame": int(frame.index),
@@ -146,7 +151,7 @@ def result_record(
         }
     rec["timings_ms"] = {k: round(float(v), 3) for k, v in timings.items()}
     if result is None:
-        return _strict(rec)
+        return rec
     sel, p = result.selection, result.poses
     # numpy rounds and converts whole arrays at once (per-value Python calls cost ms)
     boxes = np.round(result.detections.xyxy.astype(np.float64), 2).tolist()
@@ -190,17 +195,27 @@ def result_record(
     ]
     rec["mode"] = sel.mode
     rec["unavailable"] = list(sel.unavailable)
-    return _strict(rec)
+    return rec
 
 
-def _strict(rec: dict[str, Any]) -> dict[str, Any]:
-    """``rec`` as strict JSON: the recursive NaN pass only when a NaN is there."""
+def result_json(
+    frame: CameraFrame,
+    result: FrameResult | None,
+    gravity: GravityEstimate | None,
+    timings: Mapping[str, float],
+) -> bytes:
+    """:func:`result_record` as strict JSON (a NaN is ``null``): one ``dumps`` when
+    there is no NaN (the usual frame), the NaN pass and a second one otherwise."""
+    rec = result_record(frame, result, gravity, timings)
     try:
-        json.dumps(rec, allow_nan=False)
-        return rec
+        return _dumps(rec)
     except ValueError:
-        out: dict[str, Any] = _strict_json(rec)
-        return out
+        return _dumps(_strict_json(rec))
+
+
+def _dumps(rec: dict[str, Any]) -> bytes:
+    # compact, and no cycle check: the record is a tree built here
+    return json.dumps(rec, allow_nan=False, check_circular=False, separators=(",", ":")).encode()
 
 
 class McapSink:
@@ -225,7 +240,7 @@ class McapSink:
             self.path,
             context=self.ctx,
             writer_options=MCAPWriteOptions(
-                compression=MCAPCompression.Zstd, chunk_size=chunk_size, compression_threads=0
+                compression=MCAPCompression.Lz4, chunk_size=chunk_size, compression_threads=0
             ),
         )
         c = self.ctx
@@ -356,9 +371,7 @@ class McapSink:
                 ),
                 log_time=t,
             )
-        self.result.log(
-            json.dumps(result_record(frame, result, gravity, timings_ms)).encode(), log_time=t
-        )
+        self.result.log(result_json(frame, result, gravity, timings_ms), log_time=t)
         if result is not None:
             boxes, texts = [], []
             for i in range(len(result)):

@@ -20,13 +20,14 @@ from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
+from isal import isal_zlib
 from numpy.typing import NDArray
 
 from jenga_stream.pipeline import FrameResult
 from recorders.style import (
     CODE_BACKGROUND,
+    CODE_GAP,
     FATE_COLOURS,
-    MOSAIC_GAP,
     code_colour_index,
     code_mosaic,
     code_palette,
@@ -53,6 +54,13 @@ MASK_PALETTE = np.zeros((256, 3), np.uint8)  # class id -> RGB; 0 black (transpa
 for _reason, _cls in FATE_CLASS.items():
     MASK_PALETTE[_cls] = FATE_COLOURS[_reason]
 MASK_PALETTE[OTHER_CLASS] = (255, 255, 255)
+MASK_PALETTE.flags.writeable = False
+
+
+def fate_classes(reasons: tuple[str, ...]) -> NDArray[np.uint8]:
+    """(N,) class id of each reason; ``MASK_PALETTE[fate_classes(r)]`` is their colours
+    as one (N, 3) array (cheaper for the SDKs than a list of tuples)."""
+    return np.fromiter((FATE_CLASS.get(r, OTHER_CLASS) for r in reasons), np.uint8, len(reasons))
 
 
 def fate_label_image(
@@ -91,8 +99,9 @@ def code_index_mosaic(result: FrameResult, bits: int) -> NDArray[np.uint8]:
     (:func:`recorders.style.code_colour_index`), (1, 1) background when there are none."""
     if len(result) == 0:
         return np.full((1, 1), CODE_BACKGROUND, np.uint8)
-    mosaic, _ = code_mosaic(result.poses.codes, MOSAIC_GAP)
-    return code_colour_index(mosaic, bits)
+    # index the tiles, then tile the bytes: the same image as indexing the int32 mosaic
+    mosaic, _ = code_mosaic(code_colour_index(result.poses.codes, bits), CODE_GAP)
+    return mosaic
 
 
 def code_image(result: FrameResult, bits: int) -> NDArray[np.uint8]:
@@ -107,28 +116,24 @@ def palette_png(
     ``transparent``: the index drawn fully transparent. Every index must be below the
     palette's length.
 
-    Written by hand (chunks + one zlib stream, filter "none", level 1): these images are
-    mostly flat, and PIL's encoder costs ~2x as much for the same bytes."""
+    Written by hand (chunks + one zlib stream, filter "none", ISA-L level 1): these images
+    are mostly flat; PIL's encoder costs ~2x zlib level 1, which costs ~4x ISA-L's
+    (0.8 against 0.2 ms for a frame's code mosaic, and ~10% more bytes)."""
     h, w = index.shape
     n_colours = len(palette) // 3
-    if n_colours <= 16:  # 4 bits a pixel: half the bytes to deflate (the fate masks)
-        depth = 4
-        pairs = np.zeros((h, w + (w & 1)), np.uint8)
-        pairs[:, :w] = index
-        packed = ((pairs[:, 0::2] << 4) | pairs[:, 1::2]).astype(np.uint8)
-    else:
-        depth, packed = 8, index
-    rows = np.zeros((h, packed.shape[1] + 1), np.uint8)  # filter byte 0, then the row
-    rows[:, 1:] = packed
+    # 8 bits a pixel, whatever the palette: packing the fate masks to 4 bits cost 3x the
+    # deflate it saved (0.55 against 0.16 ms, for 15% fewer bytes)
+    rows = np.zeros((h, w + 1), np.uint8)  # filter byte 0, then the row
+    rows[:, 1:] = index
     chunks = [
-        (b"IHDR", struct.pack(">IIBBBBB", w, h, depth, 3, 0, 0, 0)),
+        (b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 3, 0, 0, 0)),
         (b"PLTE", bytes(palette)),
     ]
     if transparent is not None:
         alpha = np.full(n_colours, 255, np.uint8)
         alpha[transparent] = 0
         chunks.append((b"tRNS", alpha[: transparent + 1].tobytes()))
-    chunks += [(b"IDAT", zlib.compress(rows.tobytes(), 1)), (b"IEND", b"")]
+    chunks += [(b"IDAT", isal_zlib.compress(rows, 1)), (b"IEND", b"")]
     out = [b"\x89PNG\r\n\x1a\n"]
     for tag, body in chunks:
         crc = zlib.crc32(body, zlib.crc32(tag))

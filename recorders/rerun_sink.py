@@ -68,7 +68,7 @@ from jenga_stream.gravity import GravityEstimate
 from jenga_stream.objects import NF_SIZE_M
 from jenga_stream.selection.filters import ObjectBox, gravity_frame
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
-from recorders.renderings import FATE_CLASS, OTHER_CLASS, pngs
+from recorders.renderings import FATE_CLASS, MASK_PALETTE, OTHER_CLASS, fate_classes, pngs
 from recorders.style import (
     FATE_COLOURS,
     FATE_LABELS,
@@ -109,6 +109,8 @@ def viewer_url(bind: str, port: int | None) -> str:
 CAMERA_UP = np.array([0.0, -1.0, 0.0])  # OpenCV optical frame: image up is -y
 PICK_ARROW_M = 0.10
 MASK_OPACITY = 0.6  # the fate-coloured masks over the camera image
+_TRUTH_GRASPABLE = np.array([255, 255, 255, 160])  # GT boxes: white, fainter grey if not
+_TRUTH_OTHER = np.array([140, 140, 140, 110])
 TEXT_LEVELS = {"WARNING": "WARN", "FATAL": "CRITICAL", "ERR": "ERROR"}
 
 
@@ -358,17 +360,22 @@ class RerunSink:
         self, frame: CameraFrame, result: FrameResult, gravity: GravityEstimate | None
     ) -> None:
         reasons = result.selection.reasons
+        classes = fate_classes(reasons)
         rank = {int(i): r for r, i in enumerate(result.selection.picks)}
-        self._log_boxes(result, reasons, rank)
-        self._log_masks(result, reasons)
-        self._log_codes(result, reasons)
-        self._log_world(frame, result, gravity, reasons, rank)
+        self._log_boxes(result, reasons, classes, rank)
+        self._log_masks(result)
+        self._log_codes(result, classes)
+        self._log_world(frame, result, gravity, classes, rank)
         self._scalar("counts/detections", float(len(result)))
         self._scalar("counts/picks", float(len(rank)))
         self._log_summary(frame.index, result, reasons)
 
     def _log_boxes(
-        self, result: FrameResult, reasons: tuple[str, ...], rank: Mapping[int, int]
+        self,
+        result: FrameResult,
+        reasons: tuple[str, ...],
+        classes: NDArray[np.uint8],
+        rank: Mapping[int, int],
     ) -> None:
         n = len(result)
         labels = [
@@ -380,13 +387,13 @@ class RerunSink:
             rr.Boxes2D(
                 array=np.asarray(result.detections.xyxy, dtype=np.float32).reshape(n, 4),
                 array_format=rr.Box2DFormat.XYXY,
-                colors=[fate_colour(r) for r in reasons],
+                colors=MASK_PALETTE[classes],
                 labels=labels,
-                class_ids=[FATE_CLASS.get(r, OTHER_CLASS) for r in reasons],
+                class_ids=classes,
             ),
         )
 
-    def _log_masks(self, result: FrameResult, reasons: tuple[str, ...]) -> None:
+    def _log_masks(self, result: FrameResult) -> None:
         # a palette PNG with a transparent background (shared with the MCAP sink): a raw
         # label image would be ~300 kB a frame held in the SDK's batch
         self.rec.log(
@@ -399,7 +406,7 @@ class RerunSink:
             ),
         )
 
-    def _log_codes(self, result: FrameResult, reasons: tuple[str, ...]) -> None:
+    def _log_codes(self, result: FrameResult, classes: NDArray[np.uint8]) -> None:
         codes = result.poses.codes
         if len(codes) == 0:
             self.rec.log(CODES, rr.Clear(recursive=True))
@@ -413,7 +420,7 @@ class RerunSink:
             rr.Boxes2D(
                 mins=origins,
                 sizes=np.full((len(origins), 2), n, dtype=np.float32),
-                colors=[fate_colour(r) for r in reasons],
+                colors=MASK_PALETTE[classes],
                 labels=[f"#{i}" for i in range(len(origins))],
             ),
         )
@@ -423,7 +430,7 @@ class RerunSink:
         frame: CameraFrame,
         result: FrameResult,
         gravity: GravityEstimate | None,
-        reasons: tuple[str, ...],
+        classes: NDArray[np.uint8],
         rank: Mapping[int, int],
     ) -> None:
         poses = result.poses
@@ -439,9 +446,9 @@ class RerunSink:
                 centers=centres,
                 half_sizes=np.tile(self._half, (len(ok), 1)),
                 quaternions=quats_xyzw(rot),
-                colors=[fate_colour(reasons[i]) for i in ok],
+                colors=MASK_PALETTE[classes[ok]],
                 labels=[f"#{i}" for i in ok],
-                class_ids=[FATE_CLASS.get(reasons[i], OTHER_CLASS) for i in ok],
+                class_ids=classes[ok],
             ),
         )
         self._log_picks(centres, rot, ok, rank, result.track_ids)
@@ -523,7 +530,7 @@ class RerunSink:
                 centers=centres,
                 half_sizes=np.tile(self._half, (len(centres), 1)),
                 quaternions=quats_xyzw(rot),
-                colors=[(255, 255, 255, 160) if g else (140, 140, 140, 110) for g in grasp],
+                colors=np.where(grasp[:, None], _TRUTH_GRASPABLE, _TRUTH_OTHER).astype(np.uint8),
                 radii=0.001,
             ),
         )

@@ -3,6 +3,9 @@ the false colours of code images and the mosaic that tiles them."""
 
 from __future__ import annotations
 
+from functools import cache
+from typing import TypeVar
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -72,10 +75,12 @@ def mosaic_origins(count: int, n: int) -> NDArray[np.float32]:
     )
 
 
-def code_mosaic(
-    tiles: NDArray[np.int32], fill: int
-) -> tuple[NDArray[np.int32], NDArray[np.float32]]:
-    """(N, n, n) tiles -> (mosaic with ``fill`` between tiles, :func:`mosaic_origins`)."""
+_Tile = TypeVar("_Tile", bound=np.generic)
+
+
+def code_mosaic(tiles: NDArray[_Tile], fill: int) -> tuple[NDArray[_Tile], NDArray[np.float32]]:
+    """(N, n, n) tiles -> (mosaic of their dtype with ``fill`` between tiles,
+    :func:`mosaic_origins`)."""
     count, n = tiles.shape[0], tiles.shape[1]
     cols = min(MOSAIC_COLUMNS, count)
     rows = -(-count // MOSAIC_COLUMNS)
@@ -89,8 +94,27 @@ def code_mosaic(
 
 def code_colour_index(codes: NDArray[np.int32], bits: int) -> NDArray[np.uint8]:
     """Code image(s) -> palette index: a code's 7 leading bits (0..127), then
-    ``CODE_BACKGROUND`` for -1 and ``CODE_GAP`` for the mosaic gap."""
-    c = np.asarray(codes, dtype=np.int32)
+    ``CODE_BACKGROUND`` for -1 and ``CODE_GAP`` for the mosaic gap. Codes lie in
+    [-2, 2**bits): one gather from a table of every code (a sink pays this per frame)."""
+    c = np.asarray(codes)
+    if bits > _LUT_MAX_BITS:
+        return _colour_index(c, bits)
+    return np.take(_code_lut(bits), c)  # -1 and -2 index the table's last two entries
+
+
+_LUT_MAX_BITS = 20  # a 1 MB table
+
+
+@cache
+def _code_lut(bits: int) -> NDArray[np.uint8]:
+    lut = _colour_index(np.arange(-2, 2**bits, dtype=np.int64), bits)
+    lut = np.roll(lut, -2)  # code k at k, then -2 and -1 last: negative indices need no shift
+    lut.flags.writeable = False
+    return lut
+
+
+def _colour_index(codes: NDArray[np.integer], bits: int) -> NDArray[np.uint8]:
+    c = np.asarray(codes, dtype=np.int64)
     top = (c >> max(bits - CODE_COLOUR_BITS, 0)) & (_N_CODE_COLOURS - 1)
     idx = np.where(c >= 0, top, np.where(c == MOSAIC_GAP, CODE_GAP, CODE_BACKGROUND))
     return idx.astype(np.uint8)

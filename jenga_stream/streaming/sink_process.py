@@ -104,7 +104,29 @@ def unpack(result: FrameResult | None, packed: _PackedMasks | None) -> FrameResu
     return replace(result, poses=replace(result.poses, masks=masks))
 
 
-def _child(specs: Sequence[SinkSpec], inbox: Any, outbox: Any, nice: int) -> None:
+#: How the child yields the CPU to the pipeline (its threads inherit it: the SDKs'
+#: writer and compression threads too).
+#: - "idle": Linux SCHED_IDLE, it runs only on CPU time nothing else wants. On a
+#:   2-core box the pipeline leaves ~0.6 core idle a frame, ~6x what the sinks use.
+#: - "nice": niceness +10 (where SCHED_IDLE does not exist, "idle" falls back to it).
+#: - "normal": as the parent.
+#: Measured with bench/stream.py in one interleaved run: docs/streaming.md. Either
+#: lowered priority starves on a machine that other work saturates; then the queue is
+#: full and the pipeline waits for the sinks (nothing is dropped).
+PRIORITIES = ("idle", "nice", "normal")
+
+
+def _lower_priority(priority: str) -> None:
+    if priority == "idle" and hasattr(os, "sched_setscheduler"):
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+            return
+    if priority in ("idle", "nice"):
+        with contextlib.suppress(OSError):
+            os.nice(10)
+
+
+def _child(specs: Sequence[SinkSpec], inbox: Any, outbox: Any, priority: str) -> None:
     """Build the sinks, write what arrives, close them; report failures and busy time.
 
     Ctrl-C and SIGTERM reach the whole process group: the child ignores them, and the
@@ -114,9 +136,7 @@ def _child(specs: Sequence[SinkSpec], inbox: Any, outbox: Any, nice: int) -> Non
     for number in (signal.SIGINT, signal.SIGTERM):
         signal.signal(number, signal.SIG_IGN)
     parent = os.getppid()
-    if nice:
-        with contextlib.suppress(OSError):
-            os.nice(nice)
+    _lower_priority(priority)
     sinks: list[Sink] = []
     failed = False
     busy = 0.0
@@ -176,11 +196,13 @@ class SinkProcess:
         specs: Sequence[SinkSpec],
         *,
         depth: int = 2,
-        nice: int = 10,
+        priority: str = "idle",
         start_timeout_s: float = 120.0,
     ) -> None:
-        """``nice``: the child's niceness increment: it then takes the CPU the pipeline
-        leaves idle rather than competing with the networks' threads."""
+        """``priority``: one of :data:`PRIORITIES`, how the child leaves the CPU to the
+        pipeline's threads."""
+        if priority not in PRIORITIES:
+            raise ValueError(f"priority must be one of {PRIORITIES}, not {priority!r}")
         # spawn, not fork: the parent runs torch and OpenCV thread pools
         ctx = mp.get_context("spawn")
         self._inbox: Any = ctx.Queue(maxsize=max(1, depth))
@@ -191,7 +213,7 @@ class SinkProcess:
         self.cpu_s = 0.0  # the child's CPU time after it started (known after close)
         self._process = ctx.Process(
             target=_child,
-            args=(list(specs), self._inbox, self._outbox, nice),
+            args=(list(specs), self._inbox, self._outbox, priority),
             name="sinks",
             daemon=True,
         )

@@ -454,7 +454,7 @@ def test_code_mosaic_places_tiles_by_index() -> None:
     assert (mosaic[:, 4 : 4 + gap] == style.MOSAIC_GAP).all()
 
 
-@pytest.mark.parametrize("bits", [17, 9, 6])
+@pytest.mark.parametrize("bits", [17, 9, 6, 22])  # 22: above the lookup table's reach
 def test_the_fast_code_colouring_matches_the_shared_style(bits: int) -> None:
     codes = np.random.default_rng(bits).integers(-1, 2**bits, (3, 64, 64)).astype(np.int32)
     np.testing.assert_array_equal(colour_codes(codes, bits), code_colours(codes, bits))

@@ -30,6 +30,8 @@ class ProbeSink:
                 "call": "write",
                 "frame": frame,
                 "pid": os.getpid(),
+                "policy": os.sched_getscheduler(0) if hasattr(os, "sched_getscheduler") else None,
+                "nice": os.nice(0),
                 "timings": dict(timings),
                 "masks": None if masks is None else [list(masks.shape), digest(masks)],
                 "picks": None if result is None else [int(i) for i in result.selection.picks],

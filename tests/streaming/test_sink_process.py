@@ -52,6 +52,8 @@ def test_writes_and_diagnostics_arrive_in_order_in_another_process(tmp_path: Pat
         writes = [g for g in got if g["call"] == "write"]
         assert [w["frame"] for w in writes] == list(range(6))
         assert all(w["pid"] != os.getpid() for w in writes)
+        if hasattr(os, "SCHED_IDLE"):  # the default: only the CPU nothing else wants
+            assert all(w["policy"] == os.SCHED_IDLE for w in writes)
         assert [w["timings"] for w in writes] == [{"total": float(i)} for i in range(6)]
         for w, r in zip(writes, results, strict=True):
             if w["frame"] == 2:
@@ -62,6 +64,20 @@ def test_writes_and_diagnostics_arrive_in_order_in_another_process(tmp_path: Pat
     assert sinks.cpu_s >= 0.0
     with pytest.raises(RuntimeError, match="closed"):
         sinks.write(99, None, None, {})  # type: ignore[arg-type]
+
+
+def test_the_nice_priority_lowers_the_child_and_a_bad_one_is_refused(tmp_path: Path) -> None:
+    (result,) = _results(1)
+    path = tmp_path / "a.jsonl"
+    sinks = SinkProcess([SinkSpec(ProbeSink, (path,))], priority="nice")
+    sinks.write(0, result, None, {})  # type: ignore[arg-type]
+    sinks.close()
+    (write,) = [g for g in read(path) if g["call"] == "write"]
+    assert write["nice"] == min(os.nice(0) + 10, 19)
+    if hasattr(os, "sched_getscheduler"):
+        assert write["policy"] == os.sched_getscheduler(0)  # not idle
+    with pytest.raises(ValueError, match="priority must be one of"):
+        SinkProcess([SinkSpec(ProbeSink, (path,))], priority="low")
 
 
 def test_a_failing_sink_is_reported_and_every_sink_still_closes(tmp_path: Path) -> None:
