@@ -22,7 +22,8 @@ from jenga_stream.dataset.reader import ImageTruth, iter_split
 from jenga_stream.detector.data import load_rgb
 from jenga_stream.evaluation.predictions import Candidates, write_predictions
 from jenga_stream.gravity import GravityEstimate
-from jenga_stream.pipeline import FrameResult, Pipeline
+from jenga_stream.pipeline import Pipeline
+from jenga_stream.results import FrameResult
 
 COLUMNS = (
     "visib_ratio",

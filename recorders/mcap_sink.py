@@ -73,7 +73,7 @@ from foxglove.messages import (
 
 from jenga_stream.geometry import quat_xyzw, quats_xyzw, world_from_camera_rotation
 from jenga_stream.gravity import GravityEstimate
-from jenga_stream.pipeline import FrameResult
+from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
 from recorders.renderings import pngs
 from recorders.style import (

@@ -23,7 +23,7 @@ import numpy as np
 from isal import isal_zlib
 from numpy.typing import NDArray
 
-from jenga_stream.pipeline import FrameResult
+from jenga_stream.results import FrameResult
 from recorders.style import (
     CODE_BACKGROUND,
     CODE_GAP,

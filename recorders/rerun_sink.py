@@ -77,7 +77,7 @@ from recorders.style import (
 )
 
 if TYPE_CHECKING:  # the pipeline pulls in torch; the sink only reads its result
-    from jenga_stream.pipeline import FrameResult
+    from jenga_stream.results import FrameResult
 
 F64 = NDArray[np.float64]
 

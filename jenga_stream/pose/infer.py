@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,27 +19,11 @@ from jenga_stream.pose.config import PoseConfig
 from jenga_stream.pose.decoding import PoseEstimate, RoI, level_centres, prefix_points, solve_pnp
 from jenga_stream.pose.depth import AreaDepthConfig, depth_scales
 from jenga_stream.pose.model import RoiUNet
+from jenga_stream.pose.poses import Poses
 from jenga_stream.pose.samples import crop
 from jenga_stream.weights_io import file_id, load_weights
 
 WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "pose.pt"
-
-
-@dataclass(frozen=True)
-class Poses:
-    """Stage-2 output for N boxes (struct of arrays)."""
-
-    cam_from_obj: NDArray[np.float64]  # (N, 4, 4) metres
-    ok: NDArray[np.bool_]  # (N,) PnP succeeded
-    n_inliers: NDArray[np.int64]  # (N,)
-    confidence: NDArray[np.float64]  # (N,) inlier ratio
-    masks: NDArray[np.bool_]  # (N, H, W) visible mask in the full image
-    codes: NDArray[np.int32]  # (N, n, n) code image, -1 outside the predicted mask
-    rois: tuple[RoI, ...]
-    timings_ms: dict[str, float]
-
-    def __len__(self) -> int:
-        return len(self.ok)
 
 
 class PoseEstimator:

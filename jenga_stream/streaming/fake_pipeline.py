@@ -27,7 +27,7 @@ from jenga_stream.objects import cuboid_model
 from jenga_stream.pipeline import FrameResult, select_poses
 from jenga_stream.pose.config import PoseConfig
 from jenga_stream.pose.decoding import RoI
-from jenga_stream.pose.infer import Poses
+from jenga_stream.pose.poses import Poses
 from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import SelectionConfig
 

@@ -236,7 +236,8 @@ def _decompress(head: _ChunkHead, data: bytes, cap: int) -> tuple[bytes, bool, i
     out_b = d.decompress(data, max_length=cap + 1)
     if len(out_b) > cap:
         raise _Bad(f"chunk decompresses to more than {cap} bytes")
-    used = len(data) - len(d.unused_data) if d.eof else len(data)
+    # python-lz4 leaves unused_data None when the frame ends exactly at the data's end
+    used = len(data) - len(d.unused_data or b"") if d.eof else len(data)
     return out_b, bool(d.eof), used
 
 

@@ -22,7 +22,8 @@ from types import FrameType
 
 from jenga_stream.evaluation.errors import error_model_of
 from jenga_stream.gravity import GravityFilter
-from jenga_stream.pipeline import FrameResult, Pipeline
+from jenga_stream.pipeline import Pipeline
+from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
 from jenga_stream.streaming.run_summary import RunSummary
 from jenga_stream.streaming.selection_score import SelectionScore

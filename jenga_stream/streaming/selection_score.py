@@ -16,7 +16,7 @@ import numpy as np
 from jenga_stream.evaluation import errors
 from jenga_stream.evaluation.errors import ErrorModel
 from jenga_stream.evaluation.matching import THRESHOLDS, match_image
-from jenga_stream.pipeline import FrameResult
+from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import FrameTruth
 
 

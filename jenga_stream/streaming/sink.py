@@ -7,7 +7,7 @@ from collections.abc import Mapping
 from typing import Protocol
 
 from jenga_stream.gravity import GravityEstimate
-from jenga_stream.pipeline import FrameResult
+from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
 
 

@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from jenga_stream.gravity import GravityEstimate
-from jenga_stream.pipeline import FrameResult
+from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
 from jenga_stream.streaming.sink import Sink
 from jenga_stream.streaming.sink_thread import SinkCloseError

@@ -22,7 +22,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from jenga_stream.gravity import GravityEstimate
-from jenga_stream.pipeline import FrameResult
+from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
 from jenga_stream.streaming.sink import Sink
 

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
-from jenga_stream.pipeline import FrameResult
+from jenga_stream.results import FrameResult
 from jenga_stream.selection.select import NOT_A_HYPOTHESIS, NOT_TOP_K, PICKED, REASONS
 
 F64 = NDArray[np.float64]

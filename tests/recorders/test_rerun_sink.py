@@ -19,9 +19,9 @@ from scipy.spatial.transform import Rotation
 from jenga_stream.detections import Detections
 from jenga_stream.geometry import invert, look_at, make_transform, project, rot_z
 from jenga_stream.gravity import GravityEstimate
-from jenga_stream.pipeline import FrameResult
 from jenga_stream.pose.decoding import RoI
-from jenga_stream.pose.infer import Poses
+from jenga_stream.pose.poses import Poses
+from jenga_stream.results import FrameResult
 from jenga_stream.selection.select import Selection, SelectionConfig
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
 from recorders import rerun_sink, style

@@ -46,8 +46,11 @@ def test_a_chunk_cut_in_half_gives_its_complete_blocks(compression: CompressionT
     assert "truncated" in text and f"recovered {len(times)} messages" in text
 
 
-def test_a_complete_file_reads_whole() -> None:
-    times, stats, sc = _scan(_file(50, chunk=4096))
+@pytest.mark.parametrize(
+    "compression", [CompressionType.ZSTD, CompressionType.LZ4, CompressionType.NONE]
+)
+def test_a_complete_file_reads_whole(compression: CompressionType) -> None:
+    times, stats, sc = _scan(_file(50, chunk=4096, compression=compression))
     assert times == list(range(50)) and sc.report.complete and not sc.report.truncated
     assert not stats
 

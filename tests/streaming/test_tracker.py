@@ -8,7 +8,7 @@ from jenga_stream.detections import Detections
 from jenga_stream.geometry import invert, look_at, make_transform
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import FrameResult, select_poses
-from jenga_stream.pose.infer import Poses
+from jenga_stream.pose.poses import Poses
 from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import SelectionConfig
 from jenga_stream.streaming.tracker import PickTracker
