@@ -21,7 +21,8 @@ setup: $(STAMP)
 demo: setup
 	mkdir -p out/demo
 	$(VENV)/bin/jenga-stream replay recordings/sample.mcap --rrd out/demo/sample.rrd \
-		--mcap out/demo/sample_annotated.mcap --summary out/demo/summary.json --force
+		--mcap out/demo/sample_annotated.mcap --summary out/demo/summary.json --force \
+		--sink-process
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -95,6 +95,9 @@ class RunSummary:
     # sink_process.py): their own ms per frame, mean
     # (the "sinks" stage is then the time the frame loop waited for them)
     sink_worker_ms: float | None = None
+    #: a sink process's CPU a frame (its wall time above includes waiting for the CPU
+    #: at its lowered priority)
+    sink_cpu_ms: float | None = None
 
     def add_timings(self, timings: Mapping[str, float]) -> None:
         for k, v in timings.items():
@@ -120,8 +123,9 @@ class RunSummary:
             stages = ", ".join(f"{k} {v.median():.1f}" for k, v in self.stage_ms.items() if len(v))
             lines.append(f"ms per stage (p50): {stages}")
         if self.sink_worker_ms is not None:
+            cpu = "" if self.sink_cpu_ms is None else f", {self.sink_cpu_ms:.1f} ms of it CPU"
             lines.append(
-                f"sinks off the loop: {self.sink_worker_ms:.1f} ms a frame of their own "
+                f"sinks off the loop: {self.sink_worker_ms:.1f} ms a frame of their own{cpu} "
                 f"(the frame loop waited {self.stage_p50('sinks', 0.0):.1f} ms, p50)"
             )
         if self.frames and self.wall_s:
@@ -166,4 +170,5 @@ class RunSummary:
             "tracking": self.tracking,
             "selection_vs_truth": self.selection_vs_truth,
             "sink_worker_ms": self.sink_worker_ms,
+            "sink_cpu_ms": self.sink_cpu_ms,
         }

@@ -214,6 +214,8 @@ class Runner:
                 if worker is not None:
                     n = self.summary.frames + self.summary.skipped
                     self.summary.sink_worker_ms = 1000 * float(worker.busy_s) / max(n, 1)
+                    if hasattr(worker, "cpu_s"):  # a sink process: its CPU, apart from waits
+                        self.summary.sink_cpu_ms = 1000 * float(worker.cpu_s) / max(n, 1)
             finally:  # also when a sink failed to close: leave no handler of ours behind
                 for number, handler in previous.items():
                     signal.signal(number, handler)  # type: ignore[arg-type]

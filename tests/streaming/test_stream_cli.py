@@ -281,6 +281,9 @@ def test_the_sink_process_writes_the_same_picks_as_the_worker_thread(
         rrd, mcap = tmp_path / f"p{len(flag)}.rrd", tmp_path / f"p{len(flag)}.mcap"
         args = ["replay", str(recordings["ros2"]), "--rrd", str(rrd), "--mcap", str(mcap)]
         assert main([*args, "--max-frames", "3", "--no-progress", *flag]) == 0
+        printed = capsys.readouterr()
+        # the sink process's own CPU a frame, beside its wall time (waits included)
+        assert ("ms of it CPU" in printed.out + printed.err) == bool(flag)
         assert_outputs_readable(rrd, mcap, 3)
         with open(mcap, "rb") as f:
             picks[flag] = [
