@@ -10,8 +10,12 @@ figures that also count the sinks' background threads or process (compression, f
 writes) and their effect on the pipeline: the frame loop's wall time per frame (until
 the last frame is handed to the sinks), the whole run's (with the sinks' close, which
 waits for what they still have queued), and CPU time per frame (the process's, plus a
-sink process's after its start), each relative to the run without sinks. Outputs go
-to a temporary directory.
+sink process's after its start), each relative to the 'none' run before it. The closing
+summary gives, per variant, the median over its runs against the mean of the 'none'
+runs just before and just after each (the VM's speed drifts; alternate the variants,
+``--rounds`` repeats the list). Outputs go to a temporary directory.
+
+    python bench/stream.py --repeat 1 --rounds 5 --variants none,both-thread,none,both-process
 """
 
 from __future__ import annotations

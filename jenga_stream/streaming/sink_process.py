@@ -7,7 +7,8 @@ sinks' ~10 ms of CPU a frame would fit into; but on a worker thread
 Foxglove messages, JSON) and holds the GIL, which stalls the pipeline's own Python
 (PnP loops, rasters, the selection) for as long. A child process has its own
 interpreter: only the transfer (a pickle of the frame and the result, ~1-2 MB) is
-paid in the pipeline's process.
+paid in the pipeline's process. At its default priority (:data:`PRIORITIES`, "idle")
+the child also keeps off the CPU the pipeline's threads want.
 
 The sinks are built in the child from :class:`SinkSpec` (a class and its arguments),
 so nothing that owns a file or a socket crosses the process boundary. Order is
