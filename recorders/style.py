@@ -99,7 +99,9 @@ def code_colour_index(codes: NDArray[np.int32], bits: int) -> NDArray[np.uint8]:
     c = np.asarray(codes)
     if bits > _LUT_MAX_BITS:
         return _colour_index(c, bits)
-    return np.take(_code_lut(bits), c)  # -1 and -2 index the table's last two entries
+    # -1 and -2 index the table's last two entries; "wrap": a code from a model with more
+    # bits than ``bits`` gets some colour, not an IndexError in a sink
+    return np.take(_code_lut(bits), c, mode="wrap")
 
 
 _LUT_MAX_BITS = 20  # a 1 MB table
