@@ -2,6 +2,8 @@
 raised in the caller, every sink closed."""
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +22,17 @@ def _results(n: int) -> list:
     pipe = FakePipeline()
     rgb = np.zeros((480, 640, 3), np.uint8)
     return [pipe(rgb, K, GravityEstimate.from_up(np.array([0.0, -1.0, 0.0]))) for _ in range(n)]
+
+
+def test_the_sinks_and_the_results_load_without_torch() -> None:
+    # the sink process imports these to unpickle results and build its sinks: importing
+    # the networks (torch) would cost it seconds at every start
+    code = (
+        "import sys, recorders.mcap_sink, recorders.rerun_sink, jenga_stream.results, "
+        "jenga_stream.streaming.sink_process; print('torch' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
 
 
 def test_packing_keeps_the_masks_and_sends_only_their_windows() -> None:
