@@ -72,7 +72,7 @@ def main() -> None:
         for v_index, variant in enumerate(args.variants.split(",") * args.rounds):
             for run in range(args.repeat):
                 base_name, _, priority = variant.removesuffix("-thread").partition("-process")
-                in_process = variant != base_name and not variant.endswith("-thread")
+                in_process = "-process" in variant
                 specs = [
                     SinkSpec(
                         make,

@@ -13,6 +13,11 @@ class StreamError(Exception):
     """A problem with the user's input: one line on stderr, exit status 2."""
 
 
+#: streaming.sink_process.PRIORITIES, written out: importing that module here would
+#: cost every command ~0.9 s (a test keeps the two equal)
+SINK_PRIORITIES = ("idle", "nice", "normal")
+
+
 def _outputs(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rrd", type=Path, default=None, help="Rerun recording to write")
     p.add_argument("--mcap", type=Path, default=None, help="annotated output MCAP to write")
@@ -42,7 +47,7 @@ def _outputs(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--sink-priority",
-        choices=("idle", "nice", "normal"),
+        choices=SINK_PRIORITIES,
         default="idle",
         help="with --sink-process: idle (SCHED_IDLE: only CPU time nothing else wants; the "
         "default), nice (+10), or normal. On a machine that other work keeps busy, idle sinks "

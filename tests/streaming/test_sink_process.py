@@ -35,6 +35,13 @@ def test_the_sinks_and_the_results_load_without_torch() -> None:
     assert out.stdout.strip() == "False"
 
 
+def test_the_cli_offers_exactly_the_sink_process_priorities() -> None:
+    from jenga_stream.cli_stream import SINK_PRIORITIES
+    from jenga_stream.streaming.sink_process import PRIORITIES
+
+    assert SINK_PRIORITIES == PRIORITIES
+
+
 def test_packing_keeps_the_masks_and_sends_only_their_windows() -> None:
     (result,) = _results(1)
     lean, packed = pack(result)
