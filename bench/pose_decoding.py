@@ -106,9 +106,8 @@ def main() -> None:
         )
         ok_adds, recalls, secs = [], [], 0.0
         for rgb, inst, out in cached:
-            prob, bit_logits = out
-            decoded = (prob, *est.read_codes(bit_logits))  # this setting's bit margin
-            est.network = lambda _rgb, _rois, d=decoded: d  # type: ignore[method-assign]
+            # the cached logits; the codes are read with this setting's bit margin
+            est.logits = lambda _rgb, _rois, d=out: d  # type: ignore[method-assign,misc]
             t = time.perf_counter()
             r = est(
                 rgb,

@@ -61,6 +61,17 @@ class PoseEstimate:
         return self.n_inliers / self.n_correspondences if self.n_correspondences else 0.0
 
 
+def cells_uv(rois: list[RoI], n: int, which: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> F64:
+    """(P, 2) OpenCV pixel coordinates of cells (row, col) of RoIs ``which`` on n x n maps:
+    ``rois[which[p]].cell_centres(n)[rows[p], cols[p]]``, bit for bit, for many RoIs at once."""
+    geo = np.array([(r.x0, r.y0, r.side) for r in rois], np.float64).reshape(-1, 3)[which]
+    x0, y0, side = geo[:, 0], geo[:, 1], geo[:, 2]
+    # the same operations in the same order as RoI.cell_centres (so equal bits)
+    u = x0 + ((cols + 0.5) * side / n - 0.5)
+    v = y0 + ((rows + 0.5) * side / n - 0.5)
+    return np.stack([u, v], axis=-1)
+
+
 def correspondences(
     mask: np.ndarray, codes: np.ndarray, roi: RoI, code: SurfaceCode
 ) -> tuple[F64, F64]:
@@ -130,6 +141,30 @@ def solve_pnp(
     proj, _ = cv2.projectPoints(obj, rvec, tvec, k, None)
     n_in = int((np.linalg.norm(proj.reshape(-1, 2) - img, axis=1) < reprojection_px).sum())
     return PoseEstimate(make_transform(cv2.Rodrigues(rvec)[0], tvec.ravel()), len(obj), n_in, True)
+
+
+def read_codes(
+    bit_logits: np.ndarray, bit_margin: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(codes, confident leading bits), each of shape ``bit_logits.shape[:-1]``, of bit
+    logits with the bits on the last axis, most significant first.
+
+    A bit is sure when ``|sigmoid(l) - 0.5| >= bit_margin``; the depth is the number of
+    sure bits before the first unsure one (all bits when every bit is sure).
+    """
+    bits = bit_logits.shape[-1]
+    # a code is the dot product of its bits with the powers of two: one BLAS call, exact
+    # in float32 up to 24 bits (~8x cheaper than an int64 einsum over the bits)
+    dtype = np.float32 if bits <= 24 else np.float64
+    weights = 2.0 ** np.arange(bits - 1, -1, -1, dtype=dtype)
+    codes = np.matmul((bit_logits > 0).astype(dtype), weights)
+    # |sigmoid(l) - 0.5| >= margin  <=>  |l| >= logit(0.5 + margin)
+    thr = float(np.log((0.5 + bit_margin) / (0.5 - bit_margin)))
+    unsure = np.matmul((np.abs(bit_logits) < thr).astype(dtype), weights)
+    # the first unsure bit is the highest set bit of ``unsure``: its bit length is frexp's
+    # exponent (0 for 0, every bit sure)
+    depth = bits - np.frexp(unsure)[1]
+    return codes.astype(np.int64), depth.astype(np.int64)
 
 
 def level_centres(centres: F64) -> list[F64]:

@@ -16,7 +16,15 @@ from jenga_stream.detections import Detections
 from jenga_stream.detector.model import fuse_batchnorm
 from jenga_stream.objects import ObjectModel, model_from_source
 from jenga_stream.pose.config import PoseConfig
-from jenga_stream.pose.decoding import PoseEstimate, RoI, level_centres, prefix_points, solve_pnp
+from jenga_stream.pose.decoding import (
+    PoseEstimate,
+    RoI,
+    cells_uv,
+    level_centres,
+    prefix_points,
+    read_codes,
+    solve_pnp,
+)
 from jenga_stream.pose.depth import AreaDepthConfig, depth_scales
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.poses import Poses
@@ -78,11 +86,12 @@ class PoseEstimator:
 
     @torch.inference_mode()
     def logits(self, rgb: np.ndarray, rois: list[RoI]) -> tuple[np.ndarray, np.ndarray]:
-        """(mask probabilities (N, n, n), bit logits (N, bits, n, n)) for the RoIs."""
+        """(mask probabilities (N, n, n), bit logits (N, n, n, bits), channel last) for
+        the RoIs."""
         m = self.config.model
         if not rois:
             z = np.zeros((0, m.output_size, m.output_size), np.float32)
-            return z, np.zeros((0, m.bits, m.output_size, m.output_size), np.float32)
+            return z, np.zeros((0, m.output_size, m.output_size, m.bits), np.float32)
         x = torch.from_numpy(np.stack([crop(rgb, r, m.input_size) for r in rois])).permute(
             0, 3, 1, 2
         )
@@ -92,47 +101,36 @@ class PoseEstimator:
             out = self.model(x).float()
         else:
             out = self.model(x)
-        return torch.sigmoid(out[:, 0]).numpy(), out[:, 1:].numpy()
-
-    def read_codes(self, bit_logits: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(codes, confident leading bits), each (N, n, n), of (N, bits, n, n) bit logits."""
-        bits = self.config.model.bits
-        weights = 2 ** np.arange(bits - 1, -1, -1)
-        codes = np.einsum("nbhw,b->nhw", (bit_logits > 0).astype(np.int64), weights)
-        # |sigmoid(l) - 0.5| >= margin  <=>  |l| >= logit(0.5 + margin)
-        thr = float(np.log((0.5 + self.bit_margin) / (0.5 - self.bit_margin)))
-        unsure = np.abs(bit_logits) < thr
-        depth = np.where(unsure.any(axis=1), unsure.argmax(axis=1), bits)
-        return codes, depth
-
-    def network(
-        self, rgb: np.ndarray, rois: list[RoI]
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(mask probabilities, codes, confident leading bits), each (N, n, n), for the RoIs."""
-        prob, bit_logits = self.logits(rgb, rois)
-        return (prob, *self.read_codes(bit_logits))
+        # channel last: a cell's 1 + bits logits side by side (no copy for the NHWC model)
+        y = out.permute(0, 2, 3, 1).contiguous()
+        return torch.sigmoid(y[..., 0]).numpy(), y[..., 1:].numpy()
 
     def __call__(self, rgb: np.ndarray, camera_matrix: np.ndarray, boxes: Detections) -> Poses:
         h, w = rgb.shape[:2]
         n_out = self.config.model.output_size
         rois = [RoI.around(b) for b in boxes.xyxy]
         t0 = time.perf_counter()
-        prob, codes, depth = self.network(rgb, rois)
+        prob, bit_logits = self.logits(rgb, rois)
         t1 = time.perf_counter()
-        masks = np.zeros((len(rois), h, w), bool)
+        # codes are read only where the mask is (a fifth to a half of the cells), for all
+        # RoIs at once; cells come in C order, so RoI by RoI
+        sel = prob > 0.5
+        which, rows, cols = np.nonzero(sel)
+        codes, depth = read_codes(bit_logits[sel], self.bit_margin)
         code_img = np.full((len(rois), n_out, n_out), -1, np.int32)
+        code_img[sel] = codes
+        use = depth >= self.min_bits
+        xyz = prefix_points(codes[use], depth[use], self.level_centres)
+        uv = cells_uv(rois, n_out, which[use], rows[use], cols[use])
+        bounds = np.searchsorted(which[use], np.arange(len(rois) + 1))
+        masks = np.zeros((len(rois), h, w), bool)
 
         def decode(i: int) -> PoseEstimate:
-            roi = rois[i]
-            sel = prob[i] > 0.5
-            code_img[i][sel] = codes[i][sel]
-            use = sel & (depth[i] >= self.min_bits)
-            xyz = prefix_points(codes[i][use], depth[i][use], self.level_centres)
-            uv = roi.cell_centres(n_out)[use]
-            paste_mask(prob[i], roi, w, h, out=masks[i])
+            paste_mask(prob[i], rois[i], w, h, out=masks[i])
+            a, b = bounds[i], bounds[i + 1]
             return solve_pnp(
-                uv,
-                xyz,
+                uv[a:b],
+                xyz[a:b],
                 camera_matrix,
                 max_points=self.max_points,
                 reprojection_px=self.reprojection_px,

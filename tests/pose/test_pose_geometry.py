@@ -143,3 +143,41 @@ def test_prefix_decoding_reads_coarser_groups(code) -> None:
     for c, d, p in zip(codes, depth, pts, strict=True):
         assert np.allclose(p, levels[d][c >> (BITS - d)])
     assert np.allclose(prefix_points(codes, np.full(50, BITS), levels), code.centres[codes])
+
+
+@pytest.mark.parametrize("bits", [BITS, 26])
+def test_codes_and_sure_depth_read_bit_by_bit(bits: int) -> None:
+    from jenga_stream.pose.decoding import read_codes
+
+    margin = 0.25
+    thr = np.log((0.5 + margin) / (0.5 - margin))
+    rng = np.random.default_rng(1)
+    logits = rng.normal(0, 2.5, (7, 5, bits)).astype(np.float32)
+    logits[0, 0] = 5.0  # every bit sure and set
+    logits[0, 1] = -5.0  # every bit sure and clear
+    logits[0, 2, 3] = 0.0  # an exact zero: clear, and unsure
+    logits[0, 3, 0] = np.float32(thr) * 1.0001  # just sure
+    logits[0, 4, :] = 0.1  # the first bit unsure
+    codes, depth = read_codes(logits, margin)
+    assert codes.shape == depth.shape == (7, 5)
+    for idx in np.ndindex(7, 5):
+        bit_values = logits[idx] > 0
+        want = sum(int(b) << (bits - 1 - i) for i, b in enumerate(bit_values))
+        unsure = np.flatnonzero(np.abs(logits[idx]) < thr)
+        assert codes[idx] == want
+        assert depth[idx] == (unsure[0] if len(unsure) else bits)
+    assert codes[0, 0] == 2**bits - 1 and depth[0, 0] == bits
+    assert codes[0, 1] == 0 and depth[0, 4] == 0
+
+
+def test_cells_of_many_rois_at_once_equal_each_roi_s_cell_centres() -> None:
+    from jenga_stream.pose.decoding import cells_uv
+
+    rng = np.random.default_rng(2)
+    rois = [RoI(*rng.uniform([-20, -20, 5], [600, 450, 200])) for _ in range(4)]
+    n = 64
+    sel = rng.random((4, n, n)) < 0.3
+    which, rows, cols = np.nonzero(sel)
+    got = cells_uv(rois, n, which, rows, cols)
+    want = np.concatenate([r.cell_centres(n)[s] for r, s in zip(rois, sel, strict=True)])
+    assert np.array_equal(got, want)  # bit for bit: the PnP sees the same points
