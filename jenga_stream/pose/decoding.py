@@ -153,14 +153,15 @@ def read_codes(
     sure bits before the first unsure one (all bits when every bit is sure).
     """
     bits = bit_logits.shape[-1]
-    # a code is the dot product of its bits with the powers of two: one BLAS call, exact
-    # in float32 up to 24 bits (~8x cheaper than an int64 einsum over the bits)
+    # a code is the dot product of its bits with the powers of two, exact in float32 up
+    # to 24 bits (~8x cheaper than in int64). einsum, not matmul: a BLAS call this size
+    # wakes OpenBLAS's threads, whose spinning then slows the next network by a third
     dtype = np.float32 if bits <= 24 else np.float64
     weights = 2.0 ** np.arange(bits - 1, -1, -1, dtype=dtype)
-    codes = np.matmul((bit_logits > 0).astype(dtype), weights)
+    codes = np.einsum("...b,b->...", (bit_logits > 0).astype(dtype), weights)
     # |sigmoid(l) - 0.5| >= margin  <=>  |l| >= logit(0.5 + margin)
     thr = float(np.log((0.5 + bit_margin) / (0.5 - bit_margin)))
-    unsure = np.matmul((np.abs(bit_logits) < thr).astype(dtype), weights)
+    unsure = np.einsum("...b,b->...", (np.abs(bit_logits) < thr).astype(dtype), weights)
     # the first unsure bit is the highest set bit of ``unsure``: its bit length is frexp's
     # exponent (0 for 0, every bit sure)
     depth = bits - np.frexp(unsure)[1]
