@@ -2,17 +2,20 @@
 against the bf16 (AMX autocast + channels_last) variant, and the shipped variant without
 the mask-area depth correction, side by side in one run.
 
-    python bench/pose.py --data DATA/test [--weights PATH] [--frames 10]
+    python bench/pose.py --data DATA/test [--weights PATH] [--frames 10] [--repeat 3]
 
 RoIs are the GT visible boxes of a rendered split (repeated to reach 40; repeated RoIs
 cover each other, so the depth correction computes every silhouette, then declines them).
+"network": the crops, the forward pass and the mask probabilities; "PnP+mask": reading
+the codes under the masks, the correspondences, RANSAC PnP and refinement, the pasted
+masks and the depth correction. Each frame runs once to warm up on its shape, then
+``--repeat`` times timed; p50 and p90 are over all timed calls.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import time
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -31,6 +34,7 @@ def main() -> None:
     parser.add_argument("--data", type=Path, required=True, help="a BOP split directory")
     parser.add_argument("--weights", type=Path, default=None)
     parser.add_argument("--frames", type=int, default=10)
+    parser.add_argument("--repeat", type=int, default=3, help="timed calls per frame")
     args = parser.parse_args()
     by_image: dict[tuple[int, int], list] = {}
     for inst in read_instances(args.data, min_visib=0.1):
@@ -55,15 +59,16 @@ def main() -> None:
                 )
                 dets = Detections(boxes, np.ones(n_roi, np.float32))
                 est(rgb, insts[0].camera_matrix, dets)  # warm-up on this shape
-                t = time.perf_counter()
-                out = est(rgb, insts[0].camera_matrix, dets)
-                _ = time.perf_counter() - t
-                net.append(out.timings_ms["network"])
-                pnp.append(out.timings_ms["pnp_and_masks"])
+                for _ in range(max(1, args.repeat)):
+                    out = est(rgb, insts[0].camera_matrix, dets)
+                    net.append(out.timings_ms["network"])
+                    pnp.append(out.timings_ms["pnp_and_masks"])
             n50, p50 = np.percentile(net, 50), np.percentile(pnp, 50)
+            t50, t90 = np.percentile(np.add(net, pnp), [50, 90])
             print(
                 f"{name:<20} {n_roi:>2} RoIs: network p50 {n50:7.1f} ms ({n50 / n_roi:5.2f}/RoI)  "
                 f"PnP+mask p50 {p50:7.1f} ms ({p50 / n_roi:5.2f}/RoI)  total {n50 + p50:7.1f} ms"
+                f"  (per call p50 {t50:6.1f}, p90 {t90:6.1f})"
             )
 
 
