@@ -248,6 +248,15 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     nets = p.add_subparsers(dest="network", required=True)
     d = _train_parser(nets, "detector", "the CenterNet-style brick detector", _cmd_train_detector)
     d.add_argument("--max-train-images", type=int, default=None)
+    d.add_argument(
+        "--anchor",
+        choices=("visible", "centre"),
+        default=None,
+        help="where peaks are trained: the box centre, or a visible pixel of the brick when "
+        "the centre is on something else (default: visible; docs/detector.md)",
+    )
+    d.add_argument("--init", type=Path, default=None, help="fine-tune from these weights")
+    d.add_argument("--lr", type=float, default=None, help="peak learning rate (default 2e-3)")
     q = _train_parser(nets, "pose", "the ZebraPose-style RoI pose network", _cmd_train_pose)
     q.add_argument("--max-instances", type=int, default=None)
 
@@ -281,6 +290,10 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     cfg = DetectorConfig()
     if (epochs := _epochs(args)) is not None:
         cfg = with_epochs(cfg, epochs)
+    if args.lr is not None and not args.lr > 0:
+        raise UserError("--lr must be positive")
+    changes = {"anchor": args.anchor, "lr": args.lr}
+    cfg = replace(cfg, train=replace(cfg.train, **{k: v for k, v in changes.items() if v}))
     try:
         result = train_detector(
             args.data,
@@ -288,6 +301,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
             cfg,
             progress=not args.no_progress,
             max_train_images=args.max_train_images,
+            init=args.init,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None

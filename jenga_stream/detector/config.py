@@ -43,6 +43,10 @@ class TrainConfig:
     seed: int = 0
     checkpoint_every: int = 1  # epochs
     val_images: int = 200  # val images scored after each epoch (AP50 for model selection)
+    # where a brick's peak is trained: "centre" of its visible box (CenterNet), or
+    # "visible": the centre if it is on the brick's visible mask, else the nearest visible
+    # pixel (detector/anchors.py; weights from before session 9 say "centre")
+    anchor: str = "visible"
 
 
 @dataclass(frozen=True)
@@ -55,4 +59,5 @@ class DetectorConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> DetectorConfig:
-        return DetectorConfig(ModelConfig(**tuples(d["model"])), TrainConfig(**tuples(d["train"])))
+        train = {"anchor": "centre", **tuples(d["train"])}  # older weights predate the key
+        return DetectorConfig(ModelConfig(**tuples(d["model"])), TrainConfig(**train))

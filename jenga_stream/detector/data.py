@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from jenga_stream.dataset.bop import load_json, scene_dirs
+from jenga_stream.detector.anchors import load_scene_anchors
 from jenga_stream.detector.config import ModelConfig, TrainConfig
 
 U8 = NDArray[np.uint8]
@@ -29,16 +30,31 @@ class ImageBoxes:
     boxes: NDArray[np.float32]  # (N, 4) xyxy, visible boxes of visible bricks
     visib: NDArray[np.float32]  # (N,)
     graspable: NDArray[np.bool_]  # (N,)
+    # (N, 2) heatmap anchor points in image pixels, NaN: the box centre (detector/anchors.py)
+    anchors: NDArray[np.float32] | None = None
 
 
-def read_split(split_dir: Path, *, limit: int | None = None) -> list[ImageBoxes]:
+def read_split(
+    split_dir: Path, *, limit: int | None = None, anchors: bool = False
+) -> list[ImageBoxes]:
+    """The images of a split with their visible boxes; ``anchors``: with the cached
+    anchor points too (:func:`jenga_stream.detector.anchors.ensure_anchor_cache`)."""
     out = []
     for scene in scene_dirs(split_dir):
         info = load_json(scene / "scene_gt_info.json")
+        cached = load_scene_anchors(scene) if anchors else {}
         for im in sorted(info, key=int):
-            items = [i for i in info[im] if i["px_count_visib"] > 0]
+            shown = [k for k, i in enumerate(info[im]) if i["px_count_visib"] > 0]
+            items = [info[im][k] for k in shown]
             xywh = np.array([i["bbox_visib"] for i in items], np.float32).reshape(-1, 4)
             boxes = np.concatenate([xywh[:, :2], xywh[:, :2] + xywh[:, 2:]], axis=1)
+            points = None
+            if anchors:
+                row = cached[im]
+                points = np.array(
+                    [row[k] if row[k] is not None else (np.nan, np.nan) for k in shown],
+                    np.float32,
+                ).reshape(-1, 2)
             out.append(
                 ImageBoxes(
                     (int(scene.name), int(im)),
@@ -46,6 +62,7 @@ def read_split(split_dir: Path, *, limit: int | None = None) -> list[ImageBoxes]
                     boxes,
                     np.array([i["visib_fract"] for i in items], np.float32),
                     np.array([bool(i.get("graspable", False)) for i in items], bool),
+                    points,
                 )
             )
             if limit is not None and len(out) >= limit:
@@ -69,8 +86,10 @@ def resize_for_network(rgb: U8, cfg: ModelConfig) -> tuple[U8, float, float]:
 
 def augment(
     rng: np.random.Generator, rgb: U8, item: ImageBoxes, model: ModelConfig, train: TrainConfig
-) -> tuple[U8, np.ndarray, np.ndarray]:
-    """One augmented training crop; returns (image, boxes, ignore boxes) in crop pixels.
+) -> tuple[U8, np.ndarray, np.ndarray, np.ndarray]:
+    """One augmented training crop; returns (image, boxes, ignore boxes, anchors) in crop
+    pixels. Anchors (one per box; NaN: the box centre) move with the image; one that ends
+    outside its cropped box falls back to the centre.
 
     The frame is scaled by (inference input / frame width) x a random factor, so bricks
     appear at the sizes the network meets at run time, then cropped or padded."""
@@ -99,8 +118,24 @@ def augment(
     frac = np.where(area > 0, kept / np.maximum(area, 1e-9), 0)
     good = (item.visib >= train.min_visib) & (frac >= 0.5)
     ignore = ~good & (kept > 0)
+    points = np.full((len(boxes), 2), np.nan)
+    if item.anchors is not None:
+        p = item.anchors.astype(np.float64)
+        points = np.stack([p[:, 0] * a[0, 0] + a[0, 2], p[:, 1] * a[1, 1] + a[1, 2]], axis=1)
+        inside = (
+            (points[:, 0] > clipped[:, 0])
+            & (points[:, 0] < clipped[:, 2])
+            & (points[:, 1] > clipped[:, 1])
+            & (points[:, 1] < clipped[:, 3])
+        )
+        points[~inside] = np.nan  # NaN stays NaN: the comparisons are False
     img = _photometric(rng, img, train)
-    return img, clipped[good].astype(np.float32), clipped[ignore].astype(np.float32)
+    return (
+        img,
+        clipped[good].astype(np.float32),
+        clipped[ignore].astype(np.float32),
+        points[good].astype(np.float32),
+    )
 
 
 def _photometric(rng: np.random.Generator, img: U8, train: TrainConfig) -> U8:

@@ -1,7 +1,8 @@
 """CenterNet training targets from boxes (numpy), in output-grid units.
 
-Heatmap: a Gaussian per box centre (radius from the CenterNet rule, min IoU 0.7);
-size and offset regressed at the centre cell. Ignore boxes (visible fraction too
+Heatmap: a Gaussian per box centre, or per anchor point (detector/anchors.py; radius
+from the CenterNet rule, min IoU 0.7); size and offset (anchor cell -> box centre)
+regressed at that cell. Ignore boxes (visible fraction too
 small, or mostly cropped away) zero the heatmap loss weight inside them except at
 real centres.
 """
@@ -40,9 +41,16 @@ def gaussian_radius(h: float, w: float, min_overlap: float = 0.7) -> float:
 
 
 def make_targets(
-    boxes: np.ndarray, ignore: np.ndarray, grid_w: int, grid_h: int, stride: int
+    boxes: np.ndarray,
+    ignore: np.ndarray,
+    grid_w: int,
+    grid_h: int,
+    stride: int,
+    anchors: np.ndarray | None = None,
 ) -> Targets:
-    """``boxes``/``ignore``: (N, 4) xyxy in network-input pixels."""
+    """``boxes``/``ignore``: (N, 4) xyxy in network-input pixels. ``anchors``: (N, 2)
+    points in the same pixels where each box's peak goes (NaN, or not given: the box
+    centre); the offset target then runs from the anchor cell to the box centre."""
     heat = np.zeros((grid_h, grid_w), np.float32)
     weight = np.ones((grid_h, grid_w), np.float32)
     for x0, y0, x1, y1 in np.asarray(ignore, np.float64).reshape(-1, 4) / stride:
@@ -51,12 +59,18 @@ def make_targets(
         ] = 0
     idx, size, off = [], [], []
     ys, xs = np.mgrid[0:grid_h, 0:grid_w]
-    for x0, y0, x1, y1 in np.asarray(boxes, np.float64).reshape(-1, 4) / stride:
+    boxes = np.asarray(boxes, np.float64).reshape(-1, 4) / stride
+    points = (
+        np.full((len(boxes), 2), np.nan)
+        if anchors is None
+        else np.asarray(anchors, np.float64).reshape(-1, 2) / stride
+    )
+    for (x0, y0, x1, y1), (ax, ay) in zip(boxes, points, strict=True):
         w, h = x1 - x0, y1 - y0
         if w <= 0 or h <= 0:
             continue
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
-        ix, iy = int(cx), int(cy)
+        ix, iy = (int(cx), int(cy)) if np.isnan(ax) else (int(ax), int(ay))
         if not (0 <= ix < grid_w and 0 <= iy < grid_h):
             continue
         sigma = max(0.0, gaussian_radius(h, w)) * 2 / 6 + 1e-3

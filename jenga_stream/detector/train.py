@@ -25,13 +25,14 @@ import torch
 import torch.nn.functional as F
 
 from jenga_stream.detections import Detections
+from jenga_stream.detector.anchors import ensure_anchor_cache
 from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.detector.data import ImageBoxes, augment, load_rgb, read_split, resize_for_network
 from jenga_stream.detector.evaluate import coco_scores
 from jenga_stream.detector.model import CenterNet
 from jenga_stream.detector.postprocess import decode
 from jenga_stream.detector.targets import make_targets
-from jenga_stream.weights_io import save_weights, split_record
+from jenga_stream.weights_io import file_id, load_weights, save_weights, split_record
 
 
 def focal_loss(logit: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
@@ -58,10 +59,15 @@ class Samples(torch.utils.data.Dataset):
     def __getitem__(self, i: int) -> tuple[np.ndarray, Any]:
         m = self.cfg.model
         rng = np.random.default_rng([self.cfg.train.seed, self.epoch, i])
-        img, boxes, ignore = augment(rng, self.images[i], self.items[i], m, self.cfg.train)
+        img, boxes, ignore, anchors = augment(rng, self.images[i], self.items[i], m, self.cfg.train)
         t = self.cfg.train
         return img, make_targets(
-            boxes, ignore, t.crop_width // m.stride, t.crop_height // m.stride, m.stride
+            boxes,
+            ignore,
+            t.crop_width // m.stride,
+            t.crop_height // m.stride,
+            m.stride,
+            anchors if t.anchor == "visible" else None,
         )
 
 
@@ -205,7 +211,10 @@ def train_detector(
     *,
     progress: bool = True,
     max_train_images: int | None = None,
+    init: Path | None = None,
 ) -> dict[str, Any]:
+    """Train (or resume) to ``out``. ``init``: start from these detector weights instead
+    of random ones (fine-tuning; same model config), recorded in the weights' meta."""
     cfg = cfg or DetectorConfig()
     torch.manual_seed(cfg.train.seed)
     import cv2
@@ -215,7 +224,17 @@ def train_detector(
         out.with_suffix(out.suffix + ".ckpt"),
         out.with_suffix(out.suffix + ".log.jsonl"),
     )
-    items = read_split(data / "train", limit=max_train_images)
+    if cfg.train.anchor not in ("centre", "visible"):
+        raise ValueError(f"anchor must be 'centre' or 'visible', not {cfg.train.anchor!r}")
+    visible = cfg.train.anchor == "visible"
+    init_blob = None
+    if init is not None:  # checked before minutes of image loading
+        init_blob = load_weights(init, "detector")
+        if DetectorConfig.from_dict(init_blob["config"]).model != cfg.model:
+            raise ValueError(f"{init} has another model config; it cannot start this training")
+    if visible and (written := ensure_anchor_cache(data / "train")):
+        print(f"anchor points cached for {written} train scenes (from mask_visib)")
+    items = read_split(data / "train", limit=max_train_images, anchors=visible)
     val_items = read_split(data / "val", limit=cfg.train.val_images)
     if not items or not val_items:
         raise FileNotFoundError(f"{data} needs train and val splits (jenga-stream generate)")
@@ -238,6 +257,9 @@ def train_detector(
         opt.load_state_dict(state["optim"])
         epoch, step, best = int(state["epoch"]), int(state["step"]), float(state["best"])
         print(f"resuming from {ckpt_path} at epoch {epoch}")
+    elif init is not None and init_blob is not None:
+        model.load_state_dict(init_blob["state_dict"])
+        print(f"starting from {init} ({file_id(init)})")
     out.parent.mkdir(parents=True, exist_ok=True)
     model.train()
     samples = Samples(images, items, cfg)
@@ -304,6 +326,8 @@ def train_detector(
                 "score_threshold": 0.3,
                 "trained_with": "jenga-stream train detector",
             }
+            if init is not None:
+                meta["init"] = file_id(init)
             save_weights(out, model, cfg.to_dict(), meta)
         torch.save(
             {
