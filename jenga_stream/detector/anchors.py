@@ -10,17 +10,20 @@ Otherwise it takes the visible pixel nearest to the centre. The offset head regr
 from the anchor cell to the box centre, as it regresses the sub-cell offset for a
 centred peak, so the network and the decoding do not change.
 
-Cache: ``<scene>/detector_anchors.json``, ``{im_id: [null | [x, y], ...]}`` per
-instance in ``scene_gt_info`` order. ``null`` means the box centre. ``[x, y]`` is a
-pixel centre (col + 0.5, row + 0.5) in the continuous image coordinates of
-``detector/data.py``. It is written once per split from ``mask_visib``.
+Cache: ``<scene>/detector_anchors.json``, ``{"gt_info_sha1": ..., "anchors": {im_id:
+[null | [x, y], ...]}}`` per instance in ``scene_gt_info`` order. ``null`` means the box
+centre. ``[x, y]`` is a pixel centre (col + 0.5, row + 0.5) in the continuous image
+coordinates of ``detector/data.py``. It is written once per scene from ``mask_visib``,
+and again when the scene's ``scene_gt_info.json`` changes (a regenerated scene).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -70,18 +73,36 @@ def scene_anchors(scene: Path) -> dict[str, list[list[float] | None]]:
     return out
 
 
+def _fingerprint(scene: Path) -> str:
+    return hashlib.sha1((scene / "scene_gt_info.json").read_bytes()).hexdigest()
+
+
+def _cached(scene: Path) -> dict[str, Any] | None:
+    """The scene's cache if it exists and belongs to its current ground truth."""
+    path = scene / CACHE
+    if not path.is_file():
+        return None
+    try:
+        blob = json.loads(path.read_text())
+    except json.JSONDecodeError:
+        return None
+    if not isinstance(blob, dict) or blob.get("gt_info_sha1") != _fingerprint(scene):
+        return None
+    return blob
+
+
 def _write_scene(scene: Path) -> int:
     anchors = scene_anchors(scene)
     tmp = scene / (CACHE + ".tmp")
-    tmp.write_text(json.dumps(anchors))
+    tmp.write_text(json.dumps({"gt_info_sha1": _fingerprint(scene), "anchors": anchors}))
     tmp.replace(scene / CACHE)  # a killed run leaves no half-written cache
     return sum(a is not None for row in anchors.values() for a in row)
 
 
 def ensure_anchor_cache(split_dir: Path, *, workers: int = 2) -> int:
-    """Write the anchor cache of every scene of a split that lacks one; returns the
-    number of scenes written."""
-    todo = [s for s in scene_dirs(split_dir) if not (s / CACHE).is_file()]
+    """Write the anchor cache of every scene of a split that lacks a current one; returns
+    the number of scenes written."""
+    todo = [s for s in scene_dirs(split_dir) if _cached(s) is None]
     if not todo:
         return 0
     if workers > 1 and len(todo) > 1:
@@ -94,7 +115,10 @@ def ensure_anchor_cache(split_dir: Path, *, workers: int = 2) -> int:
 
 
 def load_scene_anchors(scene: Path) -> dict[str, list[list[float] | None]]:
-    path = scene / CACHE
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} is missing: run ensure_anchor_cache on the split")
-    return load_json(path)
+    blob = _cached(scene)
+    if blob is None:
+        raise FileNotFoundError(
+            f"{scene / CACHE} is missing or out of date: run ensure_anchor_cache on the split"
+        )
+    anchors: dict[str, list[list[float] | None]] = blob["anchors"]
+    return anchors

@@ -114,3 +114,21 @@ def test_fine_tuning_options_are_checked_before_any_work(tmp_path: Path, capsys)
     assert main([*base, "--init", str(tmp_path / "other.pt")]) == 2
     assert "another model config" in capsys.readouterr().err
     assert not (tmp_path / "d.pt").exists()
+
+
+def test_a_regenerated_scene_gets_fresh_anchors(small_dataset: Path, tmp_path: Path) -> None:
+    import json
+    import shutil
+
+    scene = tmp_path / "split" / "000000"
+    shutil.copytree(next(p for p in (small_dataset / "test").iterdir() if p.is_dir()), scene)
+    (scene / CACHE).unlink(missing_ok=True)  # another test may have cached the original
+    assert ensure_anchor_cache(scene.parent, workers=1) == 1
+    info = json.loads((scene / "scene_gt_info.json").read_text())
+    first = next(iter(info))
+    info[first] = info[first][:1]  # the scene's ground truth changes
+    (scene / "scene_gt_info.json").write_text(json.dumps(info))
+    with pytest.raises(FileNotFoundError, match="out of date"):
+        read_split(scene.parent, anchors=True)
+    assert ensure_anchor_cache(scene.parent, workers=1) == 1
+    assert len(read_split(scene.parent, anchors=True)[0].anchors) <= 1
