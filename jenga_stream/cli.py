@@ -293,7 +293,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     if args.lr is not None and not args.lr > 0:
         raise UserError("--lr must be positive")
     changes = {"anchor": args.anchor, "lr": args.lr}
-    cfg = replace(cfg, train=replace(cfg.train, **{k: v for k, v in changes.items() if v}))
+    given = {k: v for k, v in changes.items() if v is not None}
+    cfg = replace(cfg, train=replace(cfg.train, **given))
     try:
         result = train_detector(
             args.data,
@@ -303,7 +304,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
             max_train_images=args.max_train_images,
             init=args.init,
         )
-    except ValueError as exc:
+    except (ValueError, PermissionError) as exc:  # PermissionError: the anchor cache
         raise UserError(str(exc)) from None
     print(f"best val AP {result['best_val_ap']:.3f}; weights {result['weights']}")
     return 0

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -65,7 +66,10 @@ def scene_anchors(scene: Path) -> dict[str, list[list[float] | None]]:
             path = scene / "mask_visib" / f"{int(im):06d}_{k:06d}.png"
             mask = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
             if mask is None:
-                raise FileNotFoundError(f"{path} is missing: the split has no visible masks")
+                raise FileNotFoundError(
+                    f"{path} is missing: visible anchors need the split's mask_visib "
+                    "(or train with --anchor centre)"
+                )
             x, y, w, h = (float(v) for v in it["bbox_visib"])
             a = visible_anchor(mask > 0, (x, y, w, h))
             row.append(None if a is None else [a[0], a[1]])
@@ -93,9 +97,16 @@ def _cached(scene: Path) -> dict[str, Any] | None:
 
 def _write_scene(scene: Path) -> int:
     anchors = scene_anchors(scene)
-    tmp = scene / (CACHE + ".tmp")
-    tmp.write_text(json.dumps({"gt_info_sha1": _fingerprint(scene), "anchors": anchors}))
-    tmp.replace(scene / CACHE)  # a killed run leaves no half-written cache
+    tmp = scene / f"{CACHE}.{os.getpid()}.tmp"  # two runs at once do not share it
+    try:
+        tmp.write_text(json.dumps({"gt_info_sha1": _fingerprint(scene), "anchors": anchors}))
+        tmp.replace(scene / CACHE)  # a killed run leaves no half-written cache
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise PermissionError(
+            f"cannot write the anchor cache {scene / CACHE} ({exc.strerror}); "
+            "train from a writable copy of the dataset, or with --anchor centre"
+        ) from None
     return sum(a is not None for row in anchors.values() for a in row)
 
 
@@ -107,7 +118,7 @@ def ensure_anchor_cache(split_dir: Path, *, workers: int = 2) -> int:
         return 0
     if workers > 1 and len(todo) > 1:
         with ProcessPoolExecutor(workers) as pool:
-            list(pool.map(_write_scene, todo, chunksize=8))
+            list(pool.map(_write_scene, todo))
     else:
         for s in todo:
             _write_scene(s)

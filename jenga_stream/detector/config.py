@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 from jenga_stream.weights_io import tuples
 
@@ -46,7 +46,11 @@ class TrainConfig:
     # where a brick's peak is trained: "centre" of its visible box (CenterNet), or
     # "visible": the centre if it is on the brick's visible mask, else the nearest visible
     # pixel (detector/anchors.py; weights from before session 9 say "centre")
-    anchor: str = "visible"
+    anchor: Literal["centre", "visible"] = "visible"
+
+    def __post_init__(self) -> None:
+        if self.anchor not in ("centre", "visible"):
+            raise ValueError(f"anchor must be 'centre' or 'visible', not {self.anchor!r}")
 
 
 @dataclass(frozen=True)

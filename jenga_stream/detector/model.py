@@ -1,5 +1,6 @@
 """The detector network: a small residual backbone, an FPN-lite neck to stride 4, and one
-shared CenterNet head (centre heatmap logit, box size, sub-cell offset).
+shared CenterNet head (heatmap logit, box size, and the offset from the peak's cell to
+the box centre: sub-cell for a centred peak, several cells for a visible anchor).
 
 One 3x3 tower feeds all five output channels: at stride 4 the head runs on the
 largest feature map, and three separate towers cost a third of the frame time

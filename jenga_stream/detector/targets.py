@@ -4,7 +4,7 @@ Heatmap: a Gaussian per box centre, or per anchor point (detector/anchors.py; ra
 from the CenterNet rule, min IoU 0.7); size and offset (anchor cell -> box centre)
 regressed at that cell. Ignore boxes (visible fraction too
 small, or mostly cropped away) zero the heatmap loss weight inside them except at
-real centres.
+real peaks.
 """
 
 from __future__ import annotations

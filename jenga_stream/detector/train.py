@@ -224,10 +224,8 @@ def train_detector(
         out.with_suffix(out.suffix + ".ckpt"),
         out.with_suffix(out.suffix + ".log.jsonl"),
     )
-    if cfg.train.anchor not in ("centre", "visible"):
-        raise ValueError(f"anchor must be 'centre' or 'visible', not {cfg.train.anchor!r}")
     visible = cfg.train.anchor == "visible"
-    init_blob = None
+    init_blob, init_id = None, None
     if init is not None:  # checked before minutes of image loading
         init_blob = load_weights(init, "detector")
         if DetectorConfig.from_dict(init_blob["config"]).model != cfg.model:
@@ -249,17 +247,19 @@ def train_detector(
     epoch, step, best = 0, 0, -1.0
     if ckpt_path.is_file():
         state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        if state["config"] != cfg.to_dict():
+        if DetectorConfig.from_dict(state["config"]) != cfg:  # older ones lack new keys
             raise ValueError(
                 f"{ckpt_path} was made with another config; delete it or use another --out"
             )
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optim"])
         epoch, step, best = int(state["epoch"]), int(state["step"]), float(state["best"])
-        print(f"resuming from {ckpt_path} at epoch {epoch}")
+        init_id = state.get("init")
+        print(f"resuming from {ckpt_path} at epoch {epoch}" + (" (--init ignored)" if init else ""))
     elif init is not None and init_blob is not None:
         model.load_state_dict(init_blob["state_dict"])
-        print(f"starting from {init} ({file_id(init)})")
+        init_id = file_id(init)
+        print(f"starting from {init} ({init_id})")
     out.parent.mkdir(parents=True, exist_ok=True)
     model.train()
     samples = Samples(images, items, cfg)
@@ -326,8 +326,8 @@ def train_detector(
                 "score_threshold": 0.3,
                 "trained_with": "jenga-stream train detector",
             }
-            if init is not None:
-                meta["init"] = file_id(init)
+            if init_id is not None:
+                meta["init"] = init_id
             save_weights(out, model, cfg.to_dict(), meta)
         torch.save(
             {
@@ -337,6 +337,7 @@ def train_detector(
                 "step": step,
                 "best": best,
                 "config": cfg.to_dict(),
+                **({"init": init_id} if init_id is not None else {}),
             },
             ckpt_path,
         )

@@ -101,9 +101,11 @@ class PoseEstimator:
             out = self.model(x).float()
         else:
             out = self.model(x)
-        # channel last: a cell's 1 + bits logits side by side (no copy for the NHWC model)
-        y = out.permute(0, 2, 3, 1).contiguous()
-        return torch.sigmoid(y[..., 0]).numpy(), y[..., 1:].numpy()
+        # bits channel last, a view: a cell's logits side by side (in memory too for the
+        # NHWC model). The mask channel keeps its old path: sigmoid on another layout may
+        # take another kernel and move a probability by one ulp across the 0.5 threshold
+        bits = out.permute(0, 2, 3, 1)[..., 1:]
+        return torch.sigmoid(out[:, 0]).numpy(), bits.numpy()
 
     def __call__(self, rgb: np.ndarray, camera_matrix: np.ndarray, boxes: Detections) -> Poses:
         h, w = rgb.shape[:2]

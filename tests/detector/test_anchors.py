@@ -1,10 +1,14 @@
 """Anchor points: where a brick's heatmap peak is trained (detector/anchors.py)."""
 
+import json
+import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
+from jenga_stream.dataset.bop import load_json
 from jenga_stream.detector.anchors import CACHE, ensure_anchor_cache, visible_anchor
 from jenga_stream.detector.config import DetectorConfig, ModelConfig, TrainConfig
 from jenga_stream.detector.data import ImageBoxes, augment, read_split
@@ -73,9 +77,20 @@ def test_anchors_move_with_the_crop_and_the_flip() -> None:
     assert np.isnan(anchors[0]).all()
 
 
-def test_the_cache_of_a_rendered_split_matches_its_masks(small_dataset: Path) -> None:
-    split = small_dataset / "test"
-    assert ensure_anchor_cache(split, workers=1) >= 1
+def _copy_split(small_dataset: Path, tmp_path: Path) -> Path:
+    """A private copy of the rendered split: the cache is written into the dataset."""
+    split = tmp_path / "test"
+    shutil.copytree(small_dataset / "test", split)
+    for cache in split.glob(f"*/{CACHE}"):
+        cache.unlink()
+    return split
+
+
+def test_the_cache_of_a_rendered_split_matches_its_masks(
+    small_dataset: Path, tmp_path: Path
+) -> None:
+    split = _copy_split(small_dataset, tmp_path)
+    assert ensure_anchor_cache(split, workers=2) >= 1
     assert all((s / CACHE).is_file() for s in split.iterdir() if s.is_dir())
     assert ensure_anchor_cache(split, workers=1) == 0  # written once
     items = read_split(split, anchors=True)
@@ -84,10 +99,17 @@ def test_the_cache_of_a_rendered_split_matches_its_masks(small_dataset: Path) ->
     n_off = 0
     for it in items:
         assert it.anchors is not None and it.anchors.shape == (len(it.boxes), 2)
-        off = ~np.isnan(it.anchors[:, 0])
-        n_off += int(off.sum())
-        b, a = it.boxes[off], it.anchors[off]
-        assert ((a >= b[:, :2]) & (a <= b[:, 2:])).all()  # inside its own box
+        scene = split / f"{it.key[0]:06d}"
+        info = load_json(scene / "scene_gt_info.json")[str(it.key[1])]
+        shown = [k for k, i in enumerate(info) if i["px_count_visib"] > 0]
+        for j in np.flatnonzero(~np.isnan(it.anchors[:, 0])):
+            n_off += 1
+            x, y = it.anchors[j]
+            assert it.boxes[j, 0] <= x <= it.boxes[j, 2] and it.boxes[j, 1] <= y <= it.boxes[j, 3]
+            # the anchor is on this brick's own visible mask (the mask file of the same k)
+            name = f"{it.key[1]:06d}_{shown[j]:06d}.png"
+            mask = cv2.imread(str(scene / "mask_visib" / name), cv2.IMREAD_GRAYSCALE)
+            assert mask[int(y), int(x)] > 0
     assert n_off > 0  # a stacked scene has bricks whose box centre is on another brick
 
 
@@ -117,18 +139,18 @@ def test_fine_tuning_options_are_checked_before_any_work(tmp_path: Path, capsys)
 
 
 def test_a_regenerated_scene_gets_fresh_anchors(small_dataset: Path, tmp_path: Path) -> None:
-    import json
-    import shutil
-
-    scene = tmp_path / "split" / "000000"
-    shutil.copytree(next(p for p in (small_dataset / "test").iterdir() if p.is_dir()), scene)
-    (scene / CACHE).unlink(missing_ok=True)  # another test may have cached the original
-    assert ensure_anchor_cache(scene.parent, workers=1) == 1
+    split = _copy_split(small_dataset, tmp_path)
+    for extra in sorted(p for p in split.iterdir() if p.is_dir())[1:]:
+        shutil.rmtree(extra)  # one scene is enough
+    scene = next(split.iterdir())
+    assert ensure_anchor_cache(split, workers=1) == 1
     info = json.loads((scene / "scene_gt_info.json").read_text())
-    first = next(iter(info))
-    info[first] = info[first][:1]  # the scene's ground truth changes
+    first = min(info, key=int)  # read_split's first image
+    info[first] = info[first][:1]  # the scene's ground truth changes: one brick left
     (scene / "scene_gt_info.json").write_text(json.dumps(info))
     with pytest.raises(FileNotFoundError, match="out of date"):
-        read_split(scene.parent, anchors=True)
-    assert ensure_anchor_cache(scene.parent, workers=1) == 1
-    assert len(read_split(scene.parent, anchors=True)[0].anchors) <= 1
+        read_split(split, anchors=True)
+    assert ensure_anchor_cache(split, workers=1) == 1
+    items = read_split(split, anchors=True)
+    assert items[0].key[1] == int(first)
+    assert len(items[0].anchors) == len(items[0].boxes) == 1

@@ -145,7 +145,7 @@ def test_prefix_decoding_reads_coarser_groups(code) -> None:
     assert np.allclose(prefix_points(codes, np.full(50, BITS), levels), code.centres[codes])
 
 
-@pytest.mark.parametrize("bits", [BITS, 26])
+@pytest.mark.parametrize("bits", [BITS, 24, 25, 26])
 def test_codes_and_sure_depth_read_bit_by_bit(bits: int) -> None:
     from jenga_stream.pose.decoding import read_codes
 

@@ -77,3 +77,38 @@ def test_threaded_decoding_gives_the_serial_result(small_dataset: Path) -> None:
     np.testing.assert_array_equal(serial.codes, threaded.codes)
     assert (serial.ok == threaded.ok).all() and (serial.n_inliers == threaded.n_inliers).all()
     assert serial.masks.any(axis=(1, 2)).all()  # every RoI got its own mask pasted
+
+
+def test_batched_decoding_equals_decoding_each_roi_on_its_own(small_dataset: Path) -> None:
+    """The estimator reads codes and builds correspondences for all RoIs at once; this is
+    the per-RoI reading (every cell's bits, then the RoI's mask) it must reproduce."""
+    from jenga_stream.pose.decoding import RoI, prefix_points, read_codes, solve_pnp
+    from jenga_stream.pose.depth import AreaDepthConfig
+
+    by_image: dict[tuple[int, int], list] = {}
+    for inst in read_instances(small_dataset / "test", min_visib=0.1):
+        by_image.setdefault(inst.key, []).append(inst)
+    insts = max(by_image.values(), key=len)
+    rgb, k = load_rgb(insts[0].rgb_path), insts[0].camera_matrix
+    boxes = np.stack([i.box for i in insts]).astype(np.float32)
+    est = PoseEstimator(decode_threads=1, area_depth=AreaDepthConfig(enabled=False))
+    got = est(rgb, k, Detections(boxes, np.ones(len(boxes), np.float32)))
+    rois = [RoI.around(b) for b in boxes]
+    prob, bit_logits = est.logits(rgb, rois)
+    n = est.config.model.output_size
+    for i, roi in enumerate(rois):
+        codes, depth = read_codes(bit_logits[i], est.bit_margin)  # every cell of the map
+        sel = prob[i] > 0.5
+        np.testing.assert_array_equal(got.codes[i], np.where(sel, codes, -1))
+        use = sel & (depth >= est.min_bits)
+        want = solve_pnp(
+            roi.cell_centres(n)[use],
+            prefix_points(codes[use], depth[use], est.level_centres),
+            k,
+            max_points=est.max_points,
+            reprojection_px=est.reprojection_px,
+            refine_iterations=est.refine_iterations,
+        )
+        np.testing.assert_array_equal(got.cam_from_obj[i], want.cam_from_obj)
+        assert got.n_inliers[i] == want.n_inliers and got.ok[i] == want.ok
+    assert got.ok.sum() >= len(rois) // 2  # a real test: most RoIs solve
