@@ -62,22 +62,21 @@ class SelectionConfig:
     """The default composition and thresholds: chosen on the val split (docs/benchmark.md)."""
 
     # chosen by `jenga-stream sweep` on the val split: the best mAP (top-1) among the
-    # configurations that pick something in >= 95% of the images (docs/benchmark.md)
-    # (session 6, poses with the mask-area depth: val mAP 0.826, coverage 0.970, its 95%
-    # lower bound 0.951; session 5's confidence >= 0.7 + vision 0.8 gives 0.809 / 0.990)
+    # configurations whose coverage has a 95% lower bound >= 0.95 (docs/benchmark.md).
+    # Session 9, the visible-anchor detector: val mAP 0.836, coverage 0.990 (bound 0.977).
+    # Session 7's default (eps 0.9, inliers >= 150, unexplained <= 0.1, no contradiction
+    # check) scores the same 0.836 with it, but its coverage fell to 0.956 (bound < 0.95)
     steps: tuple[str, ...] = ("vision", "structural")
-    eps_vis: float = 0.9
+    eps_vis: float = 0.8
     layer_tol: float = 0.5
     struct_tol_m: float = 0.02
     assume_support: bool = True
     min_pose_conf: float = 0.0  # used by the "confidence" step only
-    min_inliers: int = 150
+    min_inliers: int = 200
     # the largest share of a pose's silhouette on a farther brick's visible mask, and of
-    # its own mask outside its silhouette; 1: no such check (session 7's sweep on val:
-    # unexplained <= 0.1 gives mAP 0.833 (coverage 0.972) against 0.826 (0.970); the
-    # contradiction check, 0.831 (0.984) beside it, lost by 0.001 and stays off)
-    max_contradicted: float = 1.0
-    max_unexplained: float = 0.1
+    # its own mask outside its silhouette; 1: no such check
+    max_contradicted: float = 0.3
+    max_unexplained: float = 0.15
     prefilter_k: int = 3
     k: int = 1
 

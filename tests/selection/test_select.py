@@ -150,7 +150,7 @@ def test_a_weak_pose_is_rejected_first_and_blocks_nobody(scene) -> None:
 def test_a_contradicted_pose_is_no_hypothesis(scene) -> None:
     """The same floater, with plenty of inliers but a silhouette that lies on a farther
     brick's visible mask: above ``max_contradicted`` it is a "contradicted_pose" and
-    blocks nobody; unmeasured (NaN) shares and the default 1 (off) reject nothing."""
+    blocks nobody; unmeasured (NaN) shares and the limit 1 (off) reject nothing."""
     est, ratios, up = scene
     world, _ = stack_3x3x2()
     floater = world[TOP_CORNERS[1]].copy()
@@ -165,8 +165,7 @@ def test_a_contradicted_pose_is_no_hypothesis(scene) -> None:
     assert s.picks.tolist() == [TOP_CORNERS[1]]
     assert s.reasons[18] == "contradicted_pose"
     assert select(*args, contradicted=np.where(share > 0, np.nan, 0.0)).picks.tolist() == [18]
-    off = SelectionConfig(steps=cfg.steps, k=1)
-    assert off.max_contradicted == 1.0
+    off = SelectionConfig(steps=cfg.steps, k=1, max_contradicted=1.0)
     assert select(*args[:-1], off, contradicted=share).picks.tolist() == [18]
     with pytest.raises(ValueError, match="max_contradicted"):
         SelectionConfig(max_contradicted=1.5)
