@@ -42,11 +42,11 @@ def visible_anchor(
     (x, y) centre of the mask pixel nearest to it."""
     x, y, w, h = box_xywh
     cx, cy = x + w / 2, y + h / 2
+    r, c = min(int(cy), mask.shape[0] - 1), min(int(cx), mask.shape[1] - 1)
+    if mask[max(r, 0), max(c, 0)]:  # most bricks: no search over the mask
+        return None
     rows, cols = np.nonzero(mask)
     if rows.size == 0:
-        return None
-    r, c = min(int(cy), mask.shape[0] - 1), min(int(cx), mask.shape[1] - 1)
-    if mask[max(r, 0), max(c, 0)]:
         return None
     d2 = (cols + 0.5 - cx) ** 2 + (rows + 0.5 - cy) ** 2
     k = int(np.argmin(d2))

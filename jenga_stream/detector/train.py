@@ -227,7 +227,7 @@ def train_detector(
     visible = cfg.train.anchor == "visible"
     init_blob, init_id = None, None
     if init is not None:  # checked before minutes of image loading
-        init_blob = load_weights(init, "detector")
+        init_blob, init_id = load_weights(init, "detector"), file_id(init)
         if DetectorConfig.from_dict(init_blob["config"]).model != cfg.model:
             raise ValueError(f"{init} has another model config; it cannot start this training")
     if visible and (written := ensure_anchor_cache(data / "train")):
@@ -256,9 +256,8 @@ def train_detector(
         epoch, step, best = int(state["epoch"]), int(state["step"]), float(state["best"])
         init_id = state.get("init")
         print(f"resuming from {ckpt_path} at epoch {epoch}" + (" (--init ignored)" if init else ""))
-    elif init is not None and init_blob is not None:
+    elif init_blob is not None:
         model.load_state_dict(init_blob["state_dict"])
-        init_id = file_id(init)
         print(f"starting from {init} ({init_id})")
     out.parent.mkdir(parents=True, exist_ok=True)
     model.train()

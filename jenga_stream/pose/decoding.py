@@ -28,9 +28,8 @@ class RoI:
 
     def cell_centres(self, n: int) -> F64:
         """(n, n, 2) OpenCV pixel coordinates (u, v) of the cell centres."""
-        c = (np.arange(n) + 0.5) * self.side / n - 0.5
-        u, v = np.meshgrid(self.x0 + c, self.y0 + c)
-        return np.stack([u, v], axis=-1)
+        rows, cols = np.divmod(np.arange(n * n), n)
+        return cells_uv([self], n, np.zeros(n * n, np.int64), rows, cols).reshape(n, n, 2)
 
     def window(self, width: int, height: int) -> tuple[int, int, int, int]:
         """(x0, y0, x1, y1), exclusive ends: the pixels of a width x height image the RoI
@@ -62,11 +61,11 @@ class PoseEstimate:
 
 
 def cells_uv(rois: list[RoI], n: int, which: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> F64:
-    """(P, 2) OpenCV pixel coordinates of cells (row, col) of RoIs ``which`` on n x n maps:
-    ``rois[which[p]].cell_centres(n)[rows[p], cols[p]]``, bit for bit, for many RoIs at once."""
+    """(P, 2) OpenCV pixel coordinates of cells (row, col) of RoIs ``which`` on n x n maps,
+    for many RoIs at once (see the RoI convention above)."""
     geo = np.array([(r.x0, r.y0, r.side) for r in rois], np.float64).reshape(-1, 3)[which]
     x0, y0, side = geo[:, 0], geo[:, 1], geo[:, 2]
-    # the same operations in the same order as RoI.cell_centres (so equal bits)
+    # the one formula of a cell's centre (RoI.cell_centres is this over the whole map)
     u = x0 + ((cols + 0.5) * side / n - 0.5)
     v = y0 + ((rows + 0.5) * side / n - 0.5)
     return np.stack([u, v], axis=-1)
