@@ -257,6 +257,12 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     )
     d.add_argument("--init", type=Path, default=None, help="fine-tune from these weights")
     d.add_argument("--lr", type=float, default=None, help="peak learning rate (default 2e-3)")
+    d.add_argument(
+        "--giou-weight",
+        type=float,
+        default=None,
+        help="weight of the box GIoU loss beside the L1 terms (default 5; 0: L1 only)",
+    )
     q = _train_parser(nets, "pose", "the ZebraPose-style RoI pose network", _cmd_train_pose)
     q.add_argument("--max-instances", type=int, default=None)
 
@@ -292,7 +298,9 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         cfg = with_epochs(cfg, epochs)
     if args.lr is not None and not args.lr > 0:
         raise UserError("--lr must be positive")
-    changes = {"anchor": args.anchor, "lr": args.lr}
+    if args.giou_weight is not None and args.giou_weight < 0:
+        raise UserError("--giou-weight must be >= 0")
+    changes = {"anchor": args.anchor, "lr": args.lr, "giou_weight": args.giou_weight}
     given = {k: v for k, v in changes.items() if v is not None}
     cfg = replace(cfg, train=replace(cfg.train, **given))
     try:

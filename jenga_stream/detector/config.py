@@ -21,7 +21,7 @@ class ModelConfig:
 
 @dataclass(frozen=True)
 class TrainConfig:
-    epochs: int = 26
+    epochs: int = 30
     batch_size: int = 16
     lr: float = 2e-3
     weight_decay: float = 1e-4
@@ -39,6 +39,9 @@ class TrainConfig:
     colour_jitter: float = 0.3
     wh_weight: float = 0.1
     offset_weight: float = 1.0
+    # 1 - GIoU of the decoded box (detector/losses.py), on top of the L1 terms: weighs a
+    # box's error at its own scale (weights from before session 10 trained without it)
+    giou_weight: float = 5.0
     bf16: bool = True
     seed: int = 0
     checkpoint_every: int = 1  # epochs
@@ -51,6 +54,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.anchor not in ("centre", "visible"):
             raise ValueError(f"anchor must be 'centre' or 'visible', not {self.anchor!r}")
+        if self.giou_weight < 0:
+            raise ValueError(f"giou_weight must be >= 0, not {self.giou_weight}")
 
 
 @dataclass(frozen=True)
@@ -63,5 +68,6 @@ class DetectorConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> DetectorConfig:
-        train = {"anchor": "centre", **tuples(d["train"])}  # older weights predate the key
+        # older weights predate these keys: they were trained the old way
+        train = {"anchor": "centre", "giou_weight": 0.0, **tuples(d["train"])}
         return DetectorConfig(ModelConfig(**tuples(d["model"])), TrainConfig(**train))

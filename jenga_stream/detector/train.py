@@ -29,19 +29,11 @@ from jenga_stream.detector.anchors import ensure_anchor_cache
 from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.detector.data import ImageBoxes, augment, load_rgb, read_split, resize_for_network
 from jenga_stream.detector.evaluate import coco_scores
+from jenga_stream.detector.losses import focal_loss, giou_loss
 from jenga_stream.detector.model import CenterNet
 from jenga_stream.detector.postprocess import decode
 from jenga_stream.detector.targets import make_targets
 from jenga_stream.weights_io import file_id, load_weights, save_weights, split_record
-
-
-def focal_loss(logit: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
-    """CenterNet's penalty-reduced focal loss, normalised by the number of centres."""
-    p = torch.sigmoid(logit).clamp(1e-4, 1 - 1e-4)
-    pos = target.eq(1).float()
-    pos_loss = torch.log(p) * (1 - p) ** 2 * pos
-    neg_loss = torch.log(1 - p) * p**2 * (1 - target) ** 4 * (1 - pos) * weight
-    return -(pos_loss.sum() + neg_loss.sum()) / pos.sum().clamp(min=1.0)
 
 
 class Samples(torch.utils.data.Dataset):
@@ -132,7 +124,12 @@ def _loss(
     l_size = F.l1_loss(size, reg[:, 2:4], reduction="sum") / n
     l_off = F.l1_loss(offset, reg[:, 4:6], reduction="sum") / n
     total = hm + cfg.train.wh_weight * l_size + cfg.train.offset_weight * l_off
-    return total, {"heatmap": hm.item(), "size": l_size.item(), "offset": l_off.item()}
+    parts = {"heatmap": hm.item(), "size": l_size.item(), "offset": l_off.item()}
+    if cfg.train.giou_weight > 0:
+        l_giou = giou_loss(offset, size, reg[:, 4:6], reg[:, 2:4]) / n
+        total = total + cfg.train.giou_weight * l_giou
+        parts["giou"] = l_giou.item()
+    return total, parts
 
 
 def _lr(step: int, total: int, cfg: DetectorConfig) -> float:
