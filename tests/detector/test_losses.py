@@ -102,3 +102,13 @@ def test_the_training_loss_adds_the_giou_term_only_when_weighted() -> None:
     assert total5.item() == pytest.approx(
         total0.item() + base.train.giou_weight * parts5["giou"], rel=1e-5
     )
+
+
+def test_a_negative_giou_weight_is_refused_by_the_cli(tmp_path, capsys) -> None:
+    from jenga_stream.cli import main
+
+    out = tmp_path / "d.pt"
+    args = ["train", "detector", "--data", str(tmp_path), "--out", str(out)]
+    assert main([*args, "--giou-weight", "-0.5"]) == 2
+    assert "--giou-weight must be >= 0" in capsys.readouterr().err
+    assert not out.exists()
