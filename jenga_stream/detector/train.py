@@ -6,7 +6,7 @@ Files (for ``--out PATH``, e.g. ``jenga_stream/weights/detector.pt``):
     PATH.ckpt           last checkpoint (model, optimiser, epoch) - resume point
     PATH.log.jsonl      one line per epoch: losses, val metrics, seconds
 
-After the last epoch the best weights get their operating threshold, chosen on the
+After the last epoch the best weights get their operating threshold, chosen on all the
 val images (:func:`choose_operating_threshold`); running the command again on a
 finished checkpoint redoes only that step.
 """
@@ -33,6 +33,7 @@ from jenga_stream.detector.losses import focal_loss, giou_loss
 from jenga_stream.detector.model import CenterNet
 from jenga_stream.detector.postprocess import decode
 from jenga_stream.detector.targets import make_targets
+from jenga_stream.stats import wilson_lower_bound
 from jenga_stream.weights_io import file_id, load_weights, save_weights, split_record
 
 
@@ -63,30 +64,35 @@ class Samples(torch.utils.data.Dataset):
         )
 
 
-#: The operating threshold: the highest detector score at which the val recall on
-#: graspable bricks (visible fraction >= min_visib, IoU >= 0.5) reaches this. A missed
-#: top brick is a lost pick; a false box only costs a pose RoI, and the selection's
-#: filters reject it. Lower thresholds are tried down to the last of the grid.
+#: The operating threshold: the highest detector score at which the graspable recall on
+#: all the val images (visible fraction >= min_visib, IoU >= 0.5) reaches this with 95%
+#: confidence (its Wilson lower bound over the val bricks; session 10: the recall alone on
+#: 200 images put the threshold where the recall just touched the target). A missed top
+#: brick is a lost pick; a false box only costs a pose RoI, and the selection's filters
+#: reject it. Lower thresholds are tried down to the last of the grid.
 OPERATING_RECALL = 0.98
 THRESHOLD_GRID = (0.5, 0.45, 0.4, 0.35, 0.3, 0.25, 0.2, 0.15, 0.1)
 
 
 def choose_operating_threshold(
     detect: Any, items: list[ImageBoxes], min_visib: float
-) -> tuple[float, dict[str, float]]:
-    """(threshold, graspable recall at each grid threshold) on ``items``."""
+) -> tuple[float, dict[str, float], dict[str, float]]:
+    """(threshold, graspable recall and its lower bound at each grid threshold) on
+    ``items``."""
     from jenga_stream.detector.evaluate import graspable_recall
 
     dets = [detect(it) for it in items]
     recall: dict[str, float] = {}
+    bound: dict[str, float] = {}
     for th in THRESHOLD_GRID:
         m = t = 0
         for d, it in zip(dets, items, strict=True):
             a, b = graspable_recall(d, it, th, min_visib)
             m, t = m + a, t + b
         recall[f"{th:.2f}"] = m / t if t else 0.0
-    reaching = [th for th in THRESHOLD_GRID if recall[f"{th:.2f}"] >= OPERATING_RECALL]
-    return (reaching[0] if reaching else THRESHOLD_GRID[-1]), recall
+        bound[f"{th:.2f}"] = wilson_lower_bound(recall[f"{th:.2f}"], t)
+    reaching = [th for th in THRESHOLD_GRID if bound[f"{th:.2f}"] >= OPERATING_RECALL]
+    return (reaching[0] if reaching else THRESHOLD_GRID[-1]), recall, bound
 
 
 def _worker_init(_: int) -> None:
@@ -170,12 +176,11 @@ def _validate(
     return scores
 
 
-def _set_operating_threshold(
-    out: Path, images: list[np.ndarray], items: list[ImageBoxes], cfg: DetectorConfig
-) -> float:
-    """Choose the best weights' operating threshold on val and write it into them."""
-    from jenga_stream.weights_io import load_weights
-
+def _set_operating_threshold(out: Path, val_dir: Path, cfg: DetectorConfig) -> float:
+    """Choose the best weights' operating threshold on every val image and write it,
+    with the val metrics on those images, into them."""
+    items = read_split(val_dir)
+    images = [load_rgb(it.path) for it in items]
     blob = load_weights(out, "detector")
     model = CenterNet(cfg.model)
     model.load_state_dict(blob["state_dict"])
@@ -186,13 +191,15 @@ def _set_operating_threshold(
     def detect(item: ImageBoxes) -> Detections:
         return dets[item.key]
 
-    threshold, recall = choose_operating_threshold(detect, items, cfg.train.min_visib)
+    threshold, recall, bound = choose_operating_threshold(detect, items, cfg.train.min_visib)
     meta = dict(blob["meta"])
     meta["score_threshold"] = threshold
     meta["operating_threshold"] = {
-        "rule": f"highest score with val graspable recall >= {OPERATING_RECALL}",
+        "rule": "highest score whose val graspable recall has a 95% Wilson lower bound "
+        f">= {OPERATING_RECALL}",
         "val_images": len(items),
         "graspable_recall_by_threshold": recall,
+        "lower_bound_by_threshold": bound,
     }
     meta["val"] = coco_scores(
         detect, items, min_visib=cfg.train.min_visib, score_threshold=threshold
@@ -337,8 +344,11 @@ def train_detector(
             },
             ckpt_path,
         )
-    threshold = _set_operating_threshold(out, val_images, val_items, cfg)
-    print(f"operating threshold {threshold:.2f} (val graspable recall >= {OPERATING_RECALL})")
+    threshold = _set_operating_threshold(out, data / "val", cfg)
+    print(
+        f"operating threshold {threshold:.2f} (val graspable recall >= {OPERATING_RECALL}, "
+        "95% lower bound)"
+    )
     return {"best_val_ap": best, "weights": str(out), "score_threshold": threshold}
 
 

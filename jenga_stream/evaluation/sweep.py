@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from dataclasses import asdict, replace
 from functools import partial
 from itertools import product
@@ -30,6 +29,7 @@ from jenga_stream.evaluation.run import Evaluation
 from jenga_stream.evaluation.scores import MethodScores
 from jenga_stream.evaluation.strategies import Strategy, ours
 from jenga_stream.selection.select import SelectionConfig
+from jenga_stream.stats import wilson_lower_bound
 
 COMPOSITIONS: tuple[tuple[str, ...], ...] = (
     ("vision",),
@@ -149,12 +149,7 @@ MIN_COVERAGE = 0.95
 
 def coverage_lower_bound(s: MethodScores, z: float = 1.96) -> float:
     """Wilson score lower bound of the coverage over ``s.n_images`` (two-sided 95%)."""
-    n, p = s.n_images, s.coverage
-    if n <= 0:
-        return 0.0
-    centre = p + z * z / (2 * n)
-    spread = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    return (centre - spread) / (1 + z * z / n)
+    return wilson_lower_bound(s.coverage, s.n_images, z)
 
 
 def best(

@@ -46,8 +46,9 @@ def test_one_detection_matches_one_brick_and_low_scores_do_not_count() -> None:
     assert graspable_recall(Detections.empty(), GT, 0.3, min_visib=0.1) == (0, 2)
 
 
-def test_operating_threshold_is_the_highest_that_reaches_the_recall() -> None:
+def test_operating_threshold_is_the_highest_whose_recall_bound_reaches_the_target() -> None:
     from jenga_stream.detector.train import OPERATING_RECALL, choose_operating_threshold
+    from jenga_stream.stats import wilson_lower_bound
 
     # 100 images, one graspable brick each, found with score 0.01 * image number: at
     # threshold th the recall is the share of images numbered >= 100 th
@@ -57,11 +58,22 @@ def test_operating_threshold_is_the_highest_that_reaches_the_recall() -> None:
     def detect(it: ImageBoxes) -> Detections:
         return dets([[0, 0, 10, 10]], [scores[id(it)]])
 
-    th, recall = choose_operating_threshold(detect, images, 0.1)
+    th, recall, bound = choose_operating_threshold(detect, images, 0.1)
     assert recall["0.50"] == pytest.approx(0.51) and recall["0.10"] == pytest.approx(0.91)
+    assert bound["0.10"] == pytest.approx(wilson_lower_bound(0.91, 100))
     assert th == 0.1  # nothing reaches 0.98: the lowest of the grid
-    found = [item([[0, 0, 10, 10]], [1.0], [True]) for _ in range(int(100 * OPERATING_RECALL))]
-    missed = [item([[0, 0, 10, 10]], [1.0], [True]) for _ in range(100 - len(found))]
-    scores = {**{id(it): 0.42 for it in found}, **{id(it): 0.01 for it in missed}}
-    th, recall = choose_operating_threshold(detect, found + missed, 0.1)
-    assert th == 0.4 and recall["0.45"] == 0.0
+
+    def split(n: int, found_share: float) -> list[ImageBoxes]:
+        found = [item([[0, 0, 10, 10]], [1.0], [True]) for _ in range(round(n * found_share))]
+        missed = [item([[0, 0, 10, 10]], [1.0], [True]) for _ in range(n - len(found))]
+        scores.update({**{id(it): 0.42 for it in found}, **{id(it): 0.01 for it in missed}})
+        return found + missed
+
+    # a recall exactly at the target on 100 bricks is not enough: its bound is far below
+    th, recall, bound = choose_operating_threshold(detect, split(100, OPERATING_RECALL), 0.1)
+    assert recall["0.40"] == pytest.approx(OPERATING_RECALL) and bound["0.40"] < 0.95
+    assert th == 0.1
+    # 99.5% of 2000 bricks: the bound (0.991) clears it at 0.4, and 0.45 finds nothing
+    th, recall, bound = choose_operating_threshold(detect, split(2000, 0.995), 0.1)
+    assert bound["0.40"] >= OPERATING_RECALL and recall["0.45"] == 0.0
+    assert th == 0.4
