@@ -63,20 +63,20 @@ class SelectionConfig:
 
     # chosen by `jenga-stream sweep` on the val split: the best mAP (top-1) among the
     # configurations whose coverage has a 95% lower bound >= 0.95 (docs/benchmark.md).
-    # Session 9, the visible-anchor detector: val mAP 0.836, coverage 0.990 (bound 0.977).
-    # Session 7's default (eps 0.9, inliers >= 150, unexplained <= 0.1, no contradiction
-    # check) scores the same 0.836 with it, but its coverage fell to 0.956 (bound < 0.95)
+    # Session 10, the GIoU detector: val mAP 0.843, coverage 0.976 (bound 0.959).
+    # Session 9's default (inliers >= 200, contradicted <= 0.3, unexplained <= 0.15)
+    # scores 0.829 (coverage 0.988) with it
     steps: tuple[str, ...] = ("vision", "structural")
     eps_vis: float = 0.8
     layer_tol: float = 0.5
     struct_tol_m: float = 0.02
     assume_support: bool = True
     min_pose_conf: float = 0.0  # used by the "confidence" step only
-    min_inliers: int = 200
+    min_inliers: int = 0
     # the largest share of a pose's silhouette on a farther brick's visible mask, and of
     # its own mask outside its silhouette; 1: no such check
-    max_contradicted: float = 0.3
-    max_unexplained: float = 0.15
+    max_contradicted: float = 1.0
+    max_unexplained: float = 0.07
     prefilter_k: int = 3
     k: int = 1
 

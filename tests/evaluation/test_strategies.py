@@ -1,4 +1,4 @@
-"""The baselines choose among the poses the pipeline accepts (enough PnP inliers)."""
+"""The baselines choose among the poses the pipeline accepts (the default's pose checks)."""
 
 import numpy as np
 from helpers import DIAMETER, random_truth
@@ -37,11 +37,19 @@ def _candidates(n_inliers: np.ndarray | None) -> tuple[Candidates, Context]:
     return c, ctx
 
 
-def test_weak_poses_are_no_baseline_s_choice() -> None:
-    minimum = SelectionConfig().min_inliers
-    inliers = np.full(12, minimum + 100)
-    inliers[5] = minimum - 1
-    c, ctx = _candidates(inliers)
+def _misfit(c: Candidates, rows: slice | list[int], share: float) -> Candidates:
+    """``c`` with ``share`` of the masks of ``rows`` outside their silhouettes."""
+    unexplained = np.zeros(len(c))
+    unexplained[rows] = share
+    attrs = {**c.attrs, "unexplained_px": unexplained * 500.0, "visible_px": np.full(len(c), 500.0)}
+    return Candidates(c.rotations, c.translations, c.scores, attrs)
+
+
+def test_poses_the_default_rejects_are_no_baseline_s_choice() -> None:
+    limit = SelectionConfig().max_unexplained
+    assert limit < 1.0  # the default checks the masks
+    c, ctx = _candidates(np.full(12, 400))
+    c = _misfit(c, [5], min(1.0, limit + 0.1))
     assert 5 not in accepted_poses(c).tolist() and len(accepted_poses(c)) == 11
     for name in ("confidence", "inertial_only", "vision_only"):
         picked = STRATEGIES[name](c, ctx)
@@ -49,10 +57,20 @@ def test_weak_poses_are_no_baseline_s_choice() -> None:
         assert picked[0] < len(c)  # an index into the full set
     assert 5 not in STRATEGIES["all_poses"](c, ctx).tolist()
     assert len(STRATEGIES["all_poses"](c, ctx)) == 11
-    # the same pose with enough inliers wins all three
-    c2, ctx2 = _candidates(np.full(12, minimum))
+    # the same pose within the limit wins all three
+    c2, ctx2 = _candidates(np.full(12, 400))
+    c2 = _misfit(c2, [5], limit)
     for name in ("confidence", "inertial_only", "vision_only"):
         assert STRATEGIES[name](c2, ctx2).tolist() == [5], name
+
+
+def test_an_inlier_minimum_rejects_weak_poses() -> None:
+    inliers = np.full(12, 300)
+    inliers[5] = 199
+    c, _ = _candidates(inliers)
+    assert 5 not in accepted_poses(c, min_inliers=200).tolist()
+    assert len(accepted_poses(c, min_inliers=200)) == 11
+    assert len(accepted_poses(c, min_inliers=199)) == 12  # at least
 
 
 def test_contradicted_poses_are_no_baseline_s_choice() -> None:
@@ -78,11 +96,9 @@ def test_without_an_inlier_column_every_row_is_a_hypothesis() -> None:
 
 
 def test_indices_map_back_to_the_full_set() -> None:
-    inliers = np.full(12, 400)
-    inliers[:6] = 0  # only rows 6.. are accepted
-
     def last(c: Candidates, ctx: Context) -> np.ndarray:
         return np.array([len(c) - 1, 0])
 
-    c, ctx = _candidates(inliers)
+    c, ctx = _candidates(np.full(12, 400))
+    c = _misfit(c, slice(0, 6), 1.0)  # only rows 6.. are accepted
     assert on_accepted_poses(last)(c, ctx).tolist() == [11, 6]
