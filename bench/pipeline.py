@@ -13,6 +13,7 @@ one run, plus the detections and picks per frame.
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 from pathlib import Path
 
@@ -40,7 +41,12 @@ def main() -> None:
     p.add_argument("--pose-weights", type=Path, default=None)
     args = p.parse_args()
     frames = []
-    for truth in iter_split(args.data):
+    try:
+        truths = iter_split(args.data)
+        first = next(truths)
+    except FileNotFoundError as exc:  # the split was not generated here
+        raise SystemExit(f"bench/pipeline.py: {exc} (jenga-stream generate)") from None
+    for truth in itertools.chain([first], truths):
         n_vis = int((truth.visib_fract > 0).sum())
         if args.min_bricks <= n_vis <= args.max_bricks and truth.up_cam is not None:
             path = args.data / f"{truth.scene_id:06d}" / "rgb" / f"{truth.im_id:06d}.jpg"
