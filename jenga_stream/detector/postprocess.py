@@ -10,12 +10,30 @@ from jenga_stream.detections import Detections
 F32 = NDArray[np.float32]
 
 
+#: Decoding defaults, chosen on val (all 500 images, session-10 weights, docs/detector.md):
+#: peaks over the 4-neighbourhood with box NMS at IoU 0.8 gave AP 0.766 / AP50 0.951,
+#: against 0.758 / 0.944 for 3x3 peaks with NMS 0.7. A brick peeking out beside another
+#: has its peak in a diagonal cell of the other's; a 3x3 maximum drops it, and the box NMS
+#: at 0.8 still removes the duplicates the looser peak rule lets through.
+NMS_IOU = 0.8
+
+
 def peaks(heat: np.ndarray, k: int) -> tuple[NDArray[np.int64], NDArray[np.int64], F32]:
-    """Top-``k`` local maxima (3x3) of a (h, w) score map: rows, cols, scores (descending)."""
+    """Top-``k`` local maxima of a (h, w) score map over the 4-neighbourhood (a cell at
+    least as high as the cells above, below, left and right of it): rows, cols, scores
+    (descending)."""
     h, w = heat.shape
     padded = np.pad(heat, 1, constant_values=-np.inf)
     neighbourhood = np.max(
-        np.stack([padded[dy : dy + h, dx : dx + w] for dy in range(3) for dx in range(3)]), axis=0
+        np.stack(
+            [
+                padded[0:h, 1 : w + 1],
+                padded[2 : h + 2, 1 : w + 1],
+                padded[1 : h + 1, 0:w],
+                padded[1 : h + 1, 2 : w + 2],
+            ]
+        ),
+        axis=0,
     )
     is_peak = heat >= neighbourhood
     flat = np.flatnonzero(is_peak)
@@ -64,7 +82,7 @@ def decode(
     scale_y: float,
     k: int = 100,
     min_score: float = 0.05,
-    nms_iou: float = 0.7,
+    nms_iou: float = NMS_IOU,
 ) -> Detections:
     """(1|h|w) logits, (2, h, w) size and offset (grid units) -> boxes in image pixels.
 

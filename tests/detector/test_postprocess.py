@@ -34,6 +34,16 @@ def test_peaks_are_local_maxima_in_score_order() -> None:
     assert (2, 4) not in list(zip(rows.tolist(), cols.tolist(), strict=True))
 
 
+def test_a_diagonal_neighbour_is_its_own_peak() -> None:
+    # two bricks' peaks in diagonal cells (one peeking out beside the other): both kept;
+    # a lower cell straight beside a peak is not one
+    heat = np.zeros((8, 8), np.float32)
+    heat[3, 3], heat[4, 4], heat[3, 4] = 0.9, 0.6, 0.5
+    found = set(zip(*(a.tolist() for a in peaks(heat, k=10)[:2]), strict=True))
+    assert {(3, 3), (4, 4)} <= found
+    assert (3, 4) not in found
+
+
 def test_targets_decode_back_to_the_boxes() -> None:
     boxes = np.array([[10.3, 20.7, 60.2, 45.9], [100, 100, 180, 150]], np.float32)
     gw, gh, stride = 96, 72, 4
