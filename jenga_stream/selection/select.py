@@ -63,20 +63,21 @@ class SelectionConfig:
 
     # chosen by `jenga-stream sweep` on the val split: the best mAP (top-1) among the
     # configurations whose coverage has a 95% lower bound >= 0.95 (docs/benchmark.md).
-    # Session 10, the GIoU detector: val mAP 0.843, coverage 0.976 (bound 0.959).
-    # Session 9's default (inliers >= 200, contradicted <= 0.3, unexplained <= 0.15)
-    # scores 0.829 (coverage 0.988) with it
+    # Session 10, the GIoU detector with 4-neighbourhood peaks: val mAP 0.839, coverage
+    # 0.980. The default chosen for its old decoding (eps 0.8, no inlier minimum, no
+    # contradiction check, unexplained <= 0.07) scores 0.840 at coverage 0.970 with it,
+    # but was not among the configurations this sweep refined
     steps: tuple[str, ...] = ("vision", "structural")
-    eps_vis: float = 0.8
+    eps_vis: float = 0.9
     layer_tol: float = 0.5
     struct_tol_m: float = 0.02
     assume_support: bool = True
     min_pose_conf: float = 0.0  # used by the "confidence" step only
-    min_inliers: int = 0
+    min_inliers: int = 200
     # the largest share of a pose's silhouette on a farther brick's visible mask, and of
     # its own mask outside its silhouette; 1: no such check
-    max_contradicted: float = 1.0
-    max_unexplained: float = 0.07
+    max_contradicted: float = 0.2
+    max_unexplained: float = 0.15
     prefilter_k: int = 3
     k: int = 1
 
