@@ -13,7 +13,6 @@ one run, plus the detections and picks per frame.
 from __future__ import annotations
 
 import argparse
-import itertools
 import os
 from pathlib import Path
 
@@ -42,11 +41,10 @@ def main() -> None:
     args = p.parse_args()
     frames = []
     try:
-        truths = iter_split(args.data)
-        first = next(truths)
+        truths = list(iter_split(args.data))  # ground truth only: JSON, no images
     except FileNotFoundError as exc:  # the split was not generated here
         raise SystemExit(f"bench/pipeline.py: {exc} (jenga-stream generate)") from None
-    for truth in itertools.chain([first], truths):
+    for truth in truths:
         n_vis = int((truth.visib_fract > 0).sum())
         if args.min_bricks <= n_vis <= args.max_bricks and truth.up_cam is not None:
             path = args.data / f"{truth.scene_id:06d}" / "rgb" / f"{truth.im_id:06d}.jpg"

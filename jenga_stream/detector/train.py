@@ -176,11 +176,11 @@ def _validate(
     return scores
 
 
-def _set_operating_threshold(out: Path, val_dir: Path, cfg: DetectorConfig) -> float:
-    """Choose the best weights' operating threshold on every val image and write it,
-    with the val metrics on those images, into them."""
-    items = read_split(val_dir)
-    images = [load_rgb(it.path) for it in items]
+def _set_operating_threshold(
+    out: Path, images: list[np.ndarray], items: list[ImageBoxes], cfg: DetectorConfig
+) -> float:
+    """Choose the best weights' operating threshold on the val images (all of them) and
+    write it, with the val metrics on those images, into them."""
     blob = load_weights(out, "detector")
     model = CenterNet(cfg.model)
     model.load_state_dict(blob["state_dict"])
@@ -237,11 +237,13 @@ def train_detector(
     if visible and (written := ensure_anchor_cache(data / "train")):
         print(f"anchor points cached for {written} train scenes (from mask_visib)")
     items = read_split(data / "train", limit=max_train_images, anchors=visible)
-    val_items = read_split(data / "val", limit=cfg.train.val_images)
-    if not items or not val_items:
+    all_val = read_split(data / "val")  # the threshold uses them all, each epoch the first
+    if not items or not all_val:
         raise FileNotFoundError(f"{data} needs train and val splits (jenga-stream generate)")
     images = [load_rgb(it.path) for it in _progress(items, progress, "load train")]
-    val_images = [load_rgb(it.path) for it in val_items]
+    all_val_images = [load_rgb(it.path) for it in all_val]
+    val_items = all_val[: cfg.train.val_images]
+    val_images = all_val_images[: cfg.train.val_images]
     model = CenterNet(cfg.model).to(memory_format=torch.channels_last)  # type: ignore[call-overload]
     opt = torch.optim.AdamW(
         model.parameters(), lr=cfg.train.lr, weight_decay=cfg.train.weight_decay
@@ -344,7 +346,7 @@ def train_detector(
             },
             ckpt_path,
         )
-    threshold = _set_operating_threshold(out, data / "val", cfg)
+    threshold = _set_operating_threshold(out, all_val_images, all_val, cfg)
     print(
         f"operating threshold {threshold:.2f} (val graspable recall >= {OPERATING_RECALL}, "
         "95% lower bound)"
