@@ -263,6 +263,13 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="weight of the box GIoU loss beside the L1 terms (default 5; 0: L1 only)",
     )
+    d.add_argument(
+        "--ema-decay",
+        type=float,
+        default=None,
+        help="decay of the weights' moving average that is validated and shipped "
+        "(default 0.999; 0: the raw weights)",
+    )
     q = _train_parser(nets, "pose", "the ZebraPose-style RoI pose network", _cmd_train_pose)
     q.add_argument("--max-instances", type=int, default=None)
 
@@ -300,7 +307,14 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         raise UserError("--lr must be positive")
     if args.giou_weight is not None and args.giou_weight < 0:
         raise UserError("--giou-weight must be >= 0")
-    changes = {"anchor": args.anchor, "lr": args.lr, "giou_weight": args.giou_weight}
+    if args.ema_decay is not None and not 0 <= args.ema_decay < 1:
+        raise UserError("--ema-decay must be in [0, 1)")
+    changes = {
+        "anchor": args.anchor,
+        "lr": args.lr,
+        "giou_weight": args.giou_weight,
+        "ema_decay": args.ema_decay,
+    }
     given = {k: v for k, v in changes.items() if v is not None}
     cfg = replace(cfg, train=replace(cfg.train, **given))
     try:

@@ -42,6 +42,9 @@ class TrainConfig:
     # 1 - GIoU of the decoded box (detector/losses.py), on top of the L1 terms: weighs a
     # box's error at its own scale (weights from before session 10 trained without it)
     giou_weight: float = 5.0
+    # validate and ship the moving average of the weights (detector/ema.py); 0: the raw
+    # weights of the epoch (weights from before session 11)
+    ema_decay: float = 0.999
     bf16: bool = True
     seed: int = 0
     checkpoint_every: int = 1  # epochs
@@ -56,6 +59,8 @@ class TrainConfig:
             raise ValueError(f"anchor must be 'centre' or 'visible', not {self.anchor!r}")
         if self.giou_weight < 0:
             raise ValueError(f"giou_weight must be >= 0, not {self.giou_weight}")
+        if not 0.0 <= self.ema_decay < 1.0:
+            raise ValueError(f"ema_decay must be in [0, 1), not {self.ema_decay}")
 
 
 @dataclass(frozen=True)
@@ -69,5 +74,5 @@ class DetectorConfig:
     @staticmethod
     def from_dict(d: dict[str, Any]) -> DetectorConfig:
         # older weights predate these keys: they were trained the old way
-        train = {"anchor": "centre", "giou_weight": 0.0, **tuples(d["train"])}
+        train = {"anchor": "centre", "giou_weight": 0.0, "ema_decay": 0.0, **tuples(d["train"])}
         return DetectorConfig(ModelConfig(**tuples(d["model"])), TrainConfig(**train))

@@ -28,6 +28,7 @@ from jenga_stream.detections import Detections
 from jenga_stream.detector.anchors import ensure_anchor_cache
 from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.detector.data import ImageBoxes, augment, load_rgb, read_split, resize_for_network
+from jenga_stream.detector.ema import WeightAverage
 from jenga_stream.detector.evaluate import coco_scores
 from jenga_stream.detector.losses import focal_loss, giou_loss
 from jenga_stream.detector.model import CenterNet
@@ -216,9 +217,11 @@ def train_detector(
     progress: bool = True,
     max_train_images: int | None = None,
     init: Path | None = None,
+    loader_workers: int = 1,
 ) -> dict[str, Any]:
     """Train (or resume) to ``out``. ``init``: start from these detector weights instead
-    of random ones (fine-tuning; same model config), recorded in the weights' meta."""
+    of random ones (fine-tuning; same model config), recorded in the weights' meta.
+    ``loader_workers``: augmenting processes (0: in this one; the samples are the same)."""
     cfg = cfg or DetectorConfig()
     torch.manual_seed(cfg.train.seed)
     import cv2
@@ -251,6 +254,7 @@ def train_detector(
     steps_per_epoch = len(items) // cfg.train.batch_size
     total = steps_per_epoch * cfg.train.epochs
     epoch, step, best = 0, 0, -1.0
+    ema_state = None
     if ckpt_path.is_file():
         state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
         if DetectorConfig.from_dict(state["config"]) != cfg:  # older ones lack new keys
@@ -261,10 +265,16 @@ def train_detector(
         opt.load_state_dict(state["optim"])
         epoch, step, best = int(state["epoch"]), int(state["step"]), float(state["best"])
         init_id = state.get("init")
+        ema_state = state.get("ema")
         print(f"resuming from {ckpt_path} at epoch {epoch}" + (" (--init ignored)" if init else ""))
     elif init_blob is not None:
         model.load_state_dict(init_blob["state_dict"])
         print(f"starting from {init} ({init_id})")
+    # the moving average starts from the weights training starts from (resumed: its own)
+    ema = WeightAverage(model, cfg.train.ema_decay) if cfg.train.ema_decay > 0 else None
+    if ema is not None and ema_state is not None:
+        ema.load_state_dict(ema_state)
+    shipped = model if ema is None else ema.module  # validated, selected and written
     out.parent.mkdir(parents=True, exist_ok=True)
     model.train()
     samples = Samples(images, items, cfg)
@@ -278,9 +288,9 @@ def train_detector(
             drop_last=True,
             generator=gen,
             collate_fn=_collate,
-            num_workers=1,
-            prefetch_factor=4,
-            worker_init_fn=_worker_init,
+            num_workers=loader_workers,
+            prefetch_factor=4 if loader_workers else None,
+            worker_init_fn=_worker_init if loader_workers else None,
         )
         start, sums, count = time.perf_counter(), {"loss": 0.0}, 0
         bar = _bar(steps_per_epoch, progress, f"epoch {epoch + 1}/{cfg.train.epochs}")
@@ -295,6 +305,8 @@ def train_detector(
             torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
             opt.step()
             step += 1
+            if ema is not None:
+                ema.update(model, step)
             count += 1
             sums["loss"] += loss.item()
             for k, v in parts.items():
@@ -305,7 +317,7 @@ def train_detector(
         if bar is not None:
             bar.close()
         epoch += 1
-        val = _validate(model, val_images, val_items, cfg)
+        val = _validate(shipped, val_images, val_items, cfg)
         record = {
             "epoch": epoch,
             "step": step,
@@ -333,7 +345,7 @@ def train_detector(
             }
             if init_id is not None:
                 meta["init"] = init_id
-            save_weights(out, model, cfg.to_dict(), meta)
+            save_weights(out, shipped, cfg.to_dict(), meta)
         torch.save(
             {
                 "model": model.state_dict(),
@@ -342,6 +354,7 @@ def train_detector(
                 "step": step,
                 "best": best,
                 "config": cfg.to_dict(),
+                **({"ema": ema.state_dict()} if ema is not None else {}),
                 **({"init": init_id} if init_id is not None else {}),
             },
             ckpt_path,
