@@ -267,8 +267,8 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
         "--ema-decay",
         type=float,
         default=None,
-        help="decay of the weights' moving average that is validated and shipped "
-        "(default 0.999; 0: the raw weights)",
+        help="validate and ship a moving average of the weights with this decay "
+        "(e.g. 0.999; default 0: the raw weights; docs/detector.md)",
     )
     q = _train_parser(nets, "pose", "the ZebraPose-style RoI pose network", _cmd_train_pose)
     q.add_argument("--max-instances", type=int, default=None)

@@ -42,9 +42,11 @@ class TrainConfig:
     # 1 - GIoU of the decoded box (detector/losses.py), on top of the L1 terms: weighs a
     # box's error at its own scale (weights from before session 10 trained without it)
     giou_weight: float = 5.0
-    # validate and ship the moving average of the weights (detector/ema.py); 0: the raw
-    # weights of the epoch (weights from before session 11)
-    ema_decay: float = 0.999
+    # > 0: validate and ship the moving average of the weights with this decay
+    # (detector/ema.py); 0: the raw weights of the epoch. Off: session 11 trained the
+    # shipped recipe with 0.999 and it scored val AP 0.765 / AP50 0.946 against 0.766 /
+    # 0.951 without (docs/detector.md)
+    ema_decay: float = 0.0
     bf16: bool = True
     seed: int = 0
     checkpoint_every: int = 1  # epochs

@@ -1,8 +1,11 @@
-"""An exponential moving average of a model's weights, the copy that is validated and shipped.
+"""An exponential moving average of a model's weights, validated and shipped instead of them.
 
-Why: the last epochs of a 30-epoch schedule still move the weights step to step; their
-running average is a better-converged network at no cost at run time (the file holds
-one set of weights either way).
+Why it was tried: the last epochs of a 30-epoch schedule still move the weights step to
+step, and their running average is often a better-converged network at no cost at run
+time. Measured in session 11 (``TrainConfig.ema_decay`` 0.999, the shipped recipe
+otherwise): far ahead early (val-200 AP 0.568 against 0.493 at epoch 4) but level at the
+end, and on all 500 val images AP 0.765 / AP50 0.946 against 0.766 / 0.951 without.
+So it is off by default (docs/detector.md); ``--ema-decay`` turns it on.
 
 After each optimiser step ``t`` (1, 2, ...), every floating tensor of the state dict
 (parameters and BatchNorm running statistics) moves as

@@ -58,7 +58,7 @@ def test_older_weights_read_as_trained_without_an_average() -> None:
     d = DetectorConfig().to_dict()
     del d["train"]["ema_decay"]
     assert DetectorConfig.from_dict(d).train.ema_decay == 0.0
-    assert DetectorConfig().train.ema_decay > 0
+    assert DetectorConfig.from_dict(DetectorConfig().to_dict()) == DetectorConfig()
     with pytest.raises(ValueError, match="ema_decay"):
         TrainConfig(ema_decay=1.0)
 
