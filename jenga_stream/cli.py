@@ -8,12 +8,16 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 # Before torch/OpenMP load anywhere: busy-waiting threads cost 5-7x on 2 cores.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 from jenga_stream.cli_stream import StreamError  # imports nothing heavy
+
+if TYPE_CHECKING:
+    from jenga_stream.detector.config import InferenceConfig
 
 
 class UserError(Exception):
@@ -264,6 +268,14 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
         help="weight of the box GIoU loss beside the L1 terms (default 5; 0: L1 only)",
     )
     d.add_argument(
+        "--input-size",
+        default=None,
+        metavar="WxH",
+        help="the size frames are resized to at run time, written into the weights with the "
+        "threshold chosen there (multiples of 32; default: the training size 512x384; the "
+        "shipped weights: 576x448, docs/detector.md). On a finished run only that step runs",
+    )
+    d.add_argument(
         "--ema-decay",
         type=float,
         default=None,
@@ -296,6 +308,16 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     e.set_defaults(func=_cmd_evaluate_detector)
 
 
+def _input_size(text: str) -> InferenceConfig:
+    from jenga_stream.detector.config import InferenceConfig
+
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+        return InferenceConfig(w, h)
+    except ValueError as exc:
+        raise UserError(f"--input-size {text!r}: want WxH, multiples of 32 ({exc})") from None
+
+
 def _cmd_train_detector(args: argparse.Namespace) -> int:
     from jenga_stream.detector.config import DetectorConfig
     from jenga_stream.detector.train import train_detector, with_epochs
@@ -317,6 +339,8 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
     }
     given = {k: v for k, v in changes.items() if v is not None}
     cfg = replace(cfg, train=replace(cfg.train, **given))
+    if args.input_size is not None:
+        cfg = replace(cfg, infer=_input_size(args.input_size))
     try:
         result = train_detector(
             args.data,

@@ -66,15 +66,49 @@ class TrainConfig:
 
 
 @dataclass(frozen=True)
+class InferenceConfig:
+    """How frames are fed to the trained network. Chosen on val after training (session 11:
+    the trained 512x384 network reads val AP50 0.9545 at 576x448 against 0.9510;
+    docs/detector.md), so a resumed training does not compare it."""
+
+    # the size the frame is resized to; None: the model's training input size
+    width: int | None = None
+    height: int | None = None
+
+    def __post_init__(self) -> None:
+        if (self.width is None) != (self.height is None):
+            raise ValueError("the inference size needs both a width and a height, or neither")
+        for v in (self.width, self.height):
+            if v is not None and (v <= 0 or v % 32):
+                raise ValueError(f"inference sizes must be positive multiples of 32, not {v}")
+
+
+@dataclass(frozen=True)
 class DetectorConfig:
     model: ModelConfig = field(default_factory=ModelConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    infer: InferenceConfig = field(default_factory=InferenceConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """(width, height) a frame is resized to at run time."""
+        if self.infer.width is None or self.infer.height is None:
+            return self.model.input_width, self.model.input_height
+        return self.infer.width, self.infer.height
+
+    def trained_part(self) -> tuple[ModelConfig, TrainConfig]:
+        """What a checkpoint must share with a run that resumes it."""
+        return self.model, self.train
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> DetectorConfig:
         # older weights predate these keys: they were trained the old way
         train = {"anchor": "centre", "giou_weight": 0.0, "ema_decay": 0.0, **tuples(d["train"])}
-        return DetectorConfig(ModelConfig(**tuples(d["model"])), TrainConfig(**train))
+        return DetectorConfig(
+            ModelConfig(**tuples(d["model"])),
+            TrainConfig(**train),
+            InferenceConfig(**d.get("infer", {})),
+        )

@@ -77,11 +77,12 @@ def load_rgb(path: Path) -> U8:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-def resize_for_network(rgb: U8, cfg: ModelConfig) -> tuple[U8, float, float]:
-    """The network input (aspect squashed to the configured size) and image px per input px."""
+def resize_for_network(rgb: U8, size: tuple[int, int]) -> tuple[U8, float, float]:
+    """The network input (aspect squashed to ``size``, width x height) and image px per
+    input px."""
     h, w = rgb.shape[:2]
-    net = cv2.resize(rgb, (cfg.input_width, cfg.input_height), interpolation=cv2.INTER_AREA)
-    return net, w / cfg.input_width, h / cfg.input_height
+    net = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+    return net, w / size[0], h / size[1]
 
 
 def augment(

@@ -57,7 +57,7 @@ class Detector:
     @torch.inference_mode()
     def raw(self, rgb: np.ndarray, *, min_score: float = 0.05) -> Detections:
         """Every decoded peak above ``min_score`` (for AP evaluation)."""
-        net, sx, sy = resize_for_network(rgb, self.config.model)
+        net, sx, sy = resize_for_network(rgb, self.config.input_size)
         x = to_tensor(net)[None]
         if self.bf16:
             out = self.model(x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last))

@@ -148,14 +148,20 @@ def _lr(step: int, total: int, cfg: DetectorConfig) -> float:
 
 
 def _val_detector(
-    model: CenterNet, images: list[np.ndarray], items: list[ImageBoxes], cfg: DetectorConfig
+    model: CenterNet,
+    images: list[np.ndarray],
+    items: list[ImageBoxes],
+    cfg: DetectorConfig,
+    size: tuple[int, int] | None = None,
 ) -> Any:
-    """Every decoded peak of a val image (min score 0.05), as the evaluation sees them."""
+    """Every decoded peak of a val image (min score 0.05), as the evaluation sees them;
+    frames resized to ``size`` (default: the training input size)."""
+    size = size or (cfg.model.input_width, cfg.model.input_height)
     lookup = {it.key: img for it, img in zip(items, images, strict=True)}
 
     @torch.inference_mode()
     def detect(item: ImageBoxes) -> Detections:
-        net, sx, sy = resize_for_network(lookup[item.key], cfg.model)
+        net, sx, sy = resize_for_network(lookup[item.key], size)
         x = torch.from_numpy(net).permute(2, 0, 1).float().div(255.0)[None]
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
             o = model(x.contiguous(memory_format=torch.channels_last))
@@ -180,13 +186,14 @@ def _validate(
 def _set_operating_threshold(
     out: Path, images: list[np.ndarray], items: list[ImageBoxes], cfg: DetectorConfig
 ) -> float:
-    """Choose the best weights' operating threshold on the val images (all of them) and
-    write it, with the val metrics on those images, into them."""
+    """Choose the best weights' operating threshold on the val images (all of them), at
+    the inference size, and write it, with the val metrics on those images and the
+    inference size, into them."""
     blob = load_weights(out, "detector")
     model = CenterNet(cfg.model)
     model.load_state_dict(blob["state_dict"])
     model.eval()
-    run = _val_detector(model, images, items, cfg)
+    run = _val_detector(model, images, items, cfg, cfg.input_size)
     dets = {it.key: run(it) for it in items}  # once: the choice and the metrics share them
 
     def detect(item: ImageBoxes) -> Detections:
@@ -257,7 +264,8 @@ def train_detector(
     ema_state = None
     if ckpt_path.is_file():
         state = torch.load(ckpt_path, map_location="cpu", weights_only=True)
-        if DetectorConfig.from_dict(state["config"]) != cfg:  # older ones lack new keys
+        # older ones lack new keys; the inference size is chosen after training
+        if DetectorConfig.from_dict(state["config"]).trained_part() != cfg.trained_part():
             raise ValueError(
                 f"{ckpt_path} was made with another config; delete it or use another --out"
             )

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import pytest
@@ -73,38 +72,18 @@ def test_the_cli_refuses_a_decay_outside_0_1(tmp_path: Path, capsys) -> None:
     assert not out.exists()
 
 
-def _tiny_data(small_dataset: Path, root: Path) -> Path:
-    """train and val both the 20-image fixture split (links: nothing is written to it with
-    centre anchors)."""
-    root.mkdir()
-    for name in ("train", "val"):
-        (root / name).symlink_to(small_dataset / "test")
-    (root / "models").symlink_to(small_dataset / "models")
-    return root
-
-
-def _cfg(epochs: int) -> DetectorConfig:
-    base = DetectorConfig()
-    train = dataclasses.replace(
-        base.train,
-        epochs=epochs,
-        batch_size=4,
-        val_images=4,
-        anchor="centre",
-        ema_decay=0.6,
-        warmup_steps=2,
-    )
-    return dataclasses.replace(base, train=train)
-
-
 # loader_workers=0: a worker forked from the test process (which has rendered a dataset)
 # can deadlock
 def test_training_validates_ships_and_resumes_the_average(
-    small_dataset: Path, tmp_path: Path
+    tiny_detector_data: Path, tiny_train_config, tmp_path: Path
 ) -> None:
     from jenga_stream.detector.train import train_detector
 
-    data = _tiny_data(small_dataset, tmp_path / "data")
+    data = tiny_detector_data
+
+    def _cfg(epochs: int) -> DetectorConfig:
+        return tiny_train_config(epochs, ema_decay=0.6)
+
     whole = tmp_path / "whole" / "d.pt"
     train_detector(data, whole, _cfg(2), progress=False, loader_workers=0)
     ckpt = torch.load(whole.with_suffix(".pt.ckpt"), weights_only=True)
