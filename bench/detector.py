@@ -1,7 +1,10 @@
 """Detector latency per 640x480 frame (resize + network + decoding), eager fp32 vs the
 shipped bf16 variant (AMX autocast + channels_last), side by side in one run.
 
-    python bench/detector.py [--frames 100] [--weights PATH]
+    python bench/detector.py [--frames 100] [--weights PATH] [--also-size WxH ...]
+
+``--also-size``: the shipped bf16 variant again with frames resized to that size instead of
+the weights' own (session 11: 512x384, the training size, beside the shipped 576x448).
 
 Frames are rendered test-split images when --data is given, else random noise.
 """
@@ -11,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -18,6 +22,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import numpy as np
 import torch
 
+from jenga_stream.detector.config import InferenceConfig
 from jenga_stream.detector.infer import Detector
 
 
@@ -35,12 +40,22 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=100)
     parser.add_argument("--weights", type=Path, default=None)
     parser.add_argument("--data", type=Path, default=None, help="a BOP split directory")
+    parser.add_argument("--also-size", action="append", default=[], metavar="WxH")
     args = parser.parse_args()
     imgs = frames(args.data, args.frames)
     threads = torch.get_num_threads()
     print(f"# torch {torch.__version__}, {threads} threads, {len(imgs)} frames 640x480")
-    for name, bf16 in (("eager fp32", False), ("bf16+BN folded (shipped)", True)):
+    variants: list[tuple[str, bool, InferenceConfig | None]] = [
+        ("eager fp32", False, None),
+        ("bf16+BN folded (shipped)", True, None),
+    ]
+    for text in args.also_size:
+        w, h = (int(v) for v in text.lower().split("x"))
+        variants.append((f"bf16 at {w}x{h}", True, InferenceConfig(w, h)))
+    for name, bf16, size in variants:
         det = Detector(args.weights, bf16=bf16)
+        if size is not None:
+            det.config = replace(det.config, infer=size)
         for img in imgs[:5]:
             det(img)  # warm-up
         ms = []
@@ -49,7 +64,10 @@ def main() -> None:
             det(img)
             ms.append(1000 * (time.perf_counter() - t))
         p50, p90 = np.percentile(ms, [50, 90])
-        print(f"{name:<30} p50 {p50:6.1f} ms   p90 {p90:6.1f} ms   ({det.weights_id})")
+        w, h = det.config.input_size
+        print(
+            f"{name:<30} p50 {p50:6.1f} ms   p90 {p90:6.1f} ms   ({det.weights_id}, input {w}x{h})"
+        )
 
 
 if __name__ == "__main__":

@@ -66,7 +66,9 @@ class SelectionConfig:
     # Session 10, the GIoU detector with 4-neighbourhood peaks: val mAP 0.839, coverage
     # 0.980. The default chosen for its old decoding (eps 0.8, no inlier minimum, no
     # contradiction check, unexplained <= 0.07) scores 0.840 at coverage 0.970 with it,
-    # but was not among the configurations this sweep refined
+    # but was not among the configurations this sweep refined. Session 11, the detector
+    # at 576x448: kept. The sweep's best (eps 0.8, inliers >= 100, no contradiction check;
+    # val 0.832) beat it by 0.004 on val, paired 95% CI -0.018 to +0.025: no evidence
     steps: tuple[str, ...] = ("vision", "structural")
     eps_vis: float = 0.9
     layer_tol: float = 0.5
