@@ -212,7 +212,9 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from jenga_stream.evaluation.sweep import sweep, write_sweep
+    import json
+
+    from jenga_stream.evaluation.sweep import best, sweep, versus_default, write_sweep
 
     if not (args.data / args.split).is_dir():
         raise UserError(f"{args.data / args.split} does not exist")
@@ -223,6 +225,15 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     chosen = write_sweep(args.out, results)
     print((args.out / "sweep.md").read_text())
     print(f"best: {chosen['label']} (mAP {chosen['map']:.3f}, coverage {chosen['coverage']:.3f})")
+    verdict = versus_default(args.data, args.split, args.predictions, best(results)[0])
+    chosen["versus_default"] = verdict
+    (args.out / "best.json").write_text(json.dumps(chosen, indent=1) + "\n")
+    lo, hi = verdict["ci95"]
+    print(
+        f"against the default ({verdict['incumbent']}, mAP {verdict['incumbent_map']:.3f}): "
+        f"{verdict['difference']:+.3f}, paired 95% CI {lo:+.3f} to {hi:+.3f}: "
+        + ("replace the default" if verdict["replace_default"] else "keep the default")
+    )
     return 0
 
 

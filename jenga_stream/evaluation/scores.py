@@ -111,3 +111,22 @@ class MethodAccumulator:
             precision_mssd=tuple(float(v) for v in point["_prec_m"]),
             ci95=ci,
         )
+
+
+def paired_map_difference(
+    a: MethodAccumulator, b: MethodAccumulator, *, bootstrap: int = 2000, seed: int = 0
+) -> tuple[float, float, float]:
+    """mAP(a) - mAP(b) and its percentile 95% interval, the images resampled together:
+    both accumulators must hold the same images in the same order."""
+    xa, xb = a.arrays(), b.arrays()
+    n = len(xa[0])
+    if n == 0 or n != len(xb[0]):
+        raise ValueError(f"paired scores need the same images on both sides ({n}, {len(xb[0])})")
+    point = float(_scores(*xa)["map"] - _scores(*xb)["map"])
+    rng = np.random.default_rng(seed)
+    diffs = []
+    for start in range(0, bootstrap, 250):  # bound memory: 250 resamples at a time
+        idx = rng.integers(0, n, size=(min(250, bootstrap - start), n))
+        diffs.append(_scores(*(x[idx] for x in xa))["map"] - _scores(*(x[idx] for x in xb))["map"])
+    lo, hi = np.percentile(np.concatenate(diffs), [2.5, 97.5])
+    return point, float(lo), float(hi)

@@ -2,9 +2,11 @@
 
 import math
 
+import numpy as np
 import pytest
 
-from jenga_stream.evaluation.scores import MethodScores
+from jenga_stream.evaluation.matching import THRESHOLDS, ImageMatch
+from jenga_stream.evaluation.scores import MethodAccumulator, MethodScores, paired_map_difference
 from jenga_stream.evaluation.sweep import (
     MAX_CONTRADICTED,
     MAX_UNEXPLAINED,
@@ -59,3 +61,31 @@ def test_the_grid_varies_the_inlier_threshold_and_labels_say_so() -> None:
     assert "contradicted<=0.2" in label(SelectionConfig(max_contradicted=0.2))
     assert "contradicted" not in label(SelectionConfig(max_contradicted=1.0))  # 1: off
     assert "unexplained<=0.1" in label(SelectionConfig(max_unexplained=0.1))
+
+
+def _accumulator(tp: list[int]) -> MethodAccumulator:
+    """One selection per image, a TP at every threshold where tp[i] is 1."""
+    acc = MethodAccumulator()
+    t = len(THRESHOLDS)
+    for ok in tp:
+        hits = np.full(t, ok, np.int64)
+        acc.update(ImageMatch(1, 1, hits, hits.copy(), bool(ok)))
+    return acc
+
+
+def test_the_paired_difference_of_two_selections() -> None:
+    rng = np.random.default_rng(0)
+    noisy = [int(v) for v in rng.integers(0, 2, 200)]
+    same = paired_map_difference(_accumulator(noisy), _accumulator(noisy))
+    assert same == (0.0, 0.0, 0.0)  # resampled together: no spread at all
+    better = [1] * 200
+    diff, lo, hi = paired_map_difference(_accumulator(better), _accumulator(noisy))
+    assert diff == pytest.approx(1 - np.mean(noisy))
+    assert 0 < lo < diff < hi  # a clear gain: the interval excludes 0
+    # one image of 200 changed: too little to replace anything
+    nudged = [1, *noisy[1:]] if noisy[0] == 0 else [0, *noisy[1:]]
+    diff, lo, hi = paired_map_difference(_accumulator(nudged), _accumulator(noisy))
+    assert abs(diff) == pytest.approx(1 / 200)
+    assert lo <= 0 <= hi
+    with pytest.raises(ValueError, match="same images"):
+        paired_map_difference(_accumulator(noisy), _accumulator(noisy[:10]))
