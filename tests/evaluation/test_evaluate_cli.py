@@ -85,3 +85,40 @@ def test_wrong_split_predictions_are_refused(small_dataset: Path, tmp_path: Path
     pred.write_text(pred.read_text() + "77,0,1,0.5,1 0 0 0 1 0 0 0 1,0 0 1000,0.1\n")
     assert evaluate(small_dataset, str(pred), tmp_path / "r") == 2
     assert "refers to no image" in capsys.readouterr().err
+
+
+def test_the_sweep_says_whether_its_choice_replaces_the_default(
+    small_dataset: Path, tmp_path: Path, capsys, monkeypatch
+) -> None:
+    from jenga_stream.evaluation import sweep as sweep_module
+    from jenga_stream.selection.select import SelectionConfig
+
+    rng = np.random.default_rng(1)
+    rows = []
+    for t in iter_split(small_dataset / "test"):
+        keep = np.flatnonzero(t.visib_fract > 0.1)
+        c = Candidates(
+            t.rotations[keep],
+            t.translations[keep] + rng.normal(0, 0.003, (len(keep), 3)),
+            rng.uniform(0, 1, len(keep)),
+            {"visib_ratio": t.visib_fract[keep].copy()},
+        )
+        rows.append(((t.scene_id, t.im_id), c, 0.1))
+    pred = tmp_path / "p.csv"
+    write_predictions(pred, rows, columns=("visib_ratio",))
+    real = sweep_module.sweep
+    # two configurations instead of the grid: the default and one it should not lose to
+    loose = SelectionConfig(steps=("vision",), eps_vis=0.5, max_contradicted=1.0)
+    monkeypatch.setattr(
+        sweep_module, "sweep", lambda d, s, p: real(d, s, p, [SelectionConfig(), loose])
+    )
+    out = tmp_path / "sweep"
+    args = ["sweep", "--data", str(small_dataset), "--split", "test", "--predictions", str(pred)]
+    assert main([*args, "--out", str(out)]) == 0
+    verdict = json.loads((out / "best.json").read_text())["versus_default"]
+    lo, hi = verdict["ci95"]
+    assert lo <= verdict["difference"] <= hi
+    assert verdict["replace_default"] == (lo > 0)
+    text = capsys.readouterr().out
+    assert "against the default" in text
+    assert ("replace the default" in text) == verdict["replace_default"]
