@@ -50,8 +50,8 @@ def main() -> None:
         ("bf16+BN folded (shipped)", True, None),
     ]
     for text in args.also_size:
-        w, h = (int(v) for v in text.lower().split("x"))
-        variants.append((f"bf16 at {w}x{h}", True, InferenceConfig(w, h)))
+        size = InferenceConfig.parse(text)
+        variants.append((f"bf16 at {size.width}x{size.height}", True, size))
     for name, bf16, size in variants:
         det = Detector(args.weights, bf16=bf16)
         if size is not None:

@@ -212,8 +212,6 @@ def _cmd_predict(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    import json
-
     from jenga_stream.evaluation.sweep import best, sweep, versus_default, write_sweep
 
     if not (args.data / args.split).is_dir():
@@ -222,12 +220,10 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         results = sweep(args.data, args.split, args.predictions)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    chosen = write_sweep(args.out, results)
+    verdict = versus_default(args.data, args.split, args.predictions, best(results)[0])
+    chosen = write_sweep(args.out, results, verdict)
     print((args.out / "sweep.md").read_text())
     print(f"best: {chosen['label']} (mAP {chosen['map']:.3f}, coverage {chosen['coverage']:.3f})")
-    verdict = versus_default(args.data, args.split, args.predictions, best(results)[0])
-    chosen["versus_default"] = verdict
-    (args.out / "best.json").write_text(json.dumps(chosen, indent=1) + "\n")
     lo, hi = verdict["ci95"]
     print(
         f"against the default ({verdict['incumbent']}, mAP {verdict['incumbent_map']:.3f}): "
@@ -323,8 +319,7 @@ def _input_size(text: str) -> InferenceConfig:
     from jenga_stream.detector.config import InferenceConfig
 
     try:
-        w, h = (int(v) for v in text.lower().split("x"))
-        return InferenceConfig(w, h)
+        return InferenceConfig.parse(text)
     except ValueError as exc:
         raise UserError(f"--input-size {text!r}: want WxH, multiples of 32 ({exc})") from None
 

@@ -82,6 +82,14 @@ class InferenceConfig:
             if v is not None and (v <= 0 or v % 32):
                 raise ValueError(f"inference sizes must be positive multiples of 32, not {v}")
 
+    @staticmethod
+    def parse(text: str) -> InferenceConfig:
+        """``"576x448"`` -> InferenceConfig(576, 448); ValueError on anything else."""
+        parts = text.lower().split("x")
+        if len(parts) != 2 or not all(p.strip().isdigit() for p in parts):
+            raise ValueError(f"want WxH, e.g. 576x448, not {text!r}")
+        return InferenceConfig(int(parts[0]), int(parts[1]))
+
 
 @dataclass(frozen=True)
 class DetectorConfig:

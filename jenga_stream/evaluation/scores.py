@@ -10,6 +10,7 @@ graspable brick; an image with no candidate is a failure.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -59,6 +60,14 @@ def _scores(
     }
 
 
+def _resamples(n: int, bootstrap: int, seed: int) -> Iterator[np.ndarray]:
+    """``bootstrap`` resamples of n images with replacement, 250 at a time (bounds memory):
+    index arrays (B, n)."""
+    rng = np.random.default_rng(seed)
+    for start in range(0, bootstrap, 250):
+        yield rng.integers(0, n, size=(min(250, bootstrap - start), n))
+
+
 class MethodAccumulator:
     """``update`` with each image's match, then ``compute``."""
 
@@ -89,12 +98,10 @@ class MethodAccumulator:
         point = _scores(sel, q, tpa, tpm, top1)
         ci: dict[str, tuple[float, float]] = {}
         if bootstrap > 0:
-            rng = np.random.default_rng(seed)
-            n = len(sel)
-            chunks = []
-            for start in range(0, bootstrap, 250):  # bound memory: 250 resamples at a time
-                idx = rng.integers(0, n, size=(min(250, bootstrap - start), n))
-                chunks.append(_scores(sel[idx], q[idx], tpa[idx], tpm[idx], top1[idx]))
+            chunks = [
+                _scores(sel[idx], q[idx], tpa[idx], tpm[idx], top1[idx])
+                for idx in _resamples(len(sel), bootstrap, seed)
+            ]
             for metric in METRICS:
                 values = np.concatenate([c[metric] for c in chunks])
                 lo, hi = np.percentile(values, [2.5, 97.5])
@@ -123,10 +130,9 @@ def paired_map_difference(
     if n == 0 or n != len(xb[0]):
         raise ValueError(f"paired scores need the same images on both sides ({n}, {len(xb[0])})")
     point = float(_scores(*xa)["map"] - _scores(*xb)["map"])
-    rng = np.random.default_rng(seed)
-    diffs = []
-    for start in range(0, bootstrap, 250):  # bound memory: 250 resamples at a time
-        idx = rng.integers(0, n, size=(min(250, bootstrap - start), n))
-        diffs.append(_scores(*(x[idx] for x in xa))["map"] - _scores(*(x[idx] for x in xb))["map"])
+    diffs = [
+        _scores(*(x[idx] for x in xa))["map"] - _scores(*(x[idx] for x in xb))["map"]
+        for idx in _resamples(n, bootstrap, seed)
+    ]
     lo, hi = np.percentile(np.concatenate(diffs), [2.5, 97.5])
     return point, float(lo), float(hi)

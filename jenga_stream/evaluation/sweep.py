@@ -203,9 +203,12 @@ def best(
 
 
 def write_sweep(
-    out_dir: Path, results: list[tuple[SelectionConfig, MethodScores]]
+    out_dir: Path,
+    results: list[tuple[SelectionConfig, MethodScores]],
+    verdict: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """sweep.csv, sweep.md (sorted by mAP), sweep.png, best.json."""
+    """sweep.csv, sweep.md (sorted by mAP), sweep.png, best.json (with ``verdict``, the
+    choice against the current default from :func:`versus_default`, when given)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = sorted(results, key=lambda r: -r[1].map)
     with (out_dir / "sweep.csv").open("w", newline="") as fh:
@@ -241,6 +244,7 @@ def write_sweep(
         "coverage_lower_bound": coverage_lower_bound(sc),
         "rule": "best mAP among configurations whose coverage has a 95% Wilson lower bound "
         f">= {MIN_COVERAGE}",
+        **({"versus_default": verdict} if verdict is not None else {}),
     }
     (out_dir / "best.json").write_text(json.dumps(chosen, indent=1) + "\n")
     return chosen

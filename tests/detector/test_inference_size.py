@@ -21,6 +21,7 @@ def test_the_size_defaults_to_the_training_input_and_is_checked() -> None:
     assert cfg.input_size == (cfg.model.input_width, cfg.model.input_height)
     wider = dataclasses.replace(cfg, infer=InferenceConfig(576, 448))
     assert wider.input_size == (576, 448)
+    assert InferenceConfig.parse("576x448") == wider.infer
     assert DetectorConfig.from_dict(wider.to_dict()) == wider
     older = cfg.to_dict()
     del older["infer"]  # weights from before session 11

@@ -17,6 +17,27 @@ def evaluate(data: Path, predictions: str, out: Path, *extra: str) -> int:
     return main([*args, *extra])
 
 
+def noisy_gt_predictions(
+    split: Path, path: Path, seed: int, sigma_m: float, *, with_visibility: bool = False
+) -> Path:
+    """GT poses of bricks more than 10% visible, translations jittered, random scores
+    (and the GT visible fraction as visib_ratio), written as a predictions CSV."""
+    rng = np.random.default_rng(seed)
+    rows = []
+    for t in iter_split(split):
+        keep = np.flatnonzero(t.visib_fract > 0.1)
+        attrs = {"visib_ratio": t.visib_fract[keep].copy()} if with_visibility else {}
+        c = Candidates(
+            t.rotations[keep],
+            t.translations[keep] + rng.normal(0, sigma_m, (len(keep), 3)),
+            rng.uniform(0, 1, len(keep)),
+            attrs,
+        )
+        rows.append(((t.scene_id, t.im_id), c, 0.1))
+    write_predictions(path, rows, columns=("visib_ratio",) if with_visibility else ())
+    return path
+
+
 REQUIRED = {"ap_adds", "ap_mssd", "map", "coverage", "recall", "top1_success", "n_images"}
 
 
@@ -56,18 +77,7 @@ def test_gt_predictions_sanity(small_dataset: Path, tmp_path: Path, capsys) -> N
 
 
 def test_bop_only_predictions_score_what_they_can(small_dataset: Path, tmp_path: Path) -> None:
-    rng = np.random.default_rng(0)
-    rows = []
-    for t in iter_split(small_dataset / "test"):
-        keep = np.flatnonzero(t.visib_fract > 0.1)
-        c = Candidates(
-            t.rotations[keep],
-            t.translations[keep] + rng.normal(0, 0.005, (len(keep), 3)),
-            rng.uniform(0, 1, len(keep)),
-        )
-        rows.append(((t.scene_id, t.im_id), c, 0.1))
-    pred = tmp_path / "p.csv"
-    write_predictions(pred, rows)
+    pred = noisy_gt_predictions(small_dataset / "test", tmp_path / "p.csv", 0, 0.005)
     out = tmp_path / "r"
     assert evaluate(small_dataset, str(pred), out, "--bootstrap", "0") == 0
     report = json.loads((out / "report.json").read_text())
@@ -93,19 +103,8 @@ def test_the_sweep_says_whether_its_choice_replaces_the_default(
     from jenga_stream.evaluation import sweep as sweep_module
     from jenga_stream.selection.select import SelectionConfig
 
-    rng = np.random.default_rng(1)
-    rows = []
-    for t in iter_split(small_dataset / "test"):
-        keep = np.flatnonzero(t.visib_fract > 0.1)
-        c = Candidates(
-            t.rotations[keep],
-            t.translations[keep] + rng.normal(0, 0.003, (len(keep), 3)),
-            rng.uniform(0, 1, len(keep)),
-            {"visib_ratio": t.visib_fract[keep].copy()},
-        )
-        rows.append(((t.scene_id, t.im_id), c, 0.1))
-    pred = tmp_path / "p.csv"
-    write_predictions(pred, rows, columns=("visib_ratio",))
+    split = small_dataset / "test"
+    pred = noisy_gt_predictions(split, tmp_path / "p.csv", 1, 0.003, with_visibility=True)
     real = sweep_module.sweep
     # two configurations instead of the grid: the default and one it should not lose to
     loose = SelectionConfig(steps=("vision",), eps_vis=0.5, max_contradicted=1.0)
