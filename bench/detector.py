@@ -1,5 +1,7 @@
 """Detector latency per 640x480 frame (resize + network + decoding), eager fp32 vs the
-shipped bf16 variant (AMX autocast + channels_last), side by side in one run.
+shipped fast variant (BN and input scale folded, bf16 weights, NHWC for AMX, frozen graph;
+detector/infer.py::fast_variant), side by side in one run, with session 11's variant
+(area resize, eager bf16 graph) beside them.
 
     python bench/detector.py [--frames 100] [--weights PATH] [--also-size WxH ...]
 
@@ -45,17 +47,21 @@ def main() -> None:
     imgs = frames(args.data, args.frames)
     threads = torch.get_num_threads()
     print(f"# torch {torch.__version__}, {threads} threads, {len(imgs)} frames 640x480")
-    variants: list[tuple[str, bool, InferenceConfig | None]] = [
-        ("eager fp32", False, None),
-        ("bf16+BN folded (shipped)", True, None),
+    # name, bf16, frozen graph, resize, other size
+    variants: list[tuple[str, bool, bool, str | None, InferenceConfig | None]] = [
+        ("eager fp32", False, False, None, None),
+        ("fast variant (shipped)", True, True, None, None),
+        ("session 11: area, eager bf16", True, False, "area", None),
     ]
     for text in args.also_size:
         size = InferenceConfig.parse(text)
-        variants.append((f"bf16 at {size.width}x{size.height}", True, size))
-    for name, bf16, size in variants:
-        det = Detector(args.weights, bf16=bf16)
+        variants.append((f"shipped at {size.width}x{size.height}", True, True, None, size))
+    for name, bf16, freeze, resize, size in variants:
+        det = Detector(args.weights, bf16=bf16, freeze=freeze)
         if size is not None:
-            det.config = replace(det.config, infer=size)
+            det.config = replace(det.config, infer=replace(size, resize=det.config.infer.resize))
+        if resize is not None:
+            det.config = replace(det.config, infer=replace(det.config.infer, resize=resize))
         for img in imgs[:5]:
             det(img)  # warm-up
         ms = []
@@ -66,7 +72,8 @@ def main() -> None:
         p50, p90 = np.percentile(ms, [50, 90])
         w, h = det.config.input_size
         print(
-            f"{name:<30} p50 {p50:6.1f} ms   p90 {p90:6.1f} ms   ({det.weights_id}, input {w}x{h})"
+            f"{name:<30} p50 {p50:6.1f} ms   p90 {p90:6.1f} ms   "
+            f"({det.weights_id}, input {w}x{h}, {det.config.infer.resize})"
         )
 
 

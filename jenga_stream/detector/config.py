@@ -74,8 +74,14 @@ class InferenceConfig:
     # the size the frame is resized to; None: the model's training input size
     width: int | None = None
     height: int | None = None
+    # how: "linear", as the training crops are scaled (cv2.warpAffine), or "area". Session
+    # 12: val AP50 0.9546 against 0.9545, and 0.3 ms against 2.4 ms a frame (docs/detector.md);
+    # weights from before session 12 were measured with "area"
+    resize: Literal["linear", "area"] = "linear"
 
     def __post_init__(self) -> None:
+        if self.resize not in ("linear", "area"):
+            raise ValueError(f"resize must be 'linear' or 'area', not {self.resize!r}")
         if (self.width is None) != (self.height is None):
             raise ValueError("the inference size needs both a width and a height, or neither")
         for v in (self.width, self.height):
@@ -118,5 +124,5 @@ class DetectorConfig:
         return DetectorConfig(
             ModelConfig(**tuples(d["model"])),
             TrainConfig(**train),
-            InferenceConfig(**d.get("infer", {})),
+            InferenceConfig(**{"resize": "area", **d.get("infer", {})}),
         )

@@ -77,11 +77,16 @@ def load_rgb(path: Path) -> U8:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-def resize_for_network(rgb: U8, size: tuple[int, int]) -> tuple[U8, float, float]:
-    """The network input (aspect squashed to ``size``, width x height) and image px per
-    input px."""
+_INTERPOLATION = {"linear": cv2.INTER_LINEAR, "area": cv2.INTER_AREA}
+
+
+def resize_for_network(
+    rgb: U8, size: tuple[int, int], resize: str = "linear"
+) -> tuple[U8, float, float]:
+    """The network input (aspect squashed to ``size``, width x height; ``resize``: "linear"
+    or "area", InferenceConfig.resize) and image px per input px."""
     h, w = rgb.shape[:2]
-    net = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+    net = cv2.resize(rgb, size, interpolation=_INTERPOLATION[resize])
     return net, w / size[0], h / size[1]
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -22,15 +24,49 @@ def to_tensor(net_rgb: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(net_rgb).permute(2, 0, 1).float().div_(255.0)
 
 
+def fast_variant(
+    model: CenterNet, size: tuple[int, int], *, freeze: bool = True
+) -> torch.nn.Module:
+    """The eval ``model`` for bf16 frames of raw uint8 values (0..255, exact in bf16), NHWC:
+    BN folded into the convs, the 1/255 input scale folded into the stem, weights cast to
+    bf16 once (autocast would re-cast them every frame), and the graph frozen with oneDNN's
+    conv+add+ReLU fusion. Session 12, 576x448 on these 2 cores: the freeze takes the network
+    from 15.0 to 13.5 ms (docs/detector.md).
+
+    torch.jit is deprecated in favour of torch.compile, which costs 20-50 s a shape here
+    (PLATFORM.md); the freeze costs under a second. If it fails (a torch without it), the
+    folded eager module is returned: same outputs, 10% slower."""
+    fused = fuse_batchnorm(copy.deepcopy(model))  # ``model`` itself stays as it was
+    stem = fused.stem[0]  # type: ignore[index]
+    assert isinstance(stem, torch.nn.Conv2d)
+    with torch.no_grad():
+        stem.weight.mul_(1.0 / 255.0)
+    fused = fused.to(dtype=torch.bfloat16, memory_format=torch.channels_last)  # type: ignore[call-overload]
+    if not freeze:
+        return fused
+    example = torch.zeros((1, 3, size[1], size[0]), dtype=torch.bfloat16)
+    example = example.contiguous(memory_format=torch.channels_last)
+    try:
+        with warnings.catch_warnings(), torch.inference_mode():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            graph = torch.jit.freeze(torch.jit.trace(fused, example, strict=False).eval())
+            return torch.jit.optimize_for_inference(graph)
+    except (RuntimeError, AttributeError) as exc:  # pragma: no cover - depends on torch
+        warnings.warn(f"detector graph freeze unavailable ({exc}); running eager", stacklevel=2)
+        return fused
+
+
 class Detector:
     """``Detector()(rgb)`` -> boxes in the image's pixels. ``bf16=True`` (default) is the
-    fast variant on these CPUs; ``bf16=False`` the plain eager fp32 model."""
+    fast variant on these CPUs (``fast_variant``; ``freeze=False``: without the frozen
+    graph); ``bf16=False`` the plain eager fp32 model."""
 
     def __init__(
         self,
         weights: Path | None = None,
         *,
         bf16: bool = True,
+        freeze: bool = True,
         score_threshold: float | None = None,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
@@ -40,14 +76,12 @@ class Detector:
         self.weights_id = file_id(path)
         model = CenterNet(self.config.model)
         model.load_state_dict(blob["state_dict"])
-        self.model = model.eval()
         self.bf16 = bf16
-        if bf16:
-            # the fast variant: BN folded into the convs, bf16 weights cast once (autocast
-            # would re-cast them every frame), NHWC for the AMX kernels
-            self.model = fuse_batchnorm(self.model).to(  # type: ignore[call-overload]
-                dtype=torch.bfloat16, memory_format=torch.channels_last
-            )
+        self.model: torch.nn.Module = (
+            fast_variant(model.eval(), self.config.input_size, freeze=freeze)
+            if bf16
+            else model.eval()
+        )
         self.score_threshold = (
             float(self.meta.get("score_threshold", 0.3))
             if score_threshold is None
@@ -57,12 +91,11 @@ class Detector:
     @torch.inference_mode()
     def raw(self, rgb: np.ndarray, *, min_score: float = 0.05) -> Detections:
         """Every decoded peak above ``min_score`` (for AP evaluation)."""
-        net, sx, sy = resize_for_network(rgb, self.config.input_size)
-        x = to_tensor(net)[None]
-        if self.bf16:
-            out = self.model(x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last))
+        net, sx, sy = resize_for_network(rgb, self.config.input_size, self.config.infer.resize)
+        if self.bf16:  # raw 0..255 values: the fast variant's stem scales them
+            out = self.model(torch.from_numpy(net)[None].permute(0, 3, 1, 2).to(torch.bfloat16))
         else:
-            out = self.model(x)
+            out = self.model(to_tensor(net)[None])
         o = {k: v[0].float().numpy() for k, v in out.items()}
         return decode(
             o["heatmap"],

@@ -161,7 +161,7 @@ def _val_detector(
 
     @torch.inference_mode()
     def detect(item: ImageBoxes) -> Detections:
-        net, sx, sy = resize_for_network(lookup[item.key], size)
+        net, sx, sy = resize_for_network(lookup[item.key], size, cfg.infer.resize)
         x = torch.from_numpy(net).permute(2, 0, 1).float().div(255.0)[None]
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
             o = model(x.contiguous(memory_format=torch.channels_last))

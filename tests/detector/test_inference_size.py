@@ -26,6 +26,13 @@ def test_the_size_defaults_to_the_training_input_and_is_checked() -> None:
     older = cfg.to_dict()
     del older["infer"]  # weights from before session 11
     assert DetectorConfig.from_dict(older).input_size == (512, 384)
+    assert DetectorConfig.from_dict(older).infer.resize == "area"
+    assert cfg.infer.resize == "linear"
+    session11 = wider.to_dict()
+    del session11["infer"]["resize"]  # weights of session 11: measured with "area"
+    assert DetectorConfig.from_dict(session11).infer == InferenceConfig(576, 448, "area")
+    with pytest.raises(ValueError, match="resize"):
+        InferenceConfig(576, 448, "cubic")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="both"):
         InferenceConfig(576, None)
     with pytest.raises(ValueError, match="multiples of 32"):
@@ -33,10 +40,13 @@ def test_the_size_defaults_to_the_training_input_and_is_checked() -> None:
 
 
 def test_resizing_reports_the_scale_back_to_image_pixels() -> None:
-    rgb = np.zeros((480, 640, 3), np.uint8)
-    net, sx, sy = resize_for_network(rgb, (576, 448))
-    assert net.shape == (448, 576, 3)
-    assert (sx, sy) == pytest.approx((640 / 576, 480 / 448))
+    rgb = np.random.default_rng(0).integers(0, 256, (480, 640, 3), dtype=np.uint8)
+    for resize in ("linear", "area"):
+        net, sx, sy = resize_for_network(rgb, (576, 448), resize)
+        assert net.shape == (448, 576, 3)
+        assert (sx, sy) == pytest.approx((640 / 576, 480 / 448))
+    linear, area = (resize_for_network(rgb, (576, 448), r)[0] for r in ("linear", "area"))
+    assert not np.array_equal(linear, area)  # the option reaches OpenCV
 
 
 def test_the_network_finds_the_same_boxes_at_both_sizes(small_dataset: Path) -> None:

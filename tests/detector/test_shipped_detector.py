@@ -37,7 +37,7 @@ def test_shipped_weights_find_the_bricks(small_dataset: Path) -> None:
     split = small_dataset / "test"
     trained = visible_recall(Detector(), split)
     assert trained >= 0.9
-    untrained = Detector()
+    untrained = Detector(bf16=False)  # the eager module: the fast variant's graph is frozen
     torch.manual_seed(0)
     for p in untrained.model.parameters():
         torch.nn.init.normal_(p, 0.0, 0.02)
