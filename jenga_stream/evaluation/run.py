@@ -77,7 +77,7 @@ class Evaluation:
         for name, idx in chosen.items():
             pos = np.searchsorted(rows, idx)
             match = match_image(e_adds[pos], e_mssd[pos], self.model.diameter)
-            self.accumulators.setdefault(name, MethodAccumulator()).update(match)
+            self.accumulators.setdefault(name, MethodAccumulator()).update(match, truth.scene_id)
 
     def update(self, truth: ImageTruth, candidates: Candidates) -> None:
         rng = np.random.default_rng([self.seed, truth.scene_id, truth.im_id])
@@ -135,7 +135,8 @@ def protocol(seed: int, n_points: int, bootstrap: int) -> dict[str, Any]:
         "oracle_pose_top1": "ours_top1 on GT poses of visible bricks, visib_ratio = visib_fract",
         "oracle_selection": "candidates whose brick (gt_id, else nearest GT origin within 0.25 d) "
         "is graspable",
-        "bootstrap": f"{bootstrap} resamples of images, percentile 95% interval",
+        "bootstrap": f"{bootstrap} resamples of whole scenes (an image's outcome goes with "
+        "its scene's), percentile 95% interval",
         "seed": seed,
     }
 

@@ -1,4 +1,4 @@
-"""Split-level scores from per-image matches, with bootstrap intervals over images.
+"""Split-level scores from per-image matches, with bootstrap intervals over scenes.
 
 Precision(theta) = sum TP / sum |G| over the split (micro; 0 when nothing is
 selected anywhere). AP_e = mean over thresholds; mAP = mean of AP_ADD-S and
@@ -6,6 +6,11 @@ AP_MSSD. Coverage = images with >= 1 selected candidate. Recall = sum TP /
 sum |Q|, averaged over thresholds and both errors. Top-1 success = images
 whose first candidate is within ``TOP1_THRESHOLD`` x diameter (MSSD) of a
 graspable brick; an image with no candidate is a failure.
+
+Intervals resample whole scenes (clusters), not images: the images of a scene are views
+of one stack, and their outcomes go together. Session 12 measured the image bootstrap's
+interval of a paired difference at two thirds of the scene bootstrap's width
+(docs/benchmark.md). Images given no scene are their own cluster.
 """
 
 from __future__ import annotations
@@ -38,34 +43,48 @@ class MethodScores:
 
 
 def _scores(
-    sel: np.ndarray, q: np.ndarray, tpa: np.ndarray, tpm: np.ndarray, top1: np.ndarray
+    sel: np.ndarray,
+    q: np.ndarray,
+    tpa: np.ndarray,
+    tpm: np.ndarray,
+    top1: np.ndarray,
+    weights: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """Vectorised over a leading resample axis: sel/q/top1 (B, N), tp (B, N, T)."""
-    n_sel = sel.sum(axis=-1)[..., None]
-    n_q = q.sum(axis=-1)[..., None]
+    """Per-image arrays sel/q/top1 (N,), tp (N, T); ``weights`` (B, N): how many times each
+    image is in each of B resamples (None: the split itself, once)."""
+    w = np.ones((1, len(sel))) if weights is None else np.asarray(weights, np.float64)
+    n_sel = (w @ sel)[:, None]
+    n_q = (w @ q)[:, None]
+    tp_a, tp_m = w @ tpa.reshape(len(sel), -1), w @ tpm.reshape(len(sel), -1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        prec_a = np.where(n_sel > 0, tpa.sum(axis=-2) / n_sel, 0.0)
-        prec_m = np.where(n_sel > 0, tpm.sum(axis=-2) / n_sel, 0.0)
-        rec = np.where(n_q > 0, (tpa.sum(axis=-2) + tpm.sum(axis=-2)) / (2 * n_q), 0.0)
+        prec_a = np.where(n_sel > 0, tp_a / n_sel, 0.0)
+        prec_m = np.where(n_sel > 0, tp_m / n_sel, 0.0)
+        rec = np.where(n_q > 0, (tp_a + tp_m) / (2 * n_q), 0.0)
     ap_a, ap_m = prec_a.mean(axis=-1), prec_m.mean(axis=-1)
-    return {
+    total = w.sum(axis=-1)
+    out = {
         "ap_adds": ap_a,
         "ap_mssd": ap_m,
         "map": (ap_a + ap_m) / 2,
-        "coverage": (sel > 0).mean(axis=-1),
+        "coverage": (w @ (sel > 0)) / total,
         "recall": rec.mean(axis=-1),
-        "top1_success": top1.mean(axis=-1),
+        "top1_success": (w @ top1) / total,
         "_prec_a": prec_a,
         "_prec_m": prec_m,
     }
+    return out if weights is not None else {k: v[0] for k, v in out.items()}
 
 
-def _resamples(n: int, bootstrap: int, seed: int) -> Iterator[np.ndarray]:
-    """``bootstrap`` resamples of n images with replacement, 250 at a time (bounds memory):
-    index arrays (B, n)."""
+def _resamples(groups: np.ndarray, bootstrap: int, seed: int) -> Iterator[np.ndarray]:
+    """``bootstrap`` resamples of the clusters (``groups``: one id per image) with
+    replacement, 250 at a time (bounds memory): image weights (B, N), each image counted
+    as often as its cluster was drawn."""
+    _, cluster = np.unique(np.asarray(groups), return_inverse=True)
+    k = int(cluster.max()) + 1 if len(cluster) else 0
     rng = np.random.default_rng(seed)
     for start in range(0, bootstrap, 250):
-        yield rng.integers(0, n, size=(min(250, bootstrap - start), n))
+        draws = rng.multinomial(k, np.full(k, 1.0 / k), size=min(250, bootstrap - start))
+        yield draws[:, cluster].astype(np.float64)
 
 
 class MethodAccumulator:
@@ -73,14 +92,22 @@ class MethodAccumulator:
 
     def __init__(self) -> None:
         self._matches: list[ImageMatch] = []
+        self._groups: list[int] = []
 
-    def update(self, match: ImageMatch) -> None:
+    def update(self, match: ImageMatch, group: int | None = None) -> None:
+        """``group``: the image's scene (the bootstrap's cluster); None: its own."""
         self._matches.append(match)
+        self._groups.append(-len(self._matches) if group is None else int(group))
+
+    @property
+    def groups(self) -> np.ndarray:
+        return np.array(self._groups, np.int64)
 
     def __len__(self) -> int:
         return len(self._matches)
 
-    def arrays(self) -> tuple[np.ndarray, ...]:
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per image: selected, graspable, TP ADD-S (N, T), TP MSSD (N, T), top-1 ok."""
         m = self._matches
         t = len(THRESHOLDS)
         return (
@@ -99,8 +126,8 @@ class MethodAccumulator:
         ci: dict[str, tuple[float, float]] = {}
         if bootstrap > 0:
             chunks = [
-                _scores(sel[idx], q[idx], tpa[idx], tpm[idx], top1[idx])
-                for idx in _resamples(len(sel), bootstrap, seed)
+                _scores(sel, q, tpa, tpm, top1, weights=w)
+                for w in _resamples(self.groups, bootstrap, seed)
             ]
             for metric in METRICS:
                 values = np.concatenate([c[metric] for c in chunks])
@@ -123,16 +150,16 @@ class MethodAccumulator:
 def paired_map_difference(
     a: MethodAccumulator, b: MethodAccumulator, *, bootstrap: int = 2000, seed: int = 0
 ) -> tuple[float, float, float]:
-    """mAP(a) - mAP(b) and its percentile 95% interval, the images resampled together:
+    """mAP(a) - mAP(b) and its percentile 95% interval, the scenes resampled together:
     both accumulators must hold the same images in the same order."""
     xa, xb = a.arrays(), b.arrays()
     n = len(xa[0])
-    if n == 0 or n != len(xb[0]):
+    if n == 0 or n != len(xb[0]) or not np.array_equal(a.groups, b.groups):
         raise ValueError(f"paired scores need the same images on both sides ({n}, {len(xb[0])})")
     point = float(_scores(*xa)["map"] - _scores(*xb)["map"])
     diffs = [
-        _scores(*(x[idx] for x in xa))["map"] - _scores(*(x[idx] for x in xb))["map"]
-        for idx in _resamples(n, bootstrap, seed)
+        _scores(*xa, weights=w)["map"] - _scores(*xb, weights=w)["map"]
+        for w in _resamples(a.groups, bootstrap, seed)
     ]
     lo, hi = np.percentile(np.concatenate(diffs), [2.5, 97.5])
     return point, float(lo), float(hi)

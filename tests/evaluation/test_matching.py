@@ -72,3 +72,39 @@ def test_bootstrap_interval_brackets_the_estimate() -> None:
         lo, hi = s.ci95[m]
         assert lo < getattr(s, m) < hi and hi - lo < 0.2
     assert acc.compute(bootstrap=500, seed=1).ci95 == s.ci95  # seeded
+
+
+def test_the_bootstrap_resamples_whole_scenes() -> None:
+    """20 scenes of 10 images whose outcomes go together (a scene is all hits or all
+    misses): resampling images would see 200 independent outcomes and an interval about
+    sqrt(10) too narrow; resampling scenes sees 20."""
+    rng = np.random.default_rng(0)
+    by_scene, by_image = MethodAccumulator(), MethodAccumulator()
+    for scene in range(20):
+        err = float(rng.choice([0.01, 0.9]))
+        for _ in range(10):
+            by_scene.update(_match([[err]], 1), scene)
+            by_image.update(_match([[err]], 1))  # no scene: each image its own cluster
+    s, i = by_scene.compute(bootstrap=1000, seed=2), by_image.compute(bootstrap=1000, seed=2)
+    assert s.map == i.map  # the point estimate does not depend on the clusters
+    width = {k: x.ci95["map"][1] - x.ci95["map"][0] for k, x in (("scene", s), ("image", i))}
+    assert width["scene"] > 2.5 * width["image"]
+    # binomial over 20 scenes: the 95% interval of a proportion near 1/2 spans about 0.44
+    assert 0.3 < width["scene"] < 0.6
+
+
+def test_weights_score_what_the_resampled_images_score() -> None:
+    from jenga_stream.evaluation.scores import _scores
+
+    rng = np.random.default_rng(3)
+    acc = MethodAccumulator()
+    for _ in range(12):
+        n_sel = int(rng.integers(0, 3))
+        acc.update(_match([[float(rng.uniform(0, 0.6))] for _ in range(n_sel)], 1))
+    arrays = acc.arrays()
+    idx = rng.integers(0, 12, 12)
+    weights = np.bincount(idx, minlength=12)[None].astype(float)
+    by_weights = _scores(*arrays, weights=weights)
+    by_index = _scores(*(x[idx] for x in arrays))
+    for k in ("map", "coverage", "recall", "top1_success"):
+        assert by_weights[k][0] == pytest.approx(by_index[k])
