@@ -57,13 +57,13 @@ def main() -> None:
     box = ObjectBox.from_vertices(model.vertices)
     pred = read_predictions(args.predictions)
     truths = list(iter_split(args.data / args.split))
-    tallies = {m: OutcomeTally.new() for m in METHODS}
+    tallies = {m: OutcomeTally() for m in METHODS}
     variants = {
         (f, where): Evaluation(
             model, strategies={m: STRATEGIES[m] for m in METHODS}, oracle_pose={}
         )
         for f in fractions
-        for where in ("all", "occluded")
+        for where in (("all",) if f == 0 else ("all", "occluded"))  # nothing moves at 0
     }
     depth_rows: list[tuple[float, float]] = []
     for truth in truths:

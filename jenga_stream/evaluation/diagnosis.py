@@ -5,7 +5,8 @@ Each candidate is tied to the GT brick whose origin lies on the same viewing ray
 smallest angle between the two directions from the camera, within ``max_angle_deg``):
 the pose stage gets the image position of a brick right and, most often, its distance
 along that ray wrong (docs/pose.md), so the ray finds the brick a candidate was made
-for even when its depth is far off. A candidate with no brick on its ray is "stray".
+for even when its depth is far off. A candidate with no brick on its ray is left as it is
+by the "what if" below.
 
 A first pick is then one of
     graspable      its nearest GT brick (by MSSD) is graspable
@@ -13,8 +14,8 @@ A first pick is then one of
     stray          no GT brick within half a diameter (MSSD)
     none           no pick at all
 and earns the image's top-1 credit: the share of the protocol's thresholds its ADD-S and
-its MSSD pass against the graspable bricks, the two averaged. With one pick in every image,
-the mean credit is the method's mAP.
+its MSSD pass against the graspable bricks (``matching.match_image``), the two averaged.
+With one pick in every image, the mean credit is the method's mAP.
 
 :func:`depth_toward_truth` is the "what if" of the depth: every candidate on a GT brick's
 ray moves along that ray by ``fraction`` of the way (in log distance) to the brick's
@@ -23,7 +24,7 @@ distance; rotations and image positions stay as estimated.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,7 +32,7 @@ from numpy.typing import NDArray
 from jenga_stream.dataset.reader import ImageTruth
 from jenga_stream.evaluation import errors
 from jenga_stream.evaluation.errors import ErrorModel
-from jenga_stream.evaluation.matching import THRESHOLDS
+from jenga_stream.evaluation.matching import match_image
 from jenga_stream.evaluation.predictions import Candidates
 
 F64 = NDArray[np.float64]
@@ -113,21 +114,16 @@ def pick_outcome(
     q = np.flatnonzero(truth.graspable)
     if len(q) == 0:
         return PickOutcome(kind, 0.0)
-    limits = THRESHOLDS * model.diameter
-    e_adds = errors.adds(model, r, t, truth.rotations[q], truth.translations[q])[0].min()
-    passed = (e_adds < limits).mean() + (e_mssd[q].min() < limits).mean()
-    return PickOutcome(kind, float(passed / 2))
+    e_adds = errors.adds(model, r, t, truth.rotations[q], truth.translations[q])
+    match = match_image(e_adds, e_mssd[None, q], model.diameter)
+    return PickOutcome(kind, float(match.tp_adds.mean() + match.tp_mssd.mean()) / 2)
 
 
 @dataclass
 class OutcomeTally:
     """First-pick outcomes of one strategy over a split."""
 
-    credits: dict[str, list[float]]
-
-    @staticmethod
-    def new() -> OutcomeTally:
-        return OutcomeTally({k: [] for k in KINDS})
+    credits: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in KINDS})
 
     def add(self, outcome: PickOutcome) -> None:
         self.credits[outcome.kind].append(outcome.credit)

@@ -80,7 +80,7 @@ def test_pick_outcomes_and_their_credit() -> None:
     t[g] += 0.12 * DIAMETER * t[g] / np.linalg.norm(t[g])
     moved = pick_outcome(Candidates(off.rotations, t, off.scores), np.array([g]), truth, model)
     assert moved.kind == "graspable" and 0.8 <= moved.credit <= 0.9
-    tally = OutcomeTally.new()
+    tally = OutcomeTally()
     for o in (exact, far, moved):
         tally.add(o)
     assert tally.images == 3 and tally.share("graspable") == pytest.approx(2 / 3)
