@@ -291,6 +291,20 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     )
     q = _train_parser(nets, "pose", "the ZebraPose-style RoI pose network", _cmd_train_pose)
     q.add_argument("--max-instances", type=int, default=None)
+    q.add_argument("--init", type=Path, default=None, help="fine-tune from these weights")
+    q.add_argument("--lr", type=float, default=None, help="peak learning rate (default 2e-3)")
+    q.add_argument(
+        "--amodal",
+        action="store_true",
+        help="add the amodal-mask output and train the codes on the hidden part of each "
+        "brick too (docs/pose.md)",
+    )
+    q.add_argument(
+        "--hidden-code-weight",
+        type=float,
+        default=None,
+        help="with --amodal: weight of the code loss on hidden cells (default 0.5)",
+    )
 
     v = sub.add_parser("evaluate-pose", help="pose accuracy per brick (GT or detector boxes)")
     v.add_argument("--data", type=Path, required=True)
@@ -369,8 +383,23 @@ def _cmd_train_pose(args: argparse.Namespace) -> int:
     from jenga_stream.pose.train import train_pose
 
     cfg = PoseConfig()
+    train: dict[str, object] = {}
     if (epochs := _epochs(args)) is not None:
-        cfg = _replace(cfg, train=_replace(cfg.train, epochs=epochs))
+        train["epochs"] = epochs
+    if args.lr is not None:
+        if not args.lr > 0:
+            raise UserError("--lr must be positive")
+        train["lr"] = args.lr
+    if args.hidden_code_weight is not None:
+        if not args.amodal:
+            raise UserError("--hidden-code-weight needs --amodal")
+        if args.hidden_code_weight < 0:
+            raise UserError("--hidden-code-weight must not be negative")
+        train["hidden_code_weight"] = args.hidden_code_weight
+    cfg = PoseConfig(
+        _replace(cfg.model, amodal=bool(args.amodal)),
+        _replace(cfg.train, **train),  # type: ignore[arg-type]
+    )
     try:
         result = train_pose(
             args.data,
@@ -378,6 +407,7 @@ def _cmd_train_pose(args: argparse.Namespace) -> int:
             cfg,
             max_instances=args.max_instances,
             progress=not args.no_progress,
+            init=args.init,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None

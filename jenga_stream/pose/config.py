@@ -17,6 +17,15 @@ class PoseModelConfig:
     )
     widths: tuple[int, ...] = (16, 32, 64, 96, 128)  # encoder at strides 2, 4, 8, 16, 32
     samples_per_code: int = 2  # surface samples per leaf group when building the code
+    # a last output channel, the amodal mask (the whole brick in the RoI, hidden parts
+    # included), with the codes trained on all of it (Pix2Pose-style): PnP then gets
+    # correspondences across a partly hidden brick, not only on its visible patch
+    amodal: bool = False
+
+    @property
+    def channels(self) -> int:
+        """Output channels: visible mask, ``bits`` code bits, then the amodal mask."""
+        return 1 + self.bits + int(self.amodal)
 
 
 @dataclass(frozen=True)
@@ -38,6 +47,9 @@ class PoseTrainConfig:
     noise_std: float = 6.0
     hier_sigma: float = 0.5  # ZebraPose hierarchical bit weights: exp(sigma * min(e, 0.5 - e))
     mask_weight: float = 1.0
+    # amodal nets: weight of the code loss on cells where the brick is hidden (visible
+    # cells weigh 1); the amodal mask's loss weighs ``mask_weight``
+    hidden_code_weight: float = 0.5
     bf16: bool = True
     seed: int = 0
     val_instances: int = 400

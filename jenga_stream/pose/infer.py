@@ -48,6 +48,7 @@ class PoseEstimator:
         refine_on_all: bool = False,  # LM on the inliers among all cells: a wash on val
         decode_threads: int = 2,
         area_depth: AreaDepthConfig | None = None,
+        read_hidden: bool = True,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
         blob = load_weights(path, "pose", required=("code_centres",))
@@ -59,6 +60,9 @@ class PoseEstimator:
         model.load_state_dict(blob["state_dict"])
         self.model: torch.nn.Module = model.eval()
         self.bf16 = bf16
+        # an amodal net (PoseModelConfig.amodal) also gives codes where its brick is hidden;
+        # False reads them under the visible mask only, as for a visible-only net
+        self.read_hidden = read_hidden
         if bf16:  # the fast variant: BN folded, bf16 weights cast once, NHWC (as the detector)
             self.model = fuse_batchnorm(self.model).to(  # type: ignore[call-overload]
                 dtype=torch.bfloat16, memory_format=torch.channels_last
@@ -85,13 +89,15 @@ class PoseEstimator:
         self.object_model: ObjectModel = model_from_source(source)
 
     @torch.inference_mode()
-    def logits(self, rgb: np.ndarray, rois: list[RoI]) -> tuple[np.ndarray, np.ndarray]:
-        """(mask probabilities (N, n, n), bit logits (N, n, n, bits), channel last) for
-        the RoIs."""
+    def logits(self, rgb: np.ndarray, rois: list[RoI]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(visible-mask probabilities (N, n, n), bit logits (N, n, n, bits), channel last,
+        code-region probabilities (N, n, n)) for the RoIs. The code region is where codes
+        are read: the amodal mask for an amodal net (unless ``read_hidden`` is off), else
+        the visible mask (the same array)."""
         m = self.config.model
         if not rois:
             z = np.zeros((0, m.output_size, m.output_size), np.float32)
-            return z, np.zeros((0, m.output_size, m.output_size, m.bits), np.float32)
+            return z, np.zeros((0, m.output_size, m.output_size, m.bits), np.float32), z
         x = torch.from_numpy(np.stack([crop(rgb, r, m.input_size) for r in rois])).permute(
             0, 3, 1, 2
         )
@@ -104,19 +110,22 @@ class PoseEstimator:
         # bits channel last, a view: a cell's logits side by side (in memory too for the
         # NHWC model). The mask channel keeps its old path: sigmoid on another layout may
         # take another kernel and move a probability by one ulp across the 0.5 threshold
-        bits = out.permute(0, 2, 3, 1)[..., 1:]
-        return torch.sigmoid(out[:, 0]).numpy(), bits.numpy()
+        bits = out.permute(0, 2, 3, 1)[..., 1 : 1 + m.bits]
+        visible = torch.sigmoid(out[:, 0]).numpy()
+        region = torch.sigmoid(out[:, -1]).numpy() if m.amodal and self.read_hidden else visible
+        return visible, bits.numpy(), region
 
     def __call__(self, rgb: np.ndarray, camera_matrix: np.ndarray, boxes: Detections) -> Poses:
         h, w = rgb.shape[:2]
         n_out = self.config.model.output_size
         rois = [RoI.around(b) for b in boxes.xyxy]
         t0 = time.perf_counter()
-        prob, bit_logits = self.logits(rgb, rois)
+        prob, bit_logits, region = self.logits(rgb, rois)
         t1 = time.perf_counter()
-        # codes are read only where the mask is (a fifth to a half of the cells), for all
-        # RoIs at once; cells come in C order, so RoI by RoI
-        sel = prob > 0.5
+        # codes are read only where the mask is (a fifth to a half of the cells; for an
+        # amodal net the whole brick, hidden parts included), for all RoIs at once; cells
+        # come in C order, so RoI by RoI
+        sel = region > 0.5
         which, rows, cols = np.nonzero(sel)
         codes, depth = read_codes(bit_logits[sel], self.bit_margin)
         code_img = np.full((len(rois), n_out, n_out), -1, np.int32)

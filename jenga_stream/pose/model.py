@@ -1,5 +1,6 @@
-"""The RoI network: a small U-Net, crop (B, 3, S, S) -> (B, 1 + bits, S/2, S/2) logits
-(channel 0: visible mask, channels 1..bits: code bits, most significant first)."""
+"""The RoI network: a small U-Net, crop (B, 3, S, S) -> (B, C, S/2, S/2) logits
+(channel 0: visible mask, channels 1..bits: code bits, most significant first, and for
+an amodal net a last channel, the amodal mask; ``PoseModelConfig.channels``)."""
 
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ class RoiUNet(nn.Module):
         self.up = nn.ModuleList(
             [conv_bn(w[i + 1] + w[i], w[i]) for i in reversed(range(len(w) - 1))]
         )
-        self.head = nn.Sequential(conv_bn(w[0], w[0]), nn.Conv2d(w[0], 1 + cfg.bits, 1))
+        self.head = nn.Sequential(conv_bn(w[0], w[0]), nn.Conv2d(w[0], cfg.channels, 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         skips = []

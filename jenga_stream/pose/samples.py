@@ -3,7 +3,8 @@
 For a GT instance: a square RoI around its visible box, jittered (dynamic
 zoom-in); the RGB crop at ``input_size``; at the ``output_size`` cell centres
 the visible (modal) mask, nearest-pixel from ``mask_visib``, and the code of
-the surface point each cell sees, ray-cast with the symmetry-canonical GT pose
+the surface point each cell's ray meets first on this brick (hidden or not: the
+amodal mask), ray-cast with the symmetry-canonical GT pose
 (``symmetry.canonical_pose``), so the four symmetric poses share one target.
 """
 
@@ -135,7 +136,8 @@ def training_sample(
     model: PoseModelConfig,
     train: PoseTrainConfig,
 ) -> tuple[U8, NDArray[np.bool_], NDArray[np.int64], NDArray[np.bool_]]:
-    """(crop, visible-mask target, code target, where the code target is valid)."""
+    """(crop, visible-mask target, code target, amodal mask: the cells whose ray meets the
+    brick, where the code target is defined; hidden cells included)."""
     roi = jitter_roi(rng, inst.box, train)
     mask_full = cv2.imread(str(inst.mask_path), cv2.IMREAD_GRAYSCALE)
     if mask_full is None:
@@ -146,4 +148,4 @@ def training_sample(
         code, shape, symmetries, inst.cam_from_obj, inst.camera_matrix, roi, n
     )
     image = photometric(rng, crop(rgb, roi, model.input_size), train)
-    return image, visible, codes, visible & hit
+    return image, visible, codes, hit

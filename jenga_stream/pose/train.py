@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ from jenga_stream.pose.encoding import SurfaceCode
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.raycast import ConvexShape
 from jenga_stream.pose.samples import Instance, read_instances, training_sample
-from jenga_stream.weights_io import save_weights, split_record
+from jenga_stream.weights_io import file_id, load_weights, save_weights, split_record
 
 
 class PoseSamples(torch.utils.data.Dataset):
@@ -46,10 +47,11 @@ class PoseSamples(torch.utils.data.Dataset):
     def __len__(self) -> int:
         return len(self.instances)
 
-    def __getitem__(self, i: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    def __getitem__(self, i: int) -> tuple[torch.Tensor, ...]:
+        """(crop, visible mask, bits, per-cell code-loss weight, amodal mask)."""
         inst = self.instances[i]
         rng = np.random.default_rng([self.cfg.train.seed, self.epoch, i])
-        img, visible, codes, valid = training_sample(
+        img, visible, codes, hit = training_sample(
             rng,
             inst,
             self.images[inst.key],
@@ -64,8 +66,18 @@ class PoseSamples(torch.utils.data.Dataset):
             torch.from_numpy(img).permute(2, 0, 1).float().div_(255.0),
             torch.from_numpy(visible).float()[None],
             bits,
-            torch.from_numpy(valid).float()[None],
+            torch.from_numpy(code_weights(visible, hit, self.cfg)).float()[None],
+            torch.from_numpy(hit).float()[None],
         )
+
+
+def code_weights(visible: np.ndarray, hit: np.ndarray, cfg: PoseConfig) -> np.ndarray:
+    """Per cell, the weight of its code loss: 1 where the brick is seen; for an amodal net
+    ``hidden_code_weight`` where its ray meets the brick behind something; else 0."""
+    seen = (visible & hit).astype(np.float32)
+    if not cfg.model.amodal:
+        return seen
+    return seen + cfg.train.hidden_code_weight * (hit & ~visible).astype(np.float32)
 
 
 def losses(
@@ -74,20 +86,40 @@ def losses(
     bits: torch.Tensor,
     valid: torch.Tensor,
     bit_weights: torch.Tensor,
+    amodal: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """(mask loss, weighted bit loss, per-bit error rate on valid cells)."""
+    """(mask loss, weighted bit loss, per-bit error rate on valid cells).
+
+    ``valid``: per-cell weights of the code loss (0/1, or ``code_weights``). ``amodal``:
+    the amodal mask target of an amodal net (its last channel); its BCE joins the mask
+    loss.
+    """
     logits = logits.float()
+    nbits = bits.shape[1]
     mask_loss = F.binary_cross_entropy_with_logits(logits[:, :1], visible)
+    if amodal is not None:
+        mask_loss = mask_loss + F.binary_cross_entropy_with_logits(logits[:, -1:], amodal)
+    code_logits = logits[:, 1 : 1 + nbits]
     n = valid.sum().clamp(min=1.0)
-    per_bit = (
-        F.binary_cross_entropy_with_logits(logits[:, 1:], bits, reduction="none") * valid
-    ).sum(dim=(0, 2, 3)) / n
-    err = (((logits[:, 1:] > 0).float() != bits).float() * valid).sum(dim=(0, 2, 3)) / n
+    per_bit = (F.binary_cross_entropy_with_logits(code_logits, bits, reduction="none") * valid).sum(
+        dim=(0, 2, 3)
+    ) / n
+    err = (((code_logits > 0).float() != bits).float() * valid).sum(dim=(0, 2, 3)) / n
     return mask_loss, (per_bit * bit_weights).sum() / bit_weights.sum(), err.detach()
 
 
 def _without_epochs(config: dict[str, Any]) -> dict[str, Any]:
     return {**config, "train": {k: v for k, v in config["train"].items() if k != "epochs"}}
+
+
+def load_expanding_head(model: RoiUNet, state: dict[str, torch.Tensor]) -> None:
+    """Load a visible-only net's ``state`` into the amodal net ``model``: the last
+    convolution gets one output more, the amodal mask, which starts as a copy of the
+    visible mask's (channel 0): the visible part of a brick is inside it. Every other
+    tensor must match."""
+    last = {f"head.{len(model.head) - 1}.weight", f"head.{len(model.head) - 1}.bias"}
+    merged = {k: torch.cat([v, v[:1]], dim=0) if k in last else v for k, v in state.items()}
+    model.load_state_dict(merged)
 
 
 def hierarchical_weights(err: torch.Tensor, sigma: float) -> torch.Tensor:
@@ -108,7 +140,12 @@ def train_pose(
     *,
     max_instances: int | None = None,
     progress: bool = True,
+    init: Path | None = None,
+    loader_workers: int = 1,
 ) -> dict[str, Any]:
+    """Train (or resume) to ``out``. ``init``: start from these pose weights (same
+    network and surface code; a visible-only net may start an amodal one, its amodal
+    channel then starting as a copy of the visible mask's); ignored on resume."""
     import cv2
 
     cv2.setNumThreads(0)  # fork-safe loader workers
@@ -120,6 +157,21 @@ def train_pose(
     symmetries = np.stack(obj.symmetries)
     shape = ConvexShape.from_mesh(obj.mesh)
     code = build_code(source, cfg.model.bits, cfg.model.samples_per_code)
+    init_blob, init_record = None, None
+    if init is not None:  # checked before minutes of image loading
+        init_blob = load_weights(init, "pose", required=("code_centres",))
+        init_model = PoseConfig.from_dict(init_blob["config"]).model
+        if replace(init_model, amodal=cfg.model.amodal) != cfg.model or (
+            init_model.amodal and not cfg.model.amodal
+        ):
+            raise ValueError(f"{init} has another network config; it cannot start this training")
+        if not np.allclose(init_blob["code_centres"].double().numpy(), code.centres, atol=1e-6):
+            raise ValueError(f"{init} was trained with another surface code")
+        init_record = {
+            "file": str(init),
+            "id": file_id(init),
+            "epoch": dict(init_blob.get("meta", {})).get("epoch"),
+        }
     train_inst = read_instances(data / "train", min_visib=cfg.train.min_visib, limit=max_instances)
     val_inst = read_instances(data / "val", min_visib=0.5, limit=cfg.train.val_instances)
     if not train_inst or not val_inst:
@@ -159,7 +211,14 @@ def train_pose(
             float(state["best"]),
             state["err"],
         )
-        print(f"resuming from {ckpt} at epoch {epoch}")
+        init_record = state.get("init")
+        print(f"resuming from {ckpt} at epoch {epoch}" + (" (--init ignored)" if init else ""))
+    elif init_blob is not None:
+        if cfg.model.amodal and not PoseConfig.from_dict(init_blob["config"]).model.amodal:
+            load_expanding_head(model, init_blob["state_dict"])
+        else:
+            model.load_state_dict(init_blob["state_dict"])
+        print(f"starting from {init} ({init_record['id'] if init_record else ''})")
     out.parent.mkdir(parents=True, exist_ok=True)
     samples = PoseSamples(train_inst, images, code, shape, symmetries, cfg)
     val_samples = PoseSamples(val_inst, images, code, shape, symmetries, cfg)
@@ -174,12 +233,12 @@ def train_pose(
                 generator=torch.Generator().manual_seed(cfg.train.seed * 1000 + epoch),
             ),
             drop_last=True,
-            num_workers=1,
-            prefetch_factor=4,
+            num_workers=loader_workers,
+            prefetch_factor=4 if loader_workers else None,
         )
         model.train()
         start, sums, count = time.perf_counter(), {"mask": 0.0, "bits": 0.0}, 0
-        for x, visible, bits, valid in loader:
+        for x, visible, bits, valid, hit in loader:
             lr_scale = min(1.0, (step + 1) / cfg.train.warmup_steps)
             lr_scale *= 0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(step / max(total, 1), 1.0)))
             for g in opt.param_groups:
@@ -187,7 +246,9 @@ def train_pose(
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
                 logits = model(x.contiguous(memory_format=torch.channels_last))
             w = hierarchical_weights(err_ema, cfg.train.hier_sigma)
-            l_mask, l_bits, err = losses(logits, visible, bits, valid, w)
+            l_mask, l_bits, err = losses(
+                logits, visible, bits, valid, w, hit if cfg.model.amodal else None
+            )
             loss = cfg.train.mask_weight * l_mask + l_bits
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -229,6 +290,7 @@ def train_pose(
                 "train_data": split_record(data / "train", len(train_inst)),
                 "val_data": split_record(data / "val", len(val_inst)),
                 "epochs_history": history,
+                **({"init": init_record} if init_record else {}),
             }
             centres = torch.from_numpy(code.centres.astype(np.float32))
             save_weights(out, model, cfg.to_dict(), meta, code_centres=centres)
@@ -242,6 +304,7 @@ def train_pose(
                 "err": err_ema,
                 "config": cfg.to_dict(),
                 "epochs_history": history,
+                **({"init": init_record} if init_record else {}),
             },
             ckpt,
         )
@@ -250,23 +313,38 @@ def train_pose(
 
 @torch.inference_mode()
 def validate(model: RoiUNet, samples: PoseSamples, cfg: PoseConfig) -> dict[str, float]:
-    """Mask IoU and accuracy of the 8 most significant bits on val crops (fixed jitter)."""
+    """Mask IoU and accuracy of the 8 most significant bits on the seen cells of val crops
+    (fixed jitter); for an amodal net also the amodal mask's IoU and the top-8 accuracy
+    on the hidden cells."""
     model.eval()
-    inter = union = 0.0
-    correct = cells = 0.0
+    sums = dict.fromkeys(("inter", "union", "ok", "cells", "a_inter", "a_union", "h_ok", "h"), 0.0)
     for start in range(0, len(samples), 64):
         batch = [samples[i] for i in range(start, min(start + 64, len(samples)))]
         x = torch.stack([b[0] for b in batch])
-        visible = torch.stack([b[1] for b in batch])
+        visible = torch.stack([b[1] for b in batch]) > 0
         bits = torch.stack([b[2] for b in batch])
-        valid = torch.stack([b[3] for b in batch])
+        hit = torch.stack([b[4] for b in batch]) > 0
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
             logits = model(x.contiguous(memory_format=torch.channels_last)).float()
         pred = logits[:, :1] > 0
-        inter += float((pred & (visible > 0)).sum())
-        union += float((pred | (visible > 0)).sum())
-        ok = ((logits[:, 1:9] > 0).float() == bits[:, :8]).float() * valid
-        correct += float(ok.sum())
-        cells += float(valid.sum()) * 8
+        sums["inter"] += float((pred & visible).sum())
+        sums["union"] += float((pred | visible).sum())
+        right = ((logits[:, 1:9] > 0).float() == bits[:, :8]).float()
+        seen, hidden = (visible & hit).float(), (hit & ~visible).float()
+        sums["ok"] += float((right * seen).sum())
+        sums["cells"] += float(seen.sum()) * 8
+        if cfg.model.amodal:
+            a = logits[:, -1:] > 0
+            sums["a_inter"] += float((a & hit).sum())
+            sums["a_union"] += float((a | hit).sum())
+            sums["h_ok"] += float((right * hidden).sum())
+            sums["h"] += float(hidden.sum()) * 8
     model.train()
-    return {"mask_iou": inter / max(union, 1.0), "bit_accuracy_top8": correct / max(cells, 1.0)}
+    out = {
+        "mask_iou": sums["inter"] / max(sums["union"], 1.0),
+        "bit_accuracy_top8": sums["ok"] / max(sums["cells"], 1.0),
+    }
+    if cfg.model.amodal:
+        out["amodal_iou"] = sums["a_inter"] / max(sums["a_union"], 1.0)
+        out["hidden_bit_accuracy_top8"] = sums["h_ok"] / max(sums["h"], 1.0)
+    return out

@@ -52,9 +52,10 @@ def test_training_targets_on_a_rendered_image(small_dataset: Path, brick) -> Non
 
     rgb = load_rgb(inst.rgb_path)
     rng = np.random.default_rng(0)
-    img, visible, codes, valid = training_sample(
+    img, visible, codes, hit_cells = training_sample(
         rng, inst, rgb, code, shape, syms, PoseModelConfig(), PoseTrainConfig()
     )
+    valid = visible & hit_cells
     assert img.shape == (128, 128, 3) and visible.shape == codes.shape == (64, 64)
     # a fully visible brick: the visible cells are (almost) exactly the ray-cast hits
     roi_codes, hit = code_targets(

@@ -94,11 +94,11 @@ def test_batched_decoding_equals_decoding_each_roi_on_its_own(small_dataset: Pat
     est = PoseEstimator(decode_threads=1, area_depth=AreaDepthConfig(enabled=False))
     got = est(rgb, k, Detections(boxes, np.ones(len(boxes), np.float32)))
     rois = [RoI.around(b) for b in boxes]
-    prob, bit_logits = est.logits(rgb, rois)
+    _, bit_logits, region = est.logits(rgb, rois)
     n = est.config.model.output_size
     for i, roi in enumerate(rois):
         codes, depth = read_codes(bit_logits[i], est.bit_margin)  # every cell of the map
-        sel = prob[i] > 0.5
+        sel = region[i] > 0.5
         np.testing.assert_array_equal(got.codes[i], np.where(sel, codes, -1))
         use = sel & (depth >= est.min_bits)
         want = solve_pnp(
