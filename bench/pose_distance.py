@@ -27,6 +27,7 @@ from jenga_stream.detector.data import load_rgb
 from jenga_stream.evaluation import errors
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import Instance, read_instances
+from jenga_stream.weights_io import load_weights
 
 BINS = ((0.85, 1.01), (0.5, 0.85), (0.1, 0.5))
 
@@ -78,19 +79,23 @@ def main() -> None:
     )
     for path in args.weights:
         variants = [True]
-        if args.visible_codes and PoseEstimator(path).config.model.amodal:
+        if args.visible_codes and load_weights(path, "pose")["config"]["model"].get("amodal"):
             variants.append(False)
         for hidden in variants:
             est = PoseEstimator(path, read_hidden=hidden)
             rows = measure(est, images, model)
             codes = "amodal" if est.config.model.amodal and hidden else "visible"
             for lo, hi in BINS:
+                label = f"{est.weights_id:34s} {codes:7s} {lo:.2f}-{min(hi, 1.0):.2f}"
                 s = rows[(rows[:, 0] >= lo) & (rows[:, 0] < hi)]
                 solved = np.isfinite(s[:, 1])
+                if not solved.any():
+                    print(f"{label} {len(s):5d} n/a")
+                    continue
                 q = 100 * np.percentile(s[solved, 1], [10, 50, 90])
                 off = np.mean(~solved | (np.abs(np.nan_to_num(s[:, 1], nan=1.0)) > 0.03))
                 print(
-                    f"{est.weights_id:34s} {codes:7s} {lo:.2f}-{min(hi, 1.0):.2f} {len(s):5d} "
+                    f"{label} {len(s):5d} "
                     f"{solved.mean():6.3f} {q[0]:+5.1f}% {q[1]:+5.1f}% {q[2]:+5.1f}% "
                     f"{off:5.3f} {np.mean(s[:, 2] < 0.1 * model.diameter):6.3f}"
                 )

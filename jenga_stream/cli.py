@@ -393,7 +393,7 @@ def _cmd_train_pose(args: argparse.Namespace) -> int:
     if args.hidden_code_weight is not None:
         if not args.amodal:
             raise UserError("--hidden-code-weight needs --amodal")
-        if args.hidden_code_weight < 0:
+        if not args.hidden_code_weight >= 0:
             raise UserError("--hidden-code-weight must not be negative")
         train["hidden_code_weight"] = args.hidden_code_weight
     cfg = PoseConfig(

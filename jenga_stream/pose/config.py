@@ -65,6 +65,10 @@ class PoseConfig:
 
     @staticmethod
     def from_dict(d: dict[str, Any]) -> PoseConfig:
-        return PoseConfig(
-            PoseModelConfig(**tuples(d["model"])), PoseTrainConfig(**tuples(d["train"]))
-        )
+        """Older files lack keys added since: those take their defaults (``amodal`` off)."""
+        try:
+            return PoseConfig(
+                PoseModelConfig(**tuples(d["model"])), PoseTrainConfig(**tuples(d["train"]))
+            )
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"not a pose network config ({exc})") from None

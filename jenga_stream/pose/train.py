@@ -157,13 +157,14 @@ def train_pose(
     symmetries = np.stack(obj.symmetries)
     shape = ConvexShape.from_mesh(obj.mesh)
     code = build_code(source, cfg.model.bits, cfg.model.samples_per_code)
+    ckpt, log = out.with_suffix(out.suffix + ".ckpt"), out.with_suffix(out.suffix + ".log.jsonl")
     init_blob, init_record = None, None
-    if init is not None:  # checked before minutes of image loading
+    if init is not None and not ckpt.is_file():  # checked before minutes of image loading
         init_blob = load_weights(init, "pose", required=("code_centres",))
         init_model = PoseConfig.from_dict(init_blob["config"]).model
-        if replace(init_model, amodal=cfg.model.amodal) != cfg.model or (
-            init_model.amodal and not cfg.model.amodal
-        ):
+        if init_model.amodal and not cfg.model.amodal:
+            raise ValueError(f"{init} is an amodal net; train with --amodal to start from it")
+        if replace(init_model, amodal=cfg.model.amodal) != cfg.model:
             raise ValueError(f"{init} has another network config; it cannot start this training")
         if not np.allclose(init_blob["code_centres"].double().numpy(), code.centres, atol=1e-6):
             raise ValueError(f"{init} was trained with another surface code")
@@ -186,13 +187,14 @@ def train_pose(
     per_epoch = min(cfg.train.samples_per_epoch, len(train_inst))
     steps_per_epoch = per_epoch // cfg.train.batch_size
     total = steps_per_epoch * cfg.train.epochs
-    ckpt, log = out.with_suffix(out.suffix + ".ckpt"), out.with_suffix(out.suffix + ".log.jsonl")
     epoch, step, best = 0, 0, -1.0
     err_ema = torch.full((cfg.model.bits,), 0.25)
     history: list[dict[str, int]] = []
     if ckpt.is_file():
         state = torch.load(ckpt, map_location="cpu", weights_only=True)
-        if _without_epochs(state["config"]) != _without_epochs(cfg.to_dict()):
+        # through from_dict: older checkpoints lack the keys added since (their defaults)
+        saved = PoseConfig.from_dict(state["config"]).to_dict()
+        if _without_epochs(saved) != _without_epochs(cfg.to_dict()):
             raise ValueError(f"{ckpt} was made with another config; delete it or use another --out")
         # only the schedule's length may change on resume (shortened to fit a session):
         # the cosine then continues from the same step over the new total; recorded
@@ -218,7 +220,7 @@ def train_pose(
             load_expanding_head(model, init_blob["state_dict"])
         else:
             model.load_state_dict(init_blob["state_dict"])
-        print(f"starting from {init} ({init_record['id'] if init_record else ''})")
+        print(f"starting from {init} ({file_id(init) if init else ''})")
     out.parent.mkdir(parents=True, exist_ok=True)
     samples = PoseSamples(train_inst, images, code, shape, symmetries, cfg)
     val_samples = PoseSamples(val_inst, images, code, shape, symmetries, cfg)
@@ -329,16 +331,17 @@ def validate(model: RoiUNet, samples: PoseSamples, cfg: PoseConfig) -> dict[str,
         pred = logits[:, :1] > 0
         sums["inter"] += float((pred & visible).sum())
         sums["union"] += float((pred | visible).sum())
-        right = ((logits[:, 1:9] > 0).float() == bits[:, :8]).float()
+        top = min(8, cfg.model.bits)
+        right = ((logits[:, 1 : 1 + top] > 0).float() == bits[:, :top]).float()
         seen, hidden = (visible & hit).float(), (hit & ~visible).float()
         sums["ok"] += float((right * seen).sum())
-        sums["cells"] += float(seen.sum()) * 8
+        sums["cells"] += float(seen.sum()) * top
         if cfg.model.amodal:
             a = logits[:, -1:] > 0
             sums["a_inter"] += float((a & hit).sum())
             sums["a_union"] += float((a | hit).sum())
             sums["h_ok"] += float((right * hidden).sum())
-            sums["h"] += float(hidden.sum()) * 8
+            sums["h"] += float(hidden.sum()) * top
     model.train()
     out = {
         "mask_iou": sums["inter"] / max(sums["union"], 1.0),

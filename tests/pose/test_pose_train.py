@@ -8,10 +8,13 @@ import numpy as np
 import pytest
 import torch
 
+from jenga_stream.detections import Detections
+from jenga_stream.detector.data import load_rgb
 from jenga_stream.pose.config import PoseConfig, PoseModelConfig
 from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.infer import WEIGHTS, PoseEstimator
 from jenga_stream.pose.model import RoiUNet
+from jenga_stream.pose.samples import crop, read_instances
 from jenga_stream.pose.train import code_weights, load_expanding_head, losses, train_pose
 from jenga_stream.weights_io import file_id, load_weights
 
@@ -36,8 +39,9 @@ def test_amodal_mask_loss_joins_the_mask_loss() -> None:
     with_amodal, bit_loss, err = losses(logits, visible, bits, valid, w, amodal)
     assert plain < 0.01 < 4.0 < with_amodal  # BCE of logit -5 against 1 is ~5
     assert err.tolist() == [0.0, 0.0] and bit_loss < 0.01
-    logits[:, -1] = 5.0  # amodal right now
-    assert losses(logits, visible, bits, valid, w, amodal)[0] < 0.02
+    logits[:, -1] = 5.0  # amodal right now; the code slice must not see that channel
+    mask_loss, bit_loss, err = losses(logits, visible, bits, valid, w, amodal)
+    assert mask_loss < 0.02 and bit_loss < 0.01 and err.tolist() == [0.0, 0.0]
 
 
 def test_an_amodal_net_starts_as_the_visible_one_with_its_mask_copied() -> None:
@@ -86,16 +90,40 @@ def test_fine_tune_an_amodal_net_from_the_shipped_weights(
     # the shipped net's codes survive two small steps; the amodal mask starts as the
     # visible one, which lies inside it
     assert val["bit_accuracy_top8"] > 0.8 and 0.5 < val["amodal_iou"] <= 1.0
-    assert 0.0 <= val["hidden_bit_accuracy_top8"] <= 1.0
-    est = PoseEstimator(out, decode_threads=1)
+    assert "hidden_bit_accuracy_top8" in val
+    # the estimator reads the last channel as the code region, and codes under it
+    est = PoseEstimator(out, decode_threads=1, bf16=False)
     assert est.config.model.amodal
-    rgb = np.zeros((480, 640, 3), np.uint8)
-    rois = [RoI(100.0, 100.0, 96.0)]
+    inst = read_instances(tiny_detector_data / "val", min_visib=0.1, limit=40)[-1]
+    rgb = load_rgb(inst.rgb_path)
+    rois = [RoI.around(inst.box)]
+    with torch.no_grad():  # widen the amodal mask well past the visible one
+        est.model.head[-1].bias[-1] += 4.0
     visible, bits, region = est.logits(rgb, rois)
-    assert bits.shape[-1] == cfg.model.bits and region is not visible
+    assert (region > 0.5).sum() > (visible > 0.5).sum() + 20
+    x = torch.from_numpy(crop(rgb, rois[0], 128)).permute(2, 0, 1)[None].float() / 255
+    with torch.no_grad():
+        raw = est.model(x)
+    np.testing.assert_allclose(region, torch.sigmoid(raw[:, -1]).numpy(), atol=1e-5)
+    np.testing.assert_allclose(bits[0], raw[0, 1:-1].permute(1, 2, 0).numpy(), atol=1e-5)
+    got = est(rgb, inst.camera_matrix, Detections(inst.box[None].astype(np.float32), np.ones(1)))
+    np.testing.assert_array_equal(got.codes[0] >= 0, region[0] > 0.5)
     est.read_hidden = False
     plain = est.logits(rgb, rois)
     assert plain[2] is plain[0]  # codes under the visible mask only
+    # an amodal net starts another amodal run as it is, but not a visible-only one
+    again = tmp_path / "again.pt"
+    train_pose(tiny_detector_data, again, cfg, progress=False, init=out, loader_workers=0)
+    assert load_weights(again, "pose")["meta"]["init"]["id"] == file_id(out)
+    with pytest.raises(ValueError, match="is an amodal net"):
+        train_pose(
+            tiny_detector_data,
+            tmp_path / "plain.pt",
+            PoseConfig(base.model, cfg.train),
+            progress=False,
+            init=out,
+            loader_workers=0,
+        )
     # another network cannot start it
     with pytest.raises(ValueError, match="another network config"):
         train_pose(
@@ -127,3 +155,12 @@ def test_bad_pose_training_arguments_name_the_problem(
     assert code == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_older_configs_read_with_defaults_and_foreign_ones_are_refused() -> None:
+    d = PoseConfig().to_dict()
+    del d["model"]["amodal"], d["train"]["hidden_code_weight"]  # as files before session 14
+    assert PoseConfig.from_dict(d) == PoseConfig()
+    d["model"]["depth"] = 3
+    with pytest.raises(ValueError, match="not a pose network config"):
+        PoseConfig.from_dict(d)
