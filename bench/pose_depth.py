@@ -26,7 +26,7 @@ from jenga_stream.evaluation import errors
 from jenga_stream.evaluation.matching import THRESHOLDS
 from jenga_stream.pose.depth import AreaDepthConfig, depth_scales
 from jenga_stream.pose.infer import PoseEstimator
-from jenga_stream.pose.samples import Instance, read_instances
+from jenga_stream.pose.samples import by_image, read_instances
 
 #: (c, alpha, min_free[, max_step, clip]); None: no correction (the session-5 decoding).
 #: Without a step limit the row has none (max_step = inf).
@@ -73,15 +73,13 @@ def main() -> None:
     args = p.parse_args()
     model = errors.load_error_model(args.data.parent / "models")
     d = model.diameter
-    by_image: dict[tuple[int, int], list[Instance]] = {}
-    for inst in read_instances(args.data, min_visib=0.1):
-        by_image.setdefault(inst.key, []).append(inst)
-    keys = sorted(by_image)[args.offset :: args.every]
+    grouped = by_image(read_instances(args.data, min_visib=0.1))
+    keys = sorted(grouped)[args.offset :: args.every]
     est = PoseEstimator(args.weights, area_depth=AreaDepthConfig(enabled=False))
     rows: dict[int, list[tuple[float, float, float]]] = {k: [] for k in range(len(SETTINGS))}
     secs = 0.0
     for key in keys:
-        insts = by_image[key]
+        insts = grouped[key]
         rgb = load_rgb(insts[0].rgb_path)
         k_mat = insts[0].camera_matrix
         boxes = np.stack([i.box for i in insts]).astype(np.float32)

@@ -26,7 +26,7 @@ from jenga_stream.detections import Detections
 from jenga_stream.detector.data import load_rgb
 from jenga_stream.evaluation import errors
 from jenga_stream.pose.infer import PoseEstimator
-from jenga_stream.pose.samples import Instance, read_instances
+from jenga_stream.pose.samples import Instance, by_image, read_instances
 from jenga_stream.weights_io import load_weights
 
 BINS = ((0.85, 1.01), (0.5, 0.85), (0.1, 0.5))
@@ -68,10 +68,8 @@ def main() -> None:
     ap.add_argument("--visible-codes", action="store_true")
     args = ap.parse_args()
     model = errors.load_error_model(args.data / "models")
-    by_image: dict[tuple[int, int], list[Instance]] = {}
-    for inst in read_instances(args.data / args.split, min_visib=0.1):
-        by_image.setdefault(inst.key, []).append(inst)
-    images = [by_image[k] for k in sorted(by_image)[:: args.every]]
+    grouped = by_image(read_instances(args.data / args.split, min_visib=0.1))
+    images = [grouped[k] for k in sorted(grouped)[:: args.every]]
     print(f"# {args.data / args.split}: {len(images)} images, {sum(map(len, images))} bricks")
     print(
         f"{'weights':34s} {'codes':7s} {'visib':9s} {'n':>5s} {'solved':>6s} "

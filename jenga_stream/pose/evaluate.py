@@ -24,7 +24,7 @@ from jenga_stream.detector.postprocess import iou_matrix
 from jenga_stream.evaluation import errors
 from jenga_stream.evaluation.matching import THRESHOLDS
 from jenga_stream.pose.infer import PoseEstimator
-from jenga_stream.pose.samples import Instance, read_instances
+from jenga_stream.pose.samples import by_image, read_instances
 
 
 def evaluate_pose(
@@ -37,11 +37,9 @@ def evaluate_pose(
 ) -> dict[str, Any]:
     model = errors.load_error_model(data / "models")
     d = model.diameter
-    by_image: dict[tuple[int, int], list[Instance]] = {}
-    for inst in read_instances(data / split, min_visib=0.1, limit=limit):
-        by_image.setdefault(inst.key, []).append(inst)
+    images = by_image(read_instances(data / split, min_visib=0.1, limit=limit))
     rows = []  # (visib, adds, mssd, mask_iou)
-    for insts in by_image.values():
+    for insts in images.values():
         rgb = load_rgb(insts[0].rgb_path)
         gt_boxes = np.stack([i.box for i in insts]).astype(np.float32)
         if detect is None:
@@ -93,7 +91,7 @@ def evaluate_pose(
         "visib_0.1": bucket(0.1),
         "mask_iou_visib_0.5": float(masks.mean()) if len(masks) else 0.0,
         "boxes": "gt" if detect is None else "detector",
-        "n_images": len(by_image),
+        "n_images": len(images),
         "weights": estimator.weights_id,
         "depth_correction": asdict(estimator.area_depth),
     }

@@ -72,6 +72,14 @@ def read_instances(
     return out
 
 
+def by_image(instances: list[Instance]) -> dict[tuple[int, int], list[Instance]]:
+    """The instances grouped by image (scene_id, im_id), in the order they come."""
+    out: dict[tuple[int, int], list[Instance]] = {}
+    for inst in instances:
+        out.setdefault(inst.key, []).append(inst)
+    return out
+
+
 def crop(rgb: U8, roi: RoI, size: int) -> U8:
     """The RoI resampled to size x size (OpenCV pixel centres on both sides)."""
     a = size / roi.side

@@ -158,7 +158,7 @@ def train_pose(
     shape = ConvexShape.from_mesh(obj.mesh)
     code = build_code(source, cfg.model.bits, cfg.model.samples_per_code)
     ckpt, log = out.with_suffix(out.suffix + ".ckpt"), out.with_suffix(out.suffix + ".log.jsonl")
-    init_blob, init_record = None, None
+    init_blob, init_record, expand_head = None, None, False
     if init is not None and not ckpt.is_file():  # checked before minutes of image loading
         init_blob = load_weights(init, "pose", required=("code_centres",))
         init_model = PoseConfig.from_dict(init_blob["config"]).model
@@ -166,6 +166,7 @@ def train_pose(
             raise ValueError(f"{init} is an amodal net; train with --amodal to start from it")
         if replace(init_model, amodal=cfg.model.amodal) != cfg.model:
             raise ValueError(f"{init} has another network config; it cannot start this training")
+        expand_head = cfg.model.amodal and not init_model.amodal
         if not np.allclose(init_blob["code_centres"].double().numpy(), code.centres, atol=1e-6):
             raise ValueError(f"{init} was trained with another surface code")
         init_record = {
@@ -215,12 +216,12 @@ def train_pose(
         )
         init_record = state.get("init")
         print(f"resuming from {ckpt} at epoch {epoch}" + (" (--init ignored)" if init else ""))
-    elif init_blob is not None:
-        if cfg.model.amodal and not PoseConfig.from_dict(init_blob["config"]).model.amodal:
+    elif init_blob is not None and init_record is not None:
+        if expand_head:
             load_expanding_head(model, init_blob["state_dict"])
         else:
             model.load_state_dict(init_blob["state_dict"])
-        print(f"starting from {init} ({file_id(init) if init else ''})")
+        print(f"starting from {init} ({init_record['id']})")
     out.parent.mkdir(parents=True, exist_ok=True)
     samples = PoseSamples(train_inst, images, code, shape, symmetries, cfg)
     val_samples = PoseSamples(val_inst, images, code, shape, symmetries, cfg)

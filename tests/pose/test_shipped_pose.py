@@ -10,7 +10,7 @@ from jenga_stream.detections import Detections
 from jenga_stream.detector.data import load_rgb
 from jenga_stream.evaluation import errors
 from jenga_stream.pose.infer import WEIGHTS, PoseEstimator
-from jenga_stream.pose.samples import read_instances
+from jenga_stream.pose.samples import by_image, read_instances
 from jenga_stream.weights_io import load_weights
 
 
@@ -61,10 +61,8 @@ def test_shipped_weights_recover_poses_an_untrained_network_cannot(small_dataset
 
 
 def test_threaded_decoding_gives_the_serial_result(small_dataset: Path) -> None:
-    by_image: dict[tuple[int, int], list] = {}
-    for inst in read_instances(small_dataset / "test", min_visib=0.3):
-        by_image.setdefault(inst.key, []).append(inst)
-    insts = max(by_image.values(), key=len)  # the most crowded image
+    images = by_image(read_instances(small_dataset / "test", min_visib=0.3))
+    insts = max(images.values(), key=len)  # the most crowded image
     assert len(insts) >= 4
     rgb = load_rgb(insts[0].rgb_path)
     boxes = Detections(
@@ -85,10 +83,8 @@ def test_batched_decoding_equals_decoding_each_roi_on_its_own(small_dataset: Pat
     from jenga_stream.pose.decoding import RoI, prefix_points, read_codes, solve_pnp
     from jenga_stream.pose.depth import AreaDepthConfig
 
-    by_image: dict[tuple[int, int], list] = {}
-    for inst in read_instances(small_dataset / "test", min_visib=0.1):
-        by_image.setdefault(inst.key, []).append(inst)
-    insts = max(by_image.values(), key=len)
+    images = by_image(read_instances(small_dataset / "test", min_visib=0.1))
+    insts = max(images.values(), key=len)
     rgb, k = load_rgb(insts[0].rgb_path), insts[0].camera_matrix
     boxes = np.stack([i.box for i in insts]).astype(np.float32)
     est = PoseEstimator(decode_threads=1, area_depth=AreaDepthConfig(enabled=False))
