@@ -5,9 +5,10 @@
 
 Frames: the first images of a rendered split whose GT has between --min-bricks and
 --max-bricks bricks with a visible pixel; gravity from the dataset's IMU reading.
-Each frame runs once to warm up, then is timed. Prints p50/p90 per stage for the
-shipped fast variant (bf16 weights, BN folded) and for eager fp32, side by side in
-one run, plus the detections and picks per frame.
+Each frame runs once to warm up, then is timed. Prints p50/p90 per stage, side by side
+in one run, for the fast networks (bf16 weights, BN folded) with and without the soft
+refinement of the poses (pose/soft.py, inside "pnp_and_masks") and for eager fp32, plus
+the detections and picks per frame.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from jenga_stream.detector.infer import Detector
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import Pipeline
 from jenga_stream.pose.infer import PoseEstimator
+from jenga_stream.pose.soft import SoftRefineConfig
 
 STAGES = ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total")
 
@@ -55,10 +57,14 @@ def main() -> None:
         raise SystemExit(f"no frame of {args.data} has {args.min_bricks}-{args.max_bricks} bricks")
     vis = [f[3] for f in frames]
     print(f"# {len(frames)} frames, {min(vis)}-{max(vis)} visible bricks (GT), 640x480")
-    for name, bf16 in (("shipped (bf16)", True), ("eager fp32", False)):
-        pipe = Pipeline(
-            Detector(args.detector_weights, bf16=bf16), PoseEstimator(args.pose_weights, bf16=bf16)
-        )
+    variants = (
+        ("bf16, soft refinement", True, SoftRefineConfig()),
+        ("bf16, no soft refinement", True, SoftRefineConfig(enabled=False)),
+        ("eager fp32, soft refinement", False, SoftRefineConfig()),
+    )
+    for name, bf16, soft in variants:
+        pose = PoseEstimator(args.pose_weights, bf16=bf16, soft_refine=soft)
+        pipe = Pipeline(Detector(args.detector_weights, bf16=bf16), pose)
         times: dict[str, list[float]] = {s: [] for s in STAGES}
         dets, picks = [], []
         for rgb, k, up, _ in frames:

@@ -3,13 +3,15 @@ side by side (the same bricks, one run).
 
     python bench/pose_distance.py --data data/bricks --split val \
         --weights jenga_stream/weights/pose.pt out/pose_amodal.pt [--every 5] [--visible-codes]
+        [--compare-soft]
 
 Every ``every``-th image; all its GT visible boxes (visib >= 0.1, as ``evaluate-pose
 --boxes gt``) go through the pose stage (mask-area correction on, as shipped). Per
 visible-fraction bin: the share of poses solved, the relative distance error along the
 ray through the GT centre (p10 / p50 / p90; > 0: too far), the share off by more than
 3% (an unsolved pose counts as off), and ADD-S < 0.1 d. ``--visible-codes`` adds, for an
-amodal net, a row with its codes read under the visible mask only.
+amodal net, a row with its codes read under the visible mask only. ``--compare-soft`` adds,
+for each weights file, rows without the soft refinement of the poses (pose/soft.py).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from jenga_stream.detector.data import load_rgb
 from jenga_stream.evaluation import errors
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import Instance, by_image, read_instances
+from jenga_stream.pose.soft import SoftRefineConfig
 from jenga_stream.weights_io import load_weights
 
 BINS = ((0.85, 1.01), (0.5, 0.85), (0.1, 0.5))
@@ -66,25 +69,32 @@ def main() -> None:
     ap.add_argument("--weights", type=Path, nargs="+", required=True)
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--visible-codes", action="store_true")
+    ap.add_argument("--compare-soft", action="store_true")
     args = ap.parse_args()
     model = errors.load_error_model(args.data / "models")
     grouped = by_image(read_instances(args.data / args.split, min_visib=0.1))
     images = [grouped[k] for k in sorted(grouped)[:: args.every]]
     print(f"# {args.data / args.split}: {len(images)} images, {sum(map(len, images))} bricks")
     print(
-        f"{'weights':34s} {'codes':7s} {'visib':9s} {'n':>5s} {'solved':>6s} "
+        f"{'weights':34s} {'codes':7s} {'soft':4s} {'visib':9s} {'n':>5s} {'solved':>6s} "
         f"{'p10':>6s} {'p50':>6s} {'p90':>6s} {'>3%':>5s} {'ADD-S':>6s}"
     )
     for path in args.weights:
         variants = [True]
         if args.visible_codes and load_weights(path, "pose")["config"]["model"].get("amodal"):
             variants.append(False)
-        for hidden in variants:
-            est = PoseEstimator(path, read_hidden=hidden)
+        softs = (True, False) if args.compare_soft else (True,)
+        for hidden, soft in ((h, s) for h in variants for s in softs):
+            est = PoseEstimator(
+                path, read_hidden=hidden, soft_refine=SoftRefineConfig(enabled=soft)
+            )
             rows = measure(est, images, model)
             codes = "amodal" if est.config.model.amodal and hidden else "visible"
             for lo, hi in BINS:
-                label = f"{est.weights_id:34s} {codes:7s} {lo:.2f}-{min(hi, 1.0):.2f}"
+                label = (
+                    f"{est.weights_id:34s} {codes:7s} {'on' if soft else 'off':4s} "
+                    f"{lo:.2f}-{min(hi, 1.0):.2f}"
+                )
                 s = rows[(rows[:, 0] >= lo) & (rows[:, 0] < hi)]
                 solved = np.isfinite(s[:, 1])
                 if not solved.any():

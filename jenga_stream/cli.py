@@ -18,6 +18,7 @@ from jenga_stream.cli_stream import StreamError  # imports nothing heavy
 
 if TYPE_CHECKING:
     from jenga_stream.detector.config import InferenceConfig
+    from jenga_stream.pose.infer import PoseEstimator
 
 
 class UserError(Exception):
@@ -160,6 +161,35 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_pose_refinement(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--soft-refine",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="refine each PnP pose on soft-decoded codes (pose/soft.py; default on)",
+    )
+    p.add_argument(
+        "--depth-correction",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="correct each pose's depth from its mask area (pose/depth.py; default off "
+        "since session 15)",
+    )
+
+
+def _pose_estimator(weights: Path | None, args: argparse.Namespace) -> PoseEstimator:
+    """The pose stage with the refinements the command line asks for."""
+    from jenga_stream.pose.depth import AreaDepthConfig
+    from jenga_stream.pose.infer import PoseEstimator
+    from jenga_stream.pose.soft import SoftRefineConfig
+
+    return PoseEstimator(
+        weights,
+        area_depth=AreaDepthConfig(enabled=args.depth_correction),
+        soft_refine=SoftRefineConfig(enabled=args.soft_refine),
+    )
+
+
 def _add_predict(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("predict", help="run the pipeline over a BOP split -> predictions CSV")
     p.add_argument("--data", type=Path, required=True, help="BOP dataset root")
@@ -168,11 +198,7 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--limit", type=int, default=None, help="the first N images only")
     p.add_argument("--detector-weights", type=Path, default=None)
     p.add_argument("--pose-weights", type=Path, default=None)
-    p.add_argument(
-        "--no-depth-correction",
-        action="store_true",
-        help="keep the PnP depth (no mask-area correction, pose/depth.py)",
-    )
+    _add_pose_refinement(p)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_predict)
 
@@ -187,18 +213,14 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
 def _cmd_predict(args: argparse.Namespace) -> int:
     from jenga_stream.detector.infer import Detector
     from jenga_stream.pipeline import Pipeline
-    from jenga_stream.pose.depth import AreaDepthConfig
-    from jenga_stream.pose.infer import PoseEstimator
     from jenga_stream.predict import predict_split
 
     split_dir = args.data / args.split
     if not split_dir.is_dir():
         raise UserError(f"{split_dir} does not exist")
     try:
-        depth = AreaDepthConfig(enabled=not args.no_depth_correction)
-        pipeline = Pipeline(
-            Detector(args.detector_weights), PoseEstimator(args.pose_weights, area_depth=depth)
-        )
+        pose = _pose_estimator(args.pose_weights, args)
+        pipeline = Pipeline(Detector(args.detector_weights), pose)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     summary = predict_split(
@@ -313,11 +335,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--out", type=Path, required=True, help="JSON file to write")
     v.add_argument("--weights", type=Path, default=None, help="default: the shipped pose weights")
     v.add_argument("--limit", type=int, default=None, help="evaluate the first N bricks only")
-    v.add_argument(
-        "--no-depth-correction",
-        action="store_true",
-        help="keep the PnP depth (no mask-area correction, pose/depth.py)",
-    )
+    _add_pose_refinement(v)
     v.set_defaults(func=_cmd_evaluate_pose)
 
     e = sub.add_parser("evaluate-detector", help="COCO AP of the detector on a split")
@@ -418,16 +436,12 @@ def _cmd_train_pose(args: argparse.Namespace) -> int:
 def _cmd_evaluate_pose(args: argparse.Namespace) -> int:
     import json
 
-    from jenga_stream.pose.depth import AreaDepthConfig
     from jenga_stream.pose.evaluate import evaluate_pose
-    from jenga_stream.pose.infer import PoseEstimator
 
     if not (args.data / args.split).is_dir():
         raise UserError(f"{args.data / args.split} does not exist")
     try:
-        estimator = PoseEstimator(
-            args.weights, area_depth=AreaDepthConfig(enabled=not args.no_depth_correction)
-        )
+        estimator = _pose_estimator(args.weights, args)
         detect = None
         if args.boxes == "detector":
             from jenga_stream.detector.infer import Detector

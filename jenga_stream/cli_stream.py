@@ -215,6 +215,9 @@ def _meta(pipeline: Any, source: str) -> dict[str, str]:
     depth = getattr(pipeline.pose, "area_depth", None)  # the pose stage's depth correction
     if depth is not None:
         meta["depth_correction"] = json.dumps(asdict(depth))
+    soft = getattr(pipeline.pose, "soft_refine", None)  # and its soft refinement
+    if soft is not None:
+        meta["soft_refine"] = json.dumps(asdict(soft))
     return meta
 
 

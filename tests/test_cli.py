@@ -86,3 +86,15 @@ def test_mesh_object_through_the_cli(tmp_path: Path) -> None:
     )
     text = (out / "models" / "models_info.json").read_text()
     assert '"size_x": 200.0' in text
+
+
+@pytest.mark.parametrize(
+    ("flags", "soft", "area"),
+    [([], True, False), (["--no-soft-refine", "--depth-correction"], False, True)],
+)
+def test_pose_refinement_flags_reach_the_pose_stage(flags, soft, area) -> None:
+    from jenga_stream.cli import _pose_estimator, build_parser
+
+    args = build_parser().parse_args(["predict", "--data", "d", "--out", "p.csv", *flags])
+    est = _pose_estimator(None, args)
+    assert est.soft_refine.enabled is soft and est.area_depth.enabled is area

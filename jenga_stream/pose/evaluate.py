@@ -94,4 +94,5 @@ def evaluate_pose(
         "n_images": len(images),
         "weights": estimator.weights_id,
         "depth_correction": asdict(estimator.area_depth),
+        "soft_refine": asdict(estimator.soft_refine),
     }

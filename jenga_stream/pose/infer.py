@@ -29,9 +29,20 @@ from jenga_stream.pose.depth import AreaDepthConfig, depth_scales
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.poses import Poses
 from jenga_stream.pose.samples import crop
+from jenga_stream.pose.soft import (
+    CodeLevels,
+    SoftRefineConfig,
+    refine_poses,
+    soft_points,
+    subsample,
+)
 from jenga_stream.weights_io import file_id, load_weights
 
 WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "pose.pt"
+# Since session 15 the mask-area depth correction (pose/depth.py) is off by default: after
+# the soft refinement it costs the selection on val (ours top-1 0.862 without, 0.841 with;
+# docs/pose.md, "Soft decoding"). ``AreaDepthConfig()`` still turns it on.
+DEFAULT_AREA_DEPTH = AreaDepthConfig(enabled=False)
 
 
 class PoseEstimator:
@@ -49,6 +60,7 @@ class PoseEstimator:
         decode_threads: int = 2,
         area_depth: AreaDepthConfig | None = None,
         read_hidden: bool = True,
+        soft_refine: SoftRefineConfig | None = None,
     ) -> None:
         path = WEIGHTS if weights is None else Path(weights)
         blob = load_weights(path, "pose", required=("code_centres",))
@@ -78,12 +90,15 @@ class PoseEstimator:
         self.refine_iterations = refine_iterations
         self.refine_on_all = refine_on_all
         self.level_centres = level_centres(self.centres)
+        # the PnP pose refined on soft-decoded points (pose/soft.py)
+        self.soft_refine = soft_refine or SoftRefineConfig()
+        self.code_levels = CodeLevels.of(self.centres)
         # RoIs are decoded in a few threads: OpenCV's PnP and warpAffine release the GIL,
         # and the network, which uses every core, is done by then
         self.decode_threads = max(1, int(decode_threads))
         self._pool: ThreadPoolExecutor | None = None
         # the depth of each PnP pose is corrected from its mask's area (pose/depth.py)
-        self.area_depth = area_depth or AreaDepthConfig()
+        self.area_depth = area_depth or DEFAULT_AREA_DEPTH
         source = dict(self.meta.get("object", {}))
         source.pop("name", None)
         self.object_model: ObjectModel = model_from_source(source)
@@ -159,6 +174,19 @@ class PoseEstimator:
             np.stack([e.cam_from_obj for e in estimates]) if estimates else np.zeros((0, 4, 4))
         )
         ok = np.array([e.ok for e in estimates], bool)
+        if self.soft_refine.enabled and ok.any():
+            cam_from_obj = self._refine_soft(
+                rois,
+                camera_matrix,
+                cam_from_obj,
+                ok,
+                bit_logits[sel],
+                codes,
+                depth,
+                which,
+                rows,
+                cols,
+            )
         scales = depth_scales(
             self.object_model,
             cam_from_obj,
@@ -180,6 +208,46 @@ class PoseEstimator:
             tuple(rois),
             {"network": 1000 * (t1 - t0), "pnp_and_masks": 1000 * (t2 - t1)},
         )
+
+    def _refine_soft(
+        self,
+        rois: list[RoI],
+        camera_matrix: np.ndarray,
+        cam_from_obj: np.ndarray,
+        ok: NDArray[np.bool_],
+        cell_logits: np.ndarray,
+        codes: np.ndarray,
+        depth: np.ndarray,
+        which: np.ndarray,
+        rows: np.ndarray,
+        cols: np.ndarray,
+    ) -> np.ndarray:
+        """The RANSAC poses refined on every code-region cell with at least
+        ``soft_refine.min_bits`` sure bits, soft-decoded (pose/soft.py)."""
+        cfg = self.soft_refine
+        n_out = self.config.model.output_size
+        use = np.flatnonzero(depth >= cfg.min_bits)
+        use = use[subsample(which[use], len(rois), cfg.max_points, cfg.seed)]
+        mean, cov = soft_points(
+            cell_logits[use], codes[use], depth[use], self.code_levels, cfg.extra_bits
+        )
+        uv = cells_uv(rois, n_out, which[use], rows[use], cols[use])
+        # a cell's position is uniform over its square (variance side^2 / 12), plus a
+        # quarter pixel^2 for the image's own sampling
+        cell = np.array([r.side / n_out for r in rois])
+        pixel_var = cell**2 / 12 + 0.25
+        refined, _ = refine_poses(
+            uv,
+            mean,
+            cov,
+            which[use].astype(np.int64),
+            cam_from_obj,
+            ok,
+            np.asarray(camera_matrix, np.float64),
+            pixel_var,
+            cfg,
+        )
+        return refined
 
 
 def paste_mask(

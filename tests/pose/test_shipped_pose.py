@@ -82,12 +82,17 @@ def test_batched_decoding_equals_decoding_each_roi_on_its_own(small_dataset: Pat
     the per-RoI reading (every cell's bits, then the RoI's mask) it must reproduce."""
     from jenga_stream.pose.decoding import RoI, prefix_points, read_codes, solve_pnp
     from jenga_stream.pose.depth import AreaDepthConfig
+    from jenga_stream.pose.soft import SoftRefineConfig
 
     images = by_image(read_instances(small_dataset / "test", min_visib=0.1))
     insts = max(images.values(), key=len)
     rgb, k = load_rgb(insts[0].rgb_path), insts[0].camera_matrix
     boxes = np.stack([i.box for i in insts]).astype(np.float32)
-    est = PoseEstimator(decode_threads=1, area_depth=AreaDepthConfig(enabled=False))
+    est = PoseEstimator(  # the RANSAC stage alone (tests/pose/test_pose_soft.py: the rest)
+        decode_threads=1,
+        area_depth=AreaDepthConfig(enabled=False),
+        soft_refine=SoftRefineConfig(enabled=False),
+    )
     got = est(rgb, k, Detections(boxes, np.ones(len(boxes), np.float32)))
     rois = [RoI.around(b) for b in boxes]
     _, bit_logits, region = est.logits(rgb, rois)
