@@ -6,9 +6,10 @@
 Frames: the first images of a rendered split whose GT has between --min-bricks and
 --max-bricks bricks with a visible pixel; gravity from the dataset's IMU reading.
 Each frame runs once to warm up, then is timed. Prints p50/p90 per stage, side by side
-in one run, for the fast networks (bf16 weights, BN folded) with and without the soft
-refinement of the poses (pose/soft.py, inside "pnp_and_masks") and for eager fp32, plus
-the detections and picks per frame.
+in one run: the shipped pose stage (bf16 weights, BN folded; the soft refinement of
+pose/soft.py, no mask-area correction), session 12's (the area correction, no soft
+refinement), and eager fp32 with the shipped refinements; plus the detections and picks
+per frame. Both refinements are timed inside "pnp_and_masks".
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from jenga_stream.detector.data import load_rgb
 from jenga_stream.detector.infer import Detector
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import Pipeline
+from jenga_stream.pose.depth import AreaDepthConfig
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.soft import SoftRefineConfig
 
@@ -57,13 +59,18 @@ def main() -> None:
         raise SystemExit(f"no frame of {args.data} has {args.min_bricks}-{args.max_bricks} bricks")
     vis = [f[3] for f in frames]
     print(f"# {len(frames)} frames, {min(vis)}-{max(vis)} visible bricks (GT), 640x480")
-    variants = (
-        ("bf16, soft refinement", True, SoftRefineConfig()),
-        ("bf16, no soft refinement", True, SoftRefineConfig(enabled=False)),
-        ("eager fp32, soft refinement", False, SoftRefineConfig()),
+    variants = (  # (name, bf16, soft refinement, area correction)
+        ("shipped (bf16; soft refinement, no area correction)", True, True, False),
+        ("session 12 (bf16; area correction, no soft refinement)", True, False, True),
+        ("eager fp32 (soft refinement, no area correction)", False, True, False),
     )
-    for name, bf16, soft in variants:
-        pose = PoseEstimator(args.pose_weights, bf16=bf16, soft_refine=soft)
+    for name, bf16, soft, area in variants:
+        pose = PoseEstimator(
+            args.pose_weights,
+            bf16=bf16,
+            soft_refine=SoftRefineConfig(enabled=soft),
+            area_depth=AreaDepthConfig(enabled=area),
+        )
         pipe = Pipeline(Detector(args.detector_weights, bf16=bf16), pose)
         times: dict[str, list[float]] = {s: [] for s in STAGES}
         dets, picks = [], []
