@@ -1,6 +1,7 @@
-"""Pose stage cost: network and PnP separately, for 1 and 40 RoIs a frame, eager fp32
-against the bf16 (AMX autocast + channels_last) variant, and the shipped variant without
-the mask-area depth correction, side by side in one run.
+"""Pose stage cost: network and PnP separately, for 1 and 40 RoIs a frame, side by side in
+one run: eager fp32 and the bf16 (AMX autocast + channels_last) variant with the shipped
+refinements (the soft refinement of pose/soft.py, no mask-area depth correction), and
+bf16 with session 12's (the area correction, no soft refinement).
 
     python bench/pose.py --data DATA/test [--weights PATH] [--frames 10] [--repeat 3]
 
@@ -8,8 +9,8 @@ RoIs are the GT visible boxes of a rendered split (repeated to reach 40; repeate
 cover each other, so the depth correction computes every silhouette, then declines them).
 "network": the crops, the forward pass and the mask probabilities; "PnP+mask": reading
 the codes under the masks, the correspondences, RANSAC PnP and refinement, the pasted
-masks and the depth correction. Each frame runs once to warm up on its shape, then
-``--repeat`` times timed; p50 and p90 are over all timed calls.
+masks, and the soft refinement or the depth correction. Each frame runs once to warm up
+on its shape, then ``--repeat`` times timed; p50 and p90 are over all timed calls.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from jenga_stream.detector.data import load_rgb
 from jenga_stream.pose.depth import AreaDepthConfig
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import read_instances
+from jenga_stream.pose.soft import SoftRefineConfig
 
 
 def main() -> None:
@@ -43,13 +45,18 @@ def main() -> None:
             break
     frames = list(by_image.values())[: args.frames]
     print(f"# {len(frames)} frames; RoIs from GT visible boxes")
-    variants = (
-        ("eager fp32", False, True),
-        ("bf16 channels_last", True, True),  # shipped
-        ("bf16, no depth corr.", True, False),  # the cost of pose/depth.py, side by side
+    variants = (  # (name, bf16, soft refinement, area correction)
+        ("eager fp32", False, True, False),
+        ("bf16 (shipped)", True, True, False),
+        ("bf16, session 12", True, False, True),
     )
-    for name, bf16, depth in variants:
-        est = PoseEstimator(args.weights, bf16=bf16, area_depth=AreaDepthConfig(enabled=depth))
+    for name, bf16, soft, area in variants:
+        est = PoseEstimator(
+            args.weights,
+            bf16=bf16,
+            soft_refine=SoftRefineConfig(enabled=soft),
+            area_depth=AreaDepthConfig(enabled=area),
+        )
         for n_roi in (1, 40):
             net, pnp = [], []
             for insts in frames:

@@ -228,26 +228,41 @@ class PoseEstimator:
         n_out = self.config.model.output_size
         use = np.flatnonzero(depth >= cfg.min_bits)
         use = use[subsample(which[use], len(rois), cfg.max_points, cfg.seed)]
-        mean, cov = soft_points(
-            cell_logits[use], codes[use], depth[use], self.code_levels, cfg.extra_bits
-        )
         uv = cells_uv(rois, n_out, which[use], rows[use], cols[use])
         # a cell's position is uniform over its square (variance side^2 / 12), plus a
         # quarter pixel^2 for the image's own sampling
         cell = np.array([r.side / n_out for r in rois])
         pixel_var = cell**2 / 12 + 0.25
-        refined, _ = refine_poses(
-            uv,
-            mean,
-            cov,
-            which[use].astype(np.int64),
-            cam_from_obj,
-            ok,
-            np.asarray(camera_matrix, np.float64),
-            pixel_var,
-            cfg,
-        )
-        return refined
+        k = np.asarray(camera_matrix, np.float64)
+        roi_of = which[use].astype(np.int64)
+
+        def refine(a: int, b: int) -> np.ndarray:
+            """RoIs a..b-1 (each RoI's result does not depend on the others)."""
+            part = slice(*np.searchsorted(roi_of, [a, b]))
+            at = use[part]
+            mean, cov = soft_points(
+                cell_logits[at], codes[at], depth[at], self.code_levels, cfg.extra_bits
+            )
+            out, _ = refine_poses(
+                uv[part],
+                mean,
+                cov,
+                roi_of[part] - a,
+                cam_from_obj[a:b],
+                ok[a:b],
+                k,
+                pixel_var[a:b],
+                cfg,
+            )
+            return out
+
+        n = len(rois)
+        if self._pool is None or n < 8:
+            return refine(0, n)
+        # two halves in the decoding threads: numpy lets go of the GIL in its loops
+        half = n // 2
+        parts = list(self._pool.map(lambda ab: refine(*ab), [(0, half), (half, n)]))
+        return np.concatenate(parts)
 
 
 def paste_mask(

@@ -213,3 +213,17 @@ def test_the_estimator_refines_only_the_poses(small_dataset: Path) -> None:
     ]
     assert max(moved) > 1e-4  # it did refine
     assert max(moved) < 0.1  # and from the RANSAC pose, not from nowhere
+
+
+def test_the_two_threaded_halves_give_the_serial_result(small_dataset: Path) -> None:
+    images = by_image(read_instances(small_dataset / "test", min_visib=0.3))
+    insts = max(images.values(), key=len)
+    rgb = load_rgb(insts[0].rgb_path)
+    xyxy = np.stack([i.box for i in insts]).astype(np.float32)
+    xyxy = np.concatenate([xyxy, xyxy + 2.0])  # at least 8 RoIs: the split is taken
+    assert len(xyxy) >= 8
+    boxes = Detections(xyxy, np.ones(len(xyxy), np.float32))
+    serial = PoseEstimator(decode_threads=1)(rgb, insts[0].camera_matrix, boxes)
+    threaded = PoseEstimator(decode_threads=2)(rgb, insts[0].camera_matrix, boxes)
+    np.testing.assert_allclose(serial.cam_from_obj, threaded.cam_from_obj, atol=1e-9)
+    assert (serial.ok == threaded.ok).all()
