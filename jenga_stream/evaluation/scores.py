@@ -15,7 +15,7 @@ interval of a paired difference at two thirds of the scene bootstrap's width
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -145,6 +145,21 @@ class MethodAccumulator:
             precision_mssd=tuple(float(v) for v in point["_prec_m"]),
             ci95=ci,
         )
+
+
+def pooled(parts: Sequence[MethodAccumulator]) -> MethodAccumulator:
+    """One accumulator over several splits, their images in order. Each split's clusters
+    stay its own: scene 3 of one split and scene 3 of another are different stacks."""
+    out = MethodAccumulator()
+    offset = 0
+    for part in parts:
+        if not len(part):
+            continue
+        _, cluster = np.unique(part.groups, return_inverse=True)
+        for match, c in zip(part._matches, cluster, strict=True):
+            out.update(match, offset + int(c))
+        offset += int(cluster.max()) + 1
+    return out
 
 
 def paired_map_difference(

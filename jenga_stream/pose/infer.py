@@ -97,7 +97,7 @@ class PoseEstimator:
         # and the network, which uses every core, is done by then
         self.decode_threads = max(1, int(decode_threads))
         self._pool: ThreadPoolExecutor | None = None
-        # the depth of each PnP pose is corrected from its mask's area (pose/depth.py)
+        # the depth of each PnP pose corrected from its mask's area (pose/depth.py; off by default)
         self.area_depth = area_depth or DEFAULT_AREA_DEPTH
         source = dict(self.meta.get("object", {}))
         source.pop("name", None)

@@ -6,7 +6,12 @@ import numpy as np
 import pytest
 
 from jenga_stream.evaluation.matching import THRESHOLDS, ImageMatch
-from jenga_stream.evaluation.scores import MethodAccumulator, MethodScores, paired_map_difference
+from jenga_stream.evaluation.scores import (
+    MethodAccumulator,
+    MethodScores,
+    paired_map_difference,
+    pooled,
+)
 from jenga_stream.evaluation.sweep import (
     MAX_CONTRADICTED,
     MAX_UNEXPLAINED,
@@ -89,3 +94,20 @@ def test_the_paired_difference_of_two_selections() -> None:
     assert lo <= 0 <= hi
     with pytest.raises(ValueError, match="same images"):
         paired_map_difference(_accumulator(noisy), _accumulator(noisy[:10]))
+
+
+def test_pooled_splits_keep_their_scenes_apart() -> None:
+    """Scene 0 of one split is not scene 0 of another: pooled, they are two clusters."""
+    a, b = MethodAccumulator(), MethodAccumulator()
+    t = len(THRESHOLDS)
+    for acc, ok in ((a, 1), (b, 0)):
+        for scene in (0, 0, 1):
+            hits = np.full(t, ok, np.int64)
+            acc.update(ImageMatch(1, 1, hits, hits.copy(), bool(ok)), scene)
+    both = pooled([a, b])
+    assert len(both) == 6
+    assert len(np.unique(both.groups)) == 4
+    assert both.compute(bootstrap=0).map == pytest.approx(0.5)
+    # the same images as one split, in order: the pooled difference is paired image by image
+    diff, lo, hi = paired_map_difference(pooled([a, a]), pooled([a, a]))
+    assert (diff, lo, hi) == (0.0, 0.0, 0.0)

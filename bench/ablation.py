@@ -1,0 +1,76 @@
+"""The ablation's ordering (issue 6): each method's mAP and the paired differences of the
+ordering random < confidence < inertial only, vision only < ours top-1, per split and
+pooled over the splits, with 95% intervals that resample whole scenes together.
+
+    python bench/ablation.py data/bricks_s1:test:P1.csv data/bricks_s2:test:P2.csv ...
+        [--bootstrap 2000]
+
+Each argument is DATA:SPLIT:PREDICTIONS (a ``jenga-stream predict`` file). A paired
+difference resamples the same scenes on both sides, so it is much tighter than the two
+methods' own intervals; pooled, each split's scenes stay its own clusters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from jenga_stream.dataset.reader import iter_split
+from jenga_stream.evaluation.errors import load_error_model
+from jenga_stream.evaluation.predictions import read_predictions
+from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
+from jenga_stream.evaluation.strategies import STRATEGIES
+
+METHODS = ("random", "confidence", "inertial_only", "vision_only", "ours_top1")
+#: (a, b): the ordering says mAP(a) > mAP(b)
+PAIRS = (
+    ("confidence", "random"),
+    ("inertial_only", "confidence"),
+    ("vision_only", "confidence"),
+    ("ours_top1", "inertial_only"),
+    ("ours_top1", "vision_only"),
+)
+
+
+def report(name: str, acc: dict[str, MethodAccumulator], bootstrap: int) -> None:
+    maps = {m: acc[m].compute(bootstrap=0).map for m in METHODS}
+    print(
+        f"{name} ({len(acc['random'])} images): " + "  ".join(f"{m} {maps[m]:.3f}" for m in METHODS)
+    )
+    for a, b in PAIRS:
+        d, lo, hi = paired_map_difference(acc[a], acc[b], bootstrap=bootstrap)
+        verdict = "holds" if lo > 0 else ("reversed" if hi < 0 else "within noise")
+        print(f"  {a} - {b}: {d:+.3f} ({lo:+.3f}..{hi:+.3f})  {verdict}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("splits", nargs="+", help="DATA:SPLIT:PREDICTIONS")
+    ap.add_argument("--bootstrap", type=int, default=2000)
+    args = ap.parse_args()
+    parts: list[dict[str, MethodAccumulator]] = []
+    for spec in args.splits:
+        try:
+            data, split, pred = spec.split(":")
+        except ValueError:
+            raise SystemExit(f"bench/ablation.py: {spec!r} is not DATA:SPLIT:PREDICTIONS") from None
+        ev = Evaluation(
+            load_error_model(Path(data) / "models"),
+            strategies={m: STRATEGIES[m] for m in METHODS},
+            oracle_pose={},
+        )
+        predictions = read_predictions(Path(pred))
+        for truth in iter_split(Path(data) / split):
+            ev.update(truth, predictions.get(truth.key))
+        parts.append(ev.accumulators)
+        report(f"{data}/{split} {Path(pred).name}", ev.accumulators, args.bootstrap)
+    if len(parts) > 1:
+        report("pooled", {m: pooled([p[m] for p in parts]) for m in METHODS}, args.bootstrap)
+
+
+if __name__ == "__main__":
+    main()
