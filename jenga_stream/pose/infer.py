@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -164,10 +165,14 @@ class PoseEstimator:
                 refine_on_all=self.refine_on_all,
             )
 
+        soft: SoftPoints | None = None
         if self.decode_threads > 1 and len(rois) > 1:
             if self._pool is None:
                 self._pool = ThreadPoolExecutor(self.decode_threads, "pose-decode")
-            estimates = list(self._pool.map(decode, range(len(rois))))
+            pending = self._pool.map(decode, range(len(rois)))  # all submitted at once
+            if self.soft_refine.enabled:  # needs no pose: done while the threads solve PnP
+                soft = self._soft_points(rois, bit_logits[sel], codes, depth, which, rows, cols)
+            estimates = list(pending)
         else:
             estimates = [decode(i) for i in range(len(rois))]
         cam_from_obj = (
@@ -175,18 +180,9 @@ class PoseEstimator:
         )
         ok = np.array([e.ok for e in estimates], bool)
         if self.soft_refine.enabled and ok.any():
-            cam_from_obj = self._refine_soft(
-                rois,
-                camera_matrix,
-                cam_from_obj,
-                ok,
-                bit_logits[sel],
-                codes,
-                depth,
-                which,
-                rows,
-                cols,
-            )
+            if soft is None:
+                soft = self._soft_points(rois, bit_logits[sel], codes, depth, which, rows, cols)
+            cam_from_obj = self._refine_soft(soft, camera_matrix, cam_from_obj, ok)
         scales = depth_scales(
             self.object_model,
             cam_from_obj,
@@ -209,60 +205,80 @@ class PoseEstimator:
             {"network": 1000 * (t1 - t0), "pnp_and_masks": 1000 * (t2 - t1)},
         )
 
-    def _refine_soft(
+    def _soft_points(
         self,
         rois: list[RoI],
-        camera_matrix: np.ndarray,
-        cam_from_obj: np.ndarray,
-        ok: NDArray[np.bool_],
         cell_logits: np.ndarray,
         codes: np.ndarray,
         depth: np.ndarray,
         which: np.ndarray,
         rows: np.ndarray,
         cols: np.ndarray,
-    ) -> np.ndarray:
-        """The RANSAC poses refined on every code-region cell with at least
-        ``soft_refine.min_bits`` sure bits, soft-decoded (pose/soft.py)."""
+    ) -> SoftPoints:
+        """Every code-region cell with at least ``soft_refine.min_bits`` sure bits (at most
+        ``max_points`` a RoI), soft-decoded (pose/soft.py)."""
         cfg = self.soft_refine
         n_out = self.config.model.output_size
         use = np.flatnonzero(depth >= cfg.min_bits)
         use = use[subsample(which[use], len(rois), cfg.max_points, cfg.seed)]
-        uv = cells_uv(rois, n_out, which[use], rows[use], cols[use])
+        mean, cov = soft_points(
+            cell_logits[use], codes[use], depth[use], self.code_levels, cfg.extra_bits
+        )
         # a cell's position is uniform over its square (variance side^2 / 12), plus a
         # quarter pixel^2 for the image's own sampling
         cell = np.array([r.side / n_out for r in rois])
-        pixel_var = cell**2 / 12 + 0.25
+        return SoftPoints(
+            uv=cells_uv(rois, n_out, which[use], rows[use], cols[use]),
+            points=mean,
+            covariances=cov,
+            roi_of=which[use].astype(np.int64),
+            pixel_var=cell**2 / 12 + 0.25,
+        )
+
+    def _refine_soft(
+        self,
+        soft: SoftPoints,
+        camera_matrix: np.ndarray,
+        cam_from_obj: np.ndarray,
+        ok: NDArray[np.bool_],
+    ) -> np.ndarray:
+        """The RANSAC poses refined on the soft points (pose/soft.py)."""
         k = np.asarray(camera_matrix, np.float64)
-        roi_of = which[use].astype(np.int64)
 
         def refine(a: int, b: int) -> np.ndarray:
             """RoIs a..b-1 (each RoI's result does not depend on the others)."""
-            part = slice(*np.searchsorted(roi_of, [a, b]))
-            at = use[part]
-            mean, cov = soft_points(
-                cell_logits[at], codes[at], depth[at], self.code_levels, cfg.extra_bits
-            )
+            part = slice(*np.searchsorted(soft.roi_of, [a, b]))
             out, _ = refine_poses(
-                uv[part],
-                mean,
-                cov,
-                roi_of[part] - a,
+                soft.uv[part],
+                soft.points[part],
+                soft.covariances[part],
+                soft.roi_of[part] - a,
                 cam_from_obj[a:b],
                 ok[a:b],
                 k,
-                pixel_var[a:b],
-                cfg,
+                soft.pixel_var[a:b],
+                self.soft_refine,
             )
             return out
 
-        n = len(rois)
+        n = len(cam_from_obj)
         if self._pool is None or n < 8:
             return refine(0, n)
         # two halves in the decoding threads: numpy lets go of the GIL in its loops
         half = n // 2
         parts = list(self._pool.map(lambda ab: refine(*ab), [(0, half), (half, n)]))
         return np.concatenate(parts)
+
+
+@dataclass(frozen=True)
+class SoftPoints:
+    """A frame's soft-decoded cells, RoI by RoI (``roi_of`` sorted)."""
+
+    uv: np.ndarray  # (P, 2) OpenCV pixel coordinates
+    points: np.ndarray  # (P, 3) object frame, float32
+    covariances: np.ndarray  # (P, 3, 3)
+    roi_of: NDArray[np.int64]  # (P,)
+    pixel_var: np.ndarray  # (n,) each RoI's cell variance in the image, pixel^2
 
 
 def paste_mask(

@@ -109,8 +109,8 @@ def soft_points(
     depth: np.ndarray,
     levels: CodeLevels,
     extra_bits: int,
-) -> tuple[F64, F64]:
-    """(mean (M, 3), covariance (M, 3, 3)) of each cell's point: the mixture of the groups
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """(mean (M, 3), covariance (M, 3, 3), float32) of each cell's point: the mixture of the groups
     ``extra_bits`` levels below its sure prefix, each weighed by the product of the cell's
     bit probabilities (a window that would run past the last bit ends there instead,
     starting among the sure bits, whose probabilities then count too).
@@ -127,12 +127,15 @@ def soft_points(
     win = np.take_along_axis(np.asarray(bit_logits, np.float32), start[:, None] + np.arange(m), 1)
     q = 1.0 / (1.0 + np.exp(-win))
     w: np.ndarray = np.ones((len(q), 1), np.float32)
-    for j in range(m):
-        w = np.stack([w * (1 - q[:, j : j + 1]), w * q[:, j : j + 1]], axis=2).reshape(len(q), -1)
-    mix = (w[:, None, :] @ moments)[:, 0].astype(np.float64)  # the mixture's, (M, 9)
+    for j in range(m):  # group 2g + b of the next level is group g with bit j = b
+        nxt = np.empty((len(q), w.shape[1], 2), np.float32)
+        np.multiply(w, 1 - q[:, j : j + 1], out=nxt[..., 0])
+        np.multiply(w, q[:, j : j + 1], out=nxt[..., 1])
+        w = nxt.reshape(len(q), -1)
+    mix = (w[:, None, :] @ moments)[:, 0]  # the mixture's moments, (M, 9)
     mean = mix[:, :3]
-    # covariance = E[x x^T] - mean mean^T (float32 is ample: metres, millimetre structure,
-    # and the whitening adds at least a quarter pixel^2 to whatever it projects to)
+    # covariance = E[x x^T] - mean mean^T. float32 is ample: metres with millimetre
+    # structure, and the whitening adds at least a quarter pixel^2 to what it projects to
     second = mix[:, 3:][:, [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(-1, 3, 3)
     cov = second - mean[:, :, None] * mean[:, None, :]
     return mean, cov
@@ -174,8 +177,8 @@ def _exp_so3(w: F64) -> F64:
 
 def refine_poses(
     uv: F64,
-    points: F64,
-    covariances: F64,
+    points: np.ndarray,
+    covariances: np.ndarray,
     roi_of: NDArray[np.int64],
     cam_from_obj: F64,
     ok: NDArray[np.bool_],
@@ -205,17 +208,21 @@ def refine_poses(
     col = np.arange(width)
     valid = col[None, :] < counts[rois][:, None]
     idx = np.where(valid, starts[:, None] + col[None, :], 0)
-    uv_p, x, s = uv[idx], points[idx], covariances[idx]  # (r, p, 2), (r, p, 3), (r, p, 3, 3)
-    pvar = pixel_var[rois][:, None]
-    fx, fy = camera_matrix[0, 0], camera_matrix[1, 1]
-    cx, cy = camera_matrix[0, 2], camera_matrix[1, 2]
+    # per-point work in float32 (residuals good to 1e-4 px), the 6x6 solves and the poses
+    # in float64; Python-float scalars keep float32 arrays float32 (NumPy 2 promotion)
+    f32 = np.float32
+    uv_p = uv[idx].astype(f32)
+    x, s = points[idx].astype(f32, copy=False), covariances[idx].astype(f32, copy=False)
+    pvar = pixel_var[rois][:, None].astype(f32)
+    fx, fy = float(camera_matrix[0, 0]), float(camera_matrix[1, 1])
+    cx, cy = float(camera_matrix[0, 2]), float(camera_matrix[1, 2])
     rot, t = out[rois, :3, :3].copy(), out[rois, :3, 3].copy()
     alive = np.ones(len(rois), bool)
-    jac = np.empty((len(rois), 6, 2 * width))
+    jac = np.empty((len(rois), 6, 2 * width), f32)
 
-    def project(r: F64, tt: F64) -> tuple[F64, F64, F64, F64, F64, F64]:
+    def project(r: F64, tt: F64) -> tuple[np.ndarray, ...]:
         """Camera-frame x, y, z, 1/z and the residuals along u, v; each (r, p)."""
-        xc = x @ r.transpose(0, 2, 1) + tt[:, None, :]
+        xc = x @ r.transpose(0, 2, 1).astype(f32) + tt[:, None, :].astype(f32)
         z = np.maximum(xc[..., 2], 1e-6)
         iz = 1.0 / z
         eu = fx * xc[..., 0] * iz + cx - uv_p[..., 0]
@@ -226,7 +233,7 @@ def refine_poses(
         px, py, pz, iz, eu, ev = project(rot, t)
         # the point's covariance in the image, J S J^T plus the cell's own, where J's rows
         # are d(u, v)/d(object point): (fx / z) (R_0 - x / z R_2), (fy / z) (R_1 - y / z R_2)
-        r_ = rot[:, None]  # (r, 1, 3, 3)
+        r_ = rot[:, None].astype(f32)  # (r, 1, 3, 3)
         ja = (fx * iz)[..., None] * (r_[..., 0, :] - (px * iz)[..., None] * r_[..., 2, :])
         jb = (fy * iz)[..., None] * (r_[..., 1, :] - (py * iz)[..., None] * r_[..., 2, :])
         sa = np.einsum("rpij,rpj->rpi", s, ja)
@@ -264,8 +271,8 @@ def refine_poses(
                     jac[:, k, width:] = (fx * l10) * du[k] + (fy * l11) * dv[k]
             w = keep * np.minimum(1.0, cfg.huber / np.maximum(np.hypot(r0, r1), 1e-12))
             wj = jac * np.concatenate([w, w], 1)[:, None, :]
-            h = wj @ jac.transpose(0, 2, 1)
-            g = (wj @ np.concatenate([r0, r1], 1)[..., None])[..., 0]
+            h = (wj @ jac.transpose(0, 2, 1)).astype(np.float64)
+            g = (wj @ np.concatenate([r0, r1], 1)[..., None])[..., 0].astype(np.float64)
             damp = (1e-6 * np.trace(h, axis1=1, axis2=2) + 1e-12)[:, None, None] * np.eye(6)
             step = -np.linalg.solve(h + damp, g[..., None])[..., 0]
             step[~alive] = 0.0

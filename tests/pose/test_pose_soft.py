@@ -179,8 +179,9 @@ def test_rois_refined_together_come_out_as_refined_alone(brick) -> None:
     )
     alone_a = run(uv_a, pts_a, np.zeros(300, np.int64), starts[0][None])
     alone_b = run(uv_b, pts_b, np.zeros(120, np.int64), starts[1][None])
-    np.testing.assert_allclose(both[0], alone_a[0], atol=1e-9)
-    np.testing.assert_allclose(both[1], alone_b[0], atol=1e-9)
+    # float32 sums over another padding width: equal to a micrometre, not to the last bit
+    np.testing.assert_allclose(both[0], alone_a[0], atol=1e-6)
+    np.testing.assert_allclose(both[1], alone_b[0], atol=1e-6)
 
 
 def test_settings_out_of_range_are_refused() -> None:
@@ -225,5 +226,5 @@ def test_the_two_threaded_halves_give_the_serial_result(small_dataset: Path) -> 
     boxes = Detections(xyxy, np.ones(len(xyxy), np.float32))
     serial = PoseEstimator(decode_threads=1)(rgb, insts[0].camera_matrix, boxes)
     threaded = PoseEstimator(decode_threads=2)(rgb, insts[0].camera_matrix, boxes)
-    np.testing.assert_allclose(serial.cam_from_obj, threaded.cam_from_obj, atol=1e-9)
+    np.testing.assert_allclose(serial.cam_from_obj, threaded.cam_from_obj, atol=1e-6)
     assert (serial.ok == threaded.ok).all()
