@@ -229,56 +229,59 @@ def refine_poses(
         ev = fy * xc[..., 1] * iz + cy - uv_p[..., 1]
         return xc[..., 0], xc[..., 1], xc[..., 2], iz, eu, ev
 
-    for _ in range(cfg.rounds):
-        px, py, pz, iz, eu, ev = project(rot, t)
-        # the point's covariance in the image, J S J^T plus the cell's own, where J's rows
-        # are d(u, v)/d(object point): (fx / z) (R_0 - x / z R_2), (fy / z) (R_1 - y / z R_2)
-        r_ = rot[:, None].astype(f32)  # (r, 1, 3, 3)
-        ja = (fx * iz)[..., None] * (r_[..., 0, :] - (px * iz)[..., None] * r_[..., 2, :])
-        jb = (fy * iz)[..., None] * (r_[..., 1, :] - (py * iz)[..., None] * r_[..., 2, :])
-        sa = np.einsum("rpij,rpj->rpi", s, ja)
-        sb = np.einsum("rpij,rpj->rpi", s, jb)
-        s00 = (sa * ja).sum(-1) + pvar
-        s10 = (sb * ja).sum(-1)
-        s11 = (sb * jb).sum(-1) + pvar
-        # whitening by the inverse Cholesky factor [[l00, 0], [l10, l11]] of each 2x2
-        a = np.sqrt(s00)
-        b = s10 / a
-        c = np.sqrt(np.maximum(s11 - b**2, 1e-12))
-        l00, l10, l11 = 1 / a, -b / (a * c), 1 / c
-        keep = valid & (np.hypot(l00 * eu, l10 * eu + l11 * ev) < cfg.gate) & (pz > 0)
-        alive &= keep.sum(axis=1) >= 6
-        keep &= alive[:, None]
-        if not keep.any():
-            break
-        for _ in range(cfg.iterations):
+    # a RoI whose steps run away (a degenerate RANSAC pose) overflows float32 and ends
+    # non-finite: it keeps its input pose below, and says nothing on the way
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        for _ in range(cfg.rounds):
             px, py, pz, iz, eu, ev = project(rot, t)
-            r0, r1 = l00 * eu, l10 * eu + l11 * ev
-            # d residual / d (omega, v) for Xc' = exp(omega) Xc + v (the usual closed form),
-            # laid out (r, 6, 2p): the u rows' points, then the v rows'
-            xz, yz = px * iz, py * iz
-            du = (-xz * yz, 1 + xz**2, -yz, iz, None, -xz * iz)
-            dv = (-1 - yz**2, xz * yz, xz, None, iz, -yz * iz)
-            for k in range(6):
-                if du[k] is None:
-                    jac[:, k, :width] = 0.0
-                    jac[:, k, width:] = (fy * l11) * dv[k]
-                elif dv[k] is None:
-                    jac[:, k, :width] = (fx * l00) * du[k]
-                    jac[:, k, width:] = (fx * l10) * du[k]
-                else:
-                    jac[:, k, :width] = (fx * l00) * du[k]
-                    jac[:, k, width:] = (fx * l10) * du[k] + (fy * l11) * dv[k]
-            w = keep * np.minimum(1.0, cfg.huber / np.maximum(np.hypot(r0, r1), 1e-12))
-            wj = jac * np.concatenate([w, w], 1)[:, None, :]
-            h = (wj @ jac.transpose(0, 2, 1)).astype(np.float64)
-            g = (wj @ np.concatenate([r0, r1], 1)[..., None])[..., 0].astype(np.float64)
-            damp = (1e-6 * np.trace(h, axis1=1, axis2=2) + 1e-12)[:, None, None] * np.eye(6)
-            step = -np.linalg.solve(h + damp, g[..., None])[..., 0]
-            step[~alive] = 0.0
-            exp_w = _exp_so3(step[:, :3])
-            rot = exp_w @ rot
-            t = np.einsum("nij,nj->ni", exp_w, t) + step[:, 3:]
+            # the point's covariance in the image, J S J^T plus the cell's own, where J's rows
+            # are d(u, v)/d(object point): (fx / z) (R_0 - x / z R_2), (fy / z) (R_1 - y / z R_2)
+            r_ = rot[:, None].astype(f32)  # (r, 1, 3, 3)
+            ja = (fx * iz)[..., None] * (r_[..., 0, :] - (px * iz)[..., None] * r_[..., 2, :])
+            jb = (fy * iz)[..., None] * (r_[..., 1, :] - (py * iz)[..., None] * r_[..., 2, :])
+            sa = np.einsum("rpij,rpj->rpi", s, ja)
+            sb = np.einsum("rpij,rpj->rpi", s, jb)
+            s00 = (sa * ja).sum(-1) + pvar
+            s10 = (sb * ja).sum(-1)
+            s11 = (sb * jb).sum(-1) + pvar
+            # whitening by the inverse Cholesky factor [[l00, 0], [l10, l11]] of each 2x2
+            a = np.sqrt(s00)
+            b = s10 / a
+            c = np.sqrt(np.maximum(s11 - b**2, 1e-12))
+            l00, l10, l11 = 1 / a, -b / (a * c), 1 / c
+            keep = valid & (np.hypot(l00 * eu, l10 * eu + l11 * ev) < cfg.gate) & (pz > 0)
+            alive &= keep.sum(axis=1) >= 6
+            keep &= alive[:, None]
+            if not keep.any():
+                break
+            for _ in range(cfg.iterations):
+                px, py, pz, iz, eu, ev = project(rot, t)
+                r0, r1 = l00 * eu, l10 * eu + l11 * ev
+                # d residual / d (omega, v) for Xc' = exp(omega) Xc + v (the usual closed form),
+                # laid out (r, 6, 2p): the u rows' points, then the v rows'
+                xz, yz = px * iz, py * iz
+                du = (-xz * yz, 1 + xz**2, -yz, iz, None, -xz * iz)
+                dv = (-1 - yz**2, xz * yz, xz, None, iz, -yz * iz)
+                for k in range(6):
+                    if du[k] is None:
+                        jac[:, k, :width] = 0.0
+                        jac[:, k, width:] = (fy * l11) * dv[k]
+                    elif dv[k] is None:
+                        jac[:, k, :width] = (fx * l00) * du[k]
+                        jac[:, k, width:] = (fx * l10) * du[k]
+                    else:
+                        jac[:, k, :width] = (fx * l00) * du[k]
+                        jac[:, k, width:] = (fx * l10) * du[k] + (fy * l11) * dv[k]
+                w = keep * np.minimum(1.0, cfg.huber / np.maximum(np.hypot(r0, r1), 1e-12))
+                wj = jac * np.concatenate([w, w], 1)[:, None, :]
+                h = (wj @ jac.transpose(0, 2, 1)).astype(np.float64)
+                g = (wj @ np.concatenate([r0, r1], 1)[..., None])[..., 0].astype(np.float64)
+                damp = (1e-6 * np.trace(h, axis1=1, axis2=2) + 1e-12)[:, None, None] * np.eye(6)
+                step = -np.linalg.solve(h + damp, g[..., None])[..., 0]
+                step[~alive] = 0.0
+                exp_w = _exp_so3(step[:, :3])
+                rot = exp_w @ rot
+                t = np.einsum("nij,nj->ni", exp_w, t) + step[:, 3:]
     good = alive & np.isfinite(rot).all(axis=(1, 2)) & np.isfinite(t).all(axis=1) & (t[:, 2] > 0)
     idx = rois[good]
     # re-orthonormalise (the products of exponentials drift by rounding only)

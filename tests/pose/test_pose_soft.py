@@ -155,6 +155,36 @@ def test_a_roi_without_a_pose_or_points_keeps_its_pose(brick) -> None:
     np.testing.assert_array_equal(out[1:], poses[1:])
 
 
+def test_a_runaway_start_keeps_its_pose_quietly(brick) -> None:
+    """A degenerate RANSAC pose (a brick 1e39 m away) overflows the refinement: it keeps
+    its input pose, the other RoI is still refined, and no warning reaches the user."""
+    import warnings
+
+    pose, pts, uv = scene(brick)
+    bad = pose.copy()
+    bad[:3, 3] = [1e39, -1e39, 1e39]  # past float32: the casts overflow
+    good = pose.copy()
+    good[:3, 3] *= 0.98
+    roi_of = np.r_[np.zeros(len(pts)), np.ones(len(pts))].astype(np.int64)
+    cov = np.broadcast_to(np.eye(3) * 1e-6, (2 * len(pts), 3, 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out, refined = refine_poses(
+            np.r_[uv, uv],
+            np.r_[pts, pts],
+            cov,
+            roi_of,
+            np.stack([bad, good]),
+            np.array([True, True]),
+            K,
+            np.full(2, 0.25),
+            SoftRefineConfig(gate=50.0),
+        )
+    assert refined.tolist() == [False, True]
+    np.testing.assert_array_equal(out[0], bad)
+    assert distance_error(out[1], pose) < 1e-4
+
+
 def test_rois_refined_together_come_out_as_refined_alone(brick) -> None:
     """The refinement pads every RoI to the frame's largest; padding must change nothing."""
     pose_a, pts_a, uv_a = scene(brick, n=300, seed=3)
