@@ -27,9 +27,7 @@ from jenga_stream.detector.data import load_rgb
 from jenga_stream.detector.infer import Detector
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import Pipeline
-from jenga_stream.pose.depth import AreaDepthConfig
 from jenga_stream.pose.infer import PoseEstimator
-from jenga_stream.pose.soft import SoftRefineConfig
 
 STAGES = ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total")
 
@@ -65,12 +63,7 @@ def main() -> None:
         ("eager fp32 (soft refinement, no area correction)", False, True, False),
     )
     for name, bf16, soft, area in variants:
-        pose = PoseEstimator(
-            args.pose_weights,
-            bf16=bf16,
-            soft_refine=SoftRefineConfig(enabled=soft),
-            area_depth=AreaDepthConfig(enabled=area),
-        )
+        pose = PoseEstimator.with_refinements(args.pose_weights, soft=soft, area=area, bf16=bf16)
         pipe = Pipeline(Detector(args.detector_weights, bf16=bf16), pose)
         times: dict[str, list[float]] = {s: [] for s in STAGES}
         dets, picks = [], []

@@ -25,10 +25,8 @@ import numpy as np
 
 from jenga_stream.detections import Detections
 from jenga_stream.detector.data import load_rgb
-from jenga_stream.pose.depth import AreaDepthConfig
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import read_instances
-from jenga_stream.pose.soft import SoftRefineConfig
 
 
 def main() -> None:
@@ -51,12 +49,7 @@ def main() -> None:
         ("bf16, session 12", True, False, True),
     )
     for name, bf16, soft, area in variants:
-        est = PoseEstimator(
-            args.weights,
-            bf16=bf16,
-            soft_refine=SoftRefineConfig(enabled=soft),
-            area_depth=AreaDepthConfig(enabled=area),
-        )
+        est = PoseEstimator.with_refinements(args.weights, soft=soft, area=area, bf16=bf16)
         for n_roi in (1, 40):
             net, pnp = [], []
             for insts in frames:

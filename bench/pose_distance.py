@@ -29,10 +29,8 @@ import numpy as np
 from jenga_stream.detections import Detections
 from jenga_stream.detector.data import load_rgb
 from jenga_stream.evaluation import errors
-from jenga_stream.pose.depth import AreaDepthConfig
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import Instance, by_image, read_instances
-from jenga_stream.pose.soft import SoftRefineConfig
 from jenga_stream.weights_io import load_weights
 
 BINS = ((0.85, 1.01), (0.5, 0.85), (0.1, 0.5))
@@ -91,12 +89,7 @@ def main() -> None:
         if args.compare_refinements:
             refinements += [(False, True), (True, True), (False, False)]
         for hidden, (soft, area) in ((h, r) for h in variants for r in refinements):
-            est = PoseEstimator(
-                path,
-                read_hidden=hidden,
-                soft_refine=SoftRefineConfig(enabled=soft),
-                area_depth=AreaDepthConfig(enabled=area),
-            )
+            est = PoseEstimator.with_refinements(path, soft=soft, area=area, read_hidden=hidden)
             rows = measure(est, images, model)
             codes = "amodal" if est.config.model.amodal and hidden else "visible"
             for lo, hi in BINS:

@@ -179,14 +179,10 @@ def _add_pose_refinement(p: argparse.ArgumentParser) -> None:
 
 def _pose_estimator(weights: Path | None, args: argparse.Namespace) -> PoseEstimator:
     """The pose stage with the refinements the command line asks for."""
-    from jenga_stream.pose.depth import AreaDepthConfig
     from jenga_stream.pose.infer import PoseEstimator
-    from jenga_stream.pose.soft import SoftRefineConfig
 
-    return PoseEstimator(
-        weights,
-        area_depth=AreaDepthConfig(enabled=args.depth_correction),
-        soft_refine=SoftRefineConfig(enabled=args.soft_refine),
+    return PoseEstimator.with_refinements(
+        weights, soft=args.soft_refine, area=args.depth_correction
     )
 
 

@@ -104,6 +104,19 @@ class PoseEstimator:
         source.pop("name", None)
         self.object_model: ObjectModel = model_from_source(source)
 
+    @classmethod
+    def with_refinements(
+        cls, weights: Path | None = None, *, soft: bool = True, area: bool = False, **kw: Any
+    ) -> PoseEstimator:
+        """The pose stage with the soft refinement (pose/soft.py) and the mask-area depth
+        correction (pose/depth.py) switched on or off, each at its default settings."""
+        return cls(
+            weights,
+            soft_refine=SoftRefineConfig(enabled=soft),
+            area_depth=AreaDepthConfig(enabled=area),
+            **kw,
+        )
+
     @torch.inference_mode()
     def logits(self, rgb: np.ndarray, rois: list[RoI]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(visible-mask probabilities (N, n, n), bit logits (N, n, n, bits), channel last,
