@@ -156,7 +156,8 @@ class PoseEstimator:
         # come in C order, so RoI by RoI
         sel = region > 0.5
         which, rows, cols = np.nonzero(sel)
-        codes, depth = read_codes(bit_logits[sel], self.bit_margin)
+        cell_logits = bit_logits[sel]  # (cells, bits): a copy, taken once
+        codes, depth = read_codes(cell_logits, self.bit_margin)
         code_img = np.full((len(rois), n_out, n_out), -1, np.int32)
         code_img[sel] = codes
         use = depth >= self.min_bits
@@ -184,7 +185,7 @@ class PoseEstimator:
                 self._pool = ThreadPoolExecutor(self.decode_threads, "pose-decode")
             pending = self._pool.map(decode, range(len(rois)))  # all submitted at once
             if self.soft_refine.enabled:  # needs no pose: done while the threads solve PnP
-                soft = self._soft_points(rois, bit_logits[sel], codes, depth, which, rows, cols)
+                soft = self._soft_points(rois, cell_logits, codes, depth, which, rows, cols)
             estimates = list(pending)
         else:
             estimates = [decode(i) for i in range(len(rois))]
@@ -194,7 +195,7 @@ class PoseEstimator:
         ok = np.array([e.ok for e in estimates], bool)
         if self.soft_refine.enabled and ok.any():
             if soft is None:
-                soft = self._soft_points(rois, bit_logits[sel], codes, depth, which, rows, cols)
+                soft = self._soft_points(rois, cell_logits, codes, depth, which, rows, cols)
             cam_from_obj = self._refine_soft(soft, camera_matrix, cam_from_obj, ok)
         scales = depth_scales(
             self.object_model,

@@ -26,6 +26,8 @@ from functools import cached_property
 import numpy as np
 from numpy.typing import NDArray
 
+from jenga_stream.pose.decoding import level_centres
+
 F64 = NDArray[np.float64]
 
 
@@ -89,18 +91,14 @@ class CodeLevels:
 
     @staticmethod
     def of(centres: F64) -> CodeLevels:
-        n = len(centres)
-        bits = int(np.log2(n))
-        if 2**bits != n:
-            raise ValueError(f"{n} code centres is not a power of two")
-        pts, spread = [], []
-        for k in range(bits + 1):
+        levels = level_centres(centres)  # raises for a count that is not a power of two
+        bits = len(levels) - 1
+        spread = []
+        for k, mean in enumerate(levels):
             g = centres.reshape(2**k, 2 ** (bits - k), 3)
-            mean = g.mean(axis=1)
-            pts.append(mean)
             spread.append(((g - mean[:, None]) ** 2).sum(-1).mean(axis=1))
         offsets = np.cumsum([0] + [2**k for k in range(bits)]).astype(np.int64)
-        return CodeLevels(bits, np.concatenate(pts), np.concatenate(spread), offsets)
+        return CodeLevels(bits, np.concatenate(levels), np.concatenate(spread), offsets)
 
 
 def soft_points(
