@@ -11,11 +11,19 @@ import pytest
 from jenga_stream.cli import main
 from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.objects import ObjectModel, cuboid_model
+from jenga_stream.pose.encoding import SurfaceCode
 
 
 @pytest.fixture(scope="session")
 def brick() -> ObjectModel:
     return cuboid_model()
+
+
+@pytest.fixture(scope="session")
+def shipped_settings_code(brick) -> SurfaceCode:
+    """The canonical surface code at the shipped pose net's settings (17 bits, 2 samples a
+    code, the NF brick): about 20 s, so built once."""
+    return SurfaceCode.build(brick.sample_surface(2 * 2**17), 17)
 
 
 def generate_cli(out: Path, *extra: str, images: int, views: int | None, seed: int = 5) -> Path:

@@ -9,6 +9,7 @@ sample (balanced at every level).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -19,11 +20,16 @@ from scipy.spatial import cKDTree
 F64 = NDArray[np.float64]
 
 
-def balanced_split(points: F64, rng: np.random.Generator, iters: int = 8) -> NDArray[np.bool_]:
+def balanced_split(points: F64, iters: int = 8) -> NDArray[np.bool_]:
     """Boolean mask of the "1" half of a balanced 2-means split (sizes differ by <= 1).
 
     Groups of fewer than 64 points are cut at the median of their principal axis
     (what the 2-means converges to at that size, at a fraction of the cost).
+
+    The same on every machine: LAPACK returns the principal axis with an arbitrary sign
+    (it differs between BLAS builds and CPU kernels), so the axis is turned to have its
+    largest component positive; equal scores at the median go by sample index (stable
+    sort). The "1" half is the far side of that axis.
     """
     n = len(points)
     if n < 2:
@@ -33,6 +39,7 @@ def balanced_split(points: F64, rng: np.random.Generator, iters: int = 8) -> NDA
     # initialise along the principal axis, then Lloyd steps with a median (balanced) cut
     centred = points - points.mean(axis=0)
     axis = np.linalg.svd(centred, full_matrices=False)[2][0]
+    axis = axis * np.sign(axis[np.argmax(np.abs(axis))])
     score = centred @ axis
     for _ in range(iters):
         half = np.zeros(n, bool)
@@ -43,35 +50,108 @@ def balanced_split(points: F64, rng: np.random.Generator, iters: int = 8) -> NDA
             break
         score = new
     half = np.zeros(n, bool)
-    half[np.argsort(score + 1e-12 * rng.standard_normal(n), kind="stable")[n // 2 :]] = True
+    half[np.argsort(score, kind="stable")[n // 2 :]] = True
     return half
+
+
+def node_index(level: int, prefix: int | np.ndarray) -> int | np.ndarray:
+    """Heap index of the split node at ``level`` (0 = the first split) whose group has the
+    ``level``-bit code ``prefix``: nodes are numbered level by level, prefix order."""
+    return (1 << level) - 1 + prefix
 
 
 @dataclass(frozen=True)
 class SurfaceCode:
+    """The code: every sample's leaf code and every leaf's mean point.
+
+    ``orientation`` (one flag per split node, ``node_index`` order) says which half of
+    each split is "1": False for the canonical half (``balanced_split``), True for the
+    other. The groups are the same either way; a network is trained for one labelling,
+    so its weights carry the orientation it was trained with (``arrays``)."""
+
     bits: int
     samples: F64  # (N, 3) model-frame surface samples, metres
     sample_codes: NDArray[np.int64]  # (N,) leaf code of each sample
     centres: F64  # (2**bits, 3) mean point of each code's group
+    orientation: NDArray[np.bool_]  # (2**bits - 1,) True: the split's halves swapped
 
     @staticmethod
-    def build(samples: F64, bits: int, seed: int = 0) -> SurfaceCode:
+    def build(samples: F64, bits: int, orientation: NDArray[np.bool_] | None = None) -> SurfaceCode:
+        """The canonical code of ``samples`` (deterministic across machines), or the same
+        groups labelled by ``orientation``."""
         if len(samples) < 2**bits:
             raise ValueError(f"{len(samples)} samples cannot fill 2**{bits} groups")
-        rng = np.random.default_rng(seed)
+        flips = np.zeros(2**bits - 1, bool) if orientation is None else np.asarray(orientation)
+        if flips.shape != (2**bits - 1,):
+            raise ValueError(f"a {bits}-bit code needs {2**bits - 1} orientation flags")
         codes = np.zeros(len(samples), np.int64)
-        groups = [np.arange(len(samples))]
-        for _level in range(bits):
+        groups = [np.arange(len(samples))]  # groups[p]: the samples with code prefix p
+        for level in range(bits):
             nxt = []
-            for idx in groups:
-                one = balanced_split(samples[idx], rng)
+            for prefix, idx in enumerate(groups):
+                one = balanced_split(samples[idx])
+                if flips[node_index(level, prefix)]:
+                    one = ~one
                 codes[idx] = codes[idx] * 2 + one
                 nxt += [idx[~one], idx[one]]
             groups = nxt
-        centres = np.zeros((2**bits, 3))
-        np.add.at(centres, codes, samples)
-        centres /= np.bincount(codes, minlength=2**bits)[:, None]
-        return SurfaceCode(bits, samples, codes, centres)
+        return SurfaceCode(bits, samples, codes, leaf_means(samples, codes, bits), flips.copy())
+
+    def oriented(self, orientation: NDArray[np.bool_]) -> SurfaceCode:
+        """This code's groups labelled by ``orientation`` instead (this code must be the
+        canonical one): a relabelling, no splits recomputed."""
+        if self.orientation.any():
+            raise ValueError("oriented() relabels the canonical code")
+        flips = np.asarray(orientation, bool)
+        if flips.shape != self.orientation.shape:
+            raise ValueError(f"a {self.bits}-bit code needs {len(self.orientation)} flags")
+        canonical_bits = self.to_bits(self.sample_codes)
+        prefix = np.zeros(len(self.sample_codes), np.int64)
+        for level in range(self.bits):
+            flip = flips[node_index(level, prefix)]
+            prefix = prefix * 2 + (canonical_bits[:, level].astype(bool) ^ flip)
+        return SurfaceCode(
+            self.bits,
+            self.samples,
+            prefix,
+            leaf_means(self.samples, prefix, self.bits),
+            flips.copy(),
+        )
+
+    def orientation_matching(self, centres: F64, atol: float = 1e-6) -> NDArray[np.bool_]:
+        """The orientation under which this (canonical) code has the leaf means
+        ``centres``, e.g. a network's code built elsewhere; ValueError if the groups
+        themselves differ."""
+        if self.orientation.any():
+            raise ValueError("orientation_matching() starts from the canonical code")
+        centres = np.asarray(centres, np.float64)
+        if centres.shape != self.centres.shape:
+            raise ValueError(f"expected {self.centres.shape} centres, got {centres.shape}")
+        flips = np.zeros(2**self.bits - 1, bool)
+        canonical_of = np.zeros(1, np.int64)  # oriented prefix -> canonical prefix, per level
+        for level in range(self.bits):
+            mine = self.centres.reshape(2 ** (level + 1), -1, 3).mean(axis=1)
+            theirs = centres.reshape(2 ** (level + 1), -1, 3).mean(axis=1)
+            c0, c1 = 2 * canonical_of, 2 * canonical_of + 1
+            r0, r1 = theirs[0::2], theirs[1::2]
+            keep = np.linalg.norm(mine[c0] - r0, axis=1) + np.linalg.norm(mine[c1] - r1, axis=1)
+            swap = np.linalg.norm(mine[c1] - r0, axis=1) + np.linalg.norm(mine[c0] - r1, axis=1)
+            flip = swap < keep
+            flips[node_index(level, np.arange(len(flip)))] = flip
+            nxt = np.empty(2 * len(canonical_of), np.int64)
+            nxt[0::2] = np.where(flip, c1, c0)
+            nxt[1::2] = np.where(flip, c0, c1)
+            canonical_of = nxt
+        got = self.oriented(flips).centres
+        worst = float(np.abs(got - centres).max())
+        if worst > atol:
+            raise ValueError(f"the groups differ, not just their labels (max {worst:.2e} m)")
+        return flips
+
+    def checksum(self) -> str:
+        """A short hash of the leaf means rounded to 1 nm (identifies the code)."""
+        rounded = np.round(self.centres * 1e9).astype(np.int64)
+        return hashlib.sha256(rounded.tobytes()).hexdigest()[:16]
 
     @cached_property
     def _tree(self) -> cKDTree:
@@ -91,20 +171,17 @@ class SurfaceCode:
         weights = 2 ** np.arange(self.bits - 1, -1, -1)
         return (np.asarray(bits).astype(np.int64) * weights).sum(axis=-1)
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """For saving with the weights (state-dict friendly)."""
-        return {
-            "bits": np.array(self.bits),
-            "samples": self.samples,
-            "sample_codes": self.sample_codes,
-            "centres": self.centres,
-        }
 
-    @staticmethod
-    def from_arrays(a: dict[str, np.ndarray]) -> SurfaceCode:
-        return SurfaceCode(
-            int(a["bits"]),
-            np.asarray(a["samples"], np.float64),
-            np.asarray(a["sample_codes"], np.int64),
-            np.asarray(a["centres"], np.float64),
-        )
+def leaf_means(samples: F64, codes: NDArray[np.int64], bits: int) -> F64:
+    centres = np.zeros((2**bits, 3))
+    np.add.at(centres, codes, samples)
+    return centres / np.bincount(codes, minlength=2**bits)[:, None]
+
+
+def pack_orientation(flips: NDArray[np.bool_]) -> NDArray[np.uint8]:
+    """The orientation flags as bytes, for a weights file (2**17 - 1 flags: 16 KB)."""
+    return np.packbits(np.asarray(flips, bool))
+
+
+def unpack_orientation(packed: np.ndarray, bits: int) -> NDArray[np.bool_]:
+    return np.unpackbits(np.asarray(packed, np.uint8), count=2**bits - 1).astype(bool)

@@ -24,7 +24,7 @@ from jenga_stream.dataset.bop import load_json
 from jenga_stream.detector.data import load_rgb
 from jenga_stream.objects import model_from_source
 from jenga_stream.pose.config import PoseConfig
-from jenga_stream.pose.encoding import SurfaceCode
+from jenga_stream.pose.encoding import SurfaceCode, pack_orientation, unpack_orientation
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.raycast import ConvexShape
 from jenga_stream.pose.samples import Instance, read_instances, training_sample
@@ -127,10 +127,22 @@ def hierarchical_weights(err: torch.Tensor, sigma: float) -> torch.Tensor:
 
 
 def build_code(
-    object_source: dict[str, Any], bits: int, per_code: int, seed: int = 0
+    object_source: dict[str, Any],
+    bits: int,
+    per_code: int,
+    seed: int = 0,
+    orientation: np.ndarray | None = None,
 ) -> SurfaceCode:
+    """The surface code of the object: canonical, or labelled as ``orientation`` says (the
+    one a network was trained with, from its weights: ``code_orientation``)."""
     model = model_from_source(object_source)
-    return SurfaceCode.build(model.sample_surface(per_code * 2**bits, seed=seed), bits, seed=seed)
+    return SurfaceCode.build(model.sample_surface(per_code * 2**bits, seed=seed), bits, orientation)
+
+
+def carried_orientation(blob: dict[str, Any], bits: int) -> np.ndarray | None:
+    """The code orientation a weights file or checkpoint carries (None: canonical)."""
+    packed = blob.get("code_orientation")
+    return None if packed is None else unpack_orientation(packed.numpy(), bits)
 
 
 def train_pose(
@@ -156,10 +168,12 @@ def train_pose(
     obj = model_from_source(source)
     symmetries = np.stack(obj.symmetries)
     shape = ConvexShape.from_mesh(obj.mesh)
-    code = build_code(source, cfg.model.bits, cfg.model.samples_per_code)
     ckpt, log = out.with_suffix(out.suffix + ".ckpt"), out.with_suffix(out.suffix + ".log.jsonl")
     init_blob, init_record, expand_head = None, None, False
-    if init is not None and not ckpt.is_file():  # checked before minutes of image loading
+    # the code's labelling: the init net's (it carries it) or, on resume, the run's own
+    resumed = torch.load(ckpt, map_location="cpu", weights_only=True) if ckpt.is_file() else None
+    orientation = None if resumed is None else carried_orientation(resumed, cfg.model.bits)
+    if init is not None and resumed is None:  # checked before minutes of image loading
         init_blob = load_weights(init, "pose", required=("code_centres",))
         init_model = PoseConfig.from_dict(init_blob["config"]).model
         if init_model.amodal and not cfg.model.amodal:
@@ -167,13 +181,20 @@ def train_pose(
         if replace(init_model, amodal=cfg.model.amodal) != cfg.model:
             raise ValueError(f"{init} has another network config; it cannot start this training")
         expand_head = cfg.model.amodal and not init_model.amodal
+        orientation = carried_orientation(init_blob, cfg.model.bits)
+    code = build_code(source, cfg.model.bits, cfg.model.samples_per_code, orientation=orientation)
+    if init_blob is not None:
         if not np.allclose(init_blob["code_centres"].double().numpy(), code.centres, atol=1e-6):
-            raise ValueError(f"{init} was trained with another surface code")
+            raise ValueError(
+                f"{init} was trained with another surface code (another object or sampling,"
+                " or weights without their code orientation)"
+            )
         init_record = {
             "file": str(init),
             "id": file_id(init),
             "epoch": dict(init_blob.get("meta", {})).get("epoch"),
         }
+    code_tensors = {"code_orientation": torch.from_numpy(pack_orientation(code.orientation))}
     train_inst = read_instances(data / "train", min_visib=cfg.train.min_visib, limit=max_instances)
     val_inst = read_instances(data / "val", min_visib=0.5, limit=cfg.train.val_instances)
     if not train_inst or not val_inst:
@@ -191,8 +212,8 @@ def train_pose(
     epoch, step, best = 0, 0, -1.0
     err_ema = torch.full((cfg.model.bits,), 0.25)
     history: list[dict[str, int]] = []
-    if ckpt.is_file():
-        state = torch.load(ckpt, map_location="cpu", weights_only=True)
+    if resumed is not None:
+        state = resumed
         # through from_dict: older checkpoints lack the keys added since (their defaults)
         saved = PoseConfig.from_dict(state["config"]).to_dict()
         if _without_epochs(saved) != _without_epochs(cfg.to_dict()):
@@ -296,7 +317,7 @@ def train_pose(
                 **({"init": init_record} if init_record else {}),
             }
             centres = torch.from_numpy(code.centres.astype(np.float32))
-            save_weights(out, model, cfg.to_dict(), meta, code_centres=centres)
+            save_weights(out, model, cfg.to_dict(), meta, code_centres=centres, **code_tensors)
         torch.save(
             {
                 "model": model.state_dict(),
@@ -307,6 +328,7 @@ def train_pose(
                 "err": err_ema,
                 "config": cfg.to_dict(),
                 "epochs_history": history,
+                **code_tensors,
                 **({"init": init_record} if init_record else {}),
             },
             ckpt,

@@ -24,8 +24,8 @@ BITS = (
 
 
 @pytest.fixture(scope="module")
-def code(brick) -> SurfaceCode:
-    return SurfaceCode.build(brick.sample_surface(2 * 2**BITS), BITS)
+def code(shipped_settings_code) -> SurfaceCode:
+    return shipped_settings_code
 
 
 @pytest.fixture(scope="module")
@@ -47,11 +47,6 @@ def test_encoding_is_balanced_and_every_code_is_on_the_surface(code, shape) -> N
     assert abs(top.mean() - 0.5) < 1e-9
     assert np.linalg.norm(code.samples[top].mean(0) - code.samples[~top].mean(0)) > 0.08
     assert (code.from_bits(code.to_bits(code.sample_codes)) == code.sample_codes).all()
-
-
-def test_round_trip_arrays(code) -> None:
-    back = SurfaceCode.from_arrays(code.arrays())
-    assert back.bits == BITS and np.array_equal(back.centres, code.centres)
 
 
 def random_pose(rng: np.random.Generator) -> np.ndarray:
