@@ -14,11 +14,18 @@ from typing import TYPE_CHECKING
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
+from jenga_stream.cli_runtime import (  # imports nothing heavy
+    add_export_command,
+    add_runtime_options,
+    cmd_export,
+    runtime_from,
+)
 from jenga_stream.cli_stream import StreamError  # imports nothing heavy
 
 if TYPE_CHECKING:
     from jenga_stream.detector.config import InferenceConfig
     from jenga_stream.pose.infer import PoseEstimator
+    from jenga_stream.runtime.choice import Runtime
 
 
 class UserError(Exception):
@@ -172,17 +179,18 @@ def _add_pose_refinement(p: argparse.ArgumentParser) -> None:
         "--depth-correction",
         action=argparse.BooleanOptionalAction,
         default=False,
-        help="correct each pose's depth from its mask area (pose/depth.py; default off "
-        "since session 15)",
+        help="correct each pose's depth from its mask area (pose/depth.py; default off)",
     )
 
 
-def _pose_estimator(weights: Path | None, args: argparse.Namespace) -> PoseEstimator:
+def _pose_estimator(
+    weights: Path | None, args: argparse.Namespace, runtime: Runtime
+) -> PoseEstimator:
     """The pose stage with the refinements the command line asks for."""
     from jenga_stream.pose.infer import PoseEstimator
 
     return PoseEstimator.with_refinements(
-        weights, soft=args.soft_refine, area=args.depth_correction
+        weights, soft=args.soft_refine, area=args.depth_correction, runtime=runtime
     )
 
 
@@ -195,6 +203,7 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--detector-weights", type=Path, default=None)
     p.add_argument("--pose-weights", type=Path, default=None)
     _add_pose_refinement(p)
+    add_runtime_options(p)
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_cmd_predict)
 
@@ -214,9 +223,10 @@ def _cmd_predict(args: argparse.Namespace) -> int:
     split_dir = args.data / args.split
     if not split_dir.is_dir():
         raise UserError(f"{split_dir} does not exist")
+    rt = runtime_from(args, UserError)
     try:
-        pose = _pose_estimator(args.pose_weights, args)
-        pipeline = Pipeline(Detector(args.detector_weights), pose)
+        pose = _pose_estimator(args.pose_weights, args, rt)
+        pipeline = Pipeline(Detector(args.detector_weights, runtime=rt), pose)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     summary = predict_split(
@@ -332,6 +342,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     v.add_argument("--weights", type=Path, default=None, help="default: the shipped pose weights")
     v.add_argument("--limit", type=int, default=None, help="evaluate the first N bricks only")
     _add_pose_refinement(v)
+    add_runtime_options(v)
     v.set_defaults(func=_cmd_evaluate_pose)
 
     e = sub.add_parser("evaluate-detector", help="COCO AP of the detector on a split")
@@ -339,7 +350,7 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--split", default="test")
     e.add_argument("--out", type=Path, required=True, help="JSON file to write")
     e.add_argument("--weights", type=Path, default=None, help="default: the shipped weights")
-    e.add_argument("--fp32", action="store_true", help="eager fp32 instead of bf16 autocast")
+    add_runtime_options(e)
     e.set_defaults(func=_cmd_evaluate_detector)
 
 
@@ -436,16 +447,18 @@ def _cmd_evaluate_pose(args: argparse.Namespace) -> int:
 
     if not (args.data / args.split).is_dir():
         raise UserError(f"{args.data / args.split} does not exist")
+    rt = runtime_from(args, UserError)
     try:
-        estimator = _pose_estimator(args.weights, args)
+        estimator = _pose_estimator(args.weights, args, rt)
         detect = None
         if args.boxes == "detector":
             from jenga_stream.detector.infer import Detector
 
-            detect = Detector()
+            detect = Detector(runtime=rt)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     result = evaluate_pose(args.data, args.split, estimator, detect, limit=args.limit)
+    result["runtime"] = rt.to_dict()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result, indent=1))
@@ -462,15 +475,21 @@ def _cmd_evaluate_detector(args: argparse.Namespace) -> int:
     split_dir = args.data / args.split
     if not split_dir.is_dir():
         raise UserError(f"{split_dir} does not exist")
+    rt = runtime_from(args, UserError)
     try:
-        det = Detector(args.weights, bf16=not args.fp32)
+        det = Detector(args.weights, runtime=rt)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     items = read_split(split_dir)
     scores = coco_scores(
         lambda it: det.raw(load_rgb(it.path)), items, score_threshold=det.score_threshold
     )
-    result = {**scores, "weights": det.weights_id, "data": str(split_dir)}
+    result = {
+        **scores,
+        "weights": det.weights_id,
+        "data": str(split_dir),
+        "runtime": rt.to_dict(),
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")
     print(json.dumps(result, indent=1))
@@ -489,6 +508,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_stream_commands(sub)
     add_recover_command(sub)
+    add_export_command(sub, lambda args: cmd_export(args, UserError))
     return parser
 
 

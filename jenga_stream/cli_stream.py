@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from jenga_stream.cli_runtime import add_runtime_options, runtime_from
+
 
 class StreamError(Exception):
     """A problem with the user's input: one line on stderr, exit status 2."""
@@ -54,6 +56,7 @@ def _outputs(p: argparse.ArgumentParser) -> None:
         "fall behind and the pipeline waits for them",
     )
     p.add_argument("--no-progress", action="store_true")
+    add_runtime_options(p)
 
 
 def add_stream_commands(sub: argparse._SubParsersAction) -> None:
@@ -118,8 +121,12 @@ def _pipeline(args: argparse.Namespace) -> Any:
     from jenga_stream.pipeline import Pipeline
     from jenga_stream.pose.infer import PoseEstimator
 
+    rt = runtime_from(args, StreamError)
     try:
-        return Pipeline(Detector(args.detector_weights), PoseEstimator(args.pose_weights))
+        return Pipeline(
+            Detector(args.detector_weights, runtime=rt),
+            PoseEstimator(args.pose_weights, runtime=rt),
+        )
     except (ValueError, FileNotFoundError) as exc:
         raise StreamError(f"cannot load the networks: {exc}") from None
 
@@ -187,6 +194,8 @@ def _run(args: argparse.Namespace, source: Any, pipeline: Any, sinks: list[Any])
     )
     from jenga_stream.streaming.sink_process import SinkFailure
 
+    if pipeline.runtime is not None:
+        runner.summary.runtime = pipeline.runtime.to_dict()
     try:
         summary = runner.run(
             max_frames=getattr(args, "max_frames", None) or getattr(args, "frames", None)
@@ -212,6 +221,8 @@ def _meta(pipeline: Any, source: str) -> dict[str, str]:
         "detector_config": json.dumps(pipeline.detector.config.to_dict()),
         "pose_config": json.dumps(pipeline.pose.config.to_dict()),
     }
+    if pipeline.runtime is not None:  # the backend, precision and CPU the networks ran on
+        meta["runtime"] = json.dumps(pipeline.runtime.to_dict())
     depth = getattr(pipeline.pose, "area_depth", None)  # the pose stage's depth correction
     if depth is not None:
         meta["depth_correction"] = json.dumps(asdict(depth))

@@ -19,6 +19,7 @@ from jenga_stream.objects import ObjectModel
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.poses import Poses
 from jenga_stream.results import FrameResult, Pick
+from jenga_stream.runtime.choice import Runtime
 from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import Selection, SelectionConfig, select
 from jenga_stream.selection.silhouette import (
@@ -46,10 +47,15 @@ class Pipeline:
         selection: SelectionConfig | None = None,
     ) -> None:
         self.detector = detector or Detector()
-        self.pose = pose or PoseEstimator()
+        self.pose = pose or PoseEstimator(runtime=self.detector.runtime)
         self.model = self.pose.object_model if model is None else model
         self.box = ObjectBox.from_vertices(self.model.vertices)
         self.selection = selection or SelectionConfig()
+
+    @property
+    def runtime(self) -> Runtime:
+        """What runs the networks (the detector's and the pose stage's are one choice)."""
+        return self.detector.runtime
 
     @property
     def versions(self) -> dict[str, str]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -12,6 +13,16 @@ from jenga_stream.cli import main
 from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.objects import ObjectModel, cuboid_model
 from jenga_stream.pose.encoding import SurfaceCode
+
+
+@pytest.fixture(scope="session", autouse=True)
+def onnx_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The ONNX graphs the onnxruntime backend exports at first use go to a fresh cache
+    (runtime/onnx_export.py), not the user's: every run exports them anew, as a fresh
+    machine would."""
+    path = tmp_path_factory.mktemp("onnx-cache")
+    os.environ["JENGA_STREAM_CACHE"] = str(path)
+    return path
 
 
 @pytest.fixture(scope="session")

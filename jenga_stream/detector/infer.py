@@ -15,6 +15,8 @@ from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.detector.data import resize_for_network
 from jenga_stream.detector.model import CenterNet, fuse_batchnorm
 from jenga_stream.detector.postprocess import decode
+from jenga_stream.runtime.choice import Runtime, choose
+from jenga_stream.runtime.engines import GRAPH_BACKENDS, Engine, TorchEngine, graph_engine
 from jenga_stream.weights_io import file_id, load_weights
 
 WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "detector.pt"
@@ -56,16 +58,20 @@ def fast_variant(
         return fused
 
 
+OUTPUTS = ("heatmap", "size", "offset")
+
+
 class Detector:
-    """``Detector()(rgb)`` -> boxes in the image's pixels. ``bf16=True`` (default) is the
-    fast variant on these CPUs (``fast_variant``; ``freeze=False``: without the frozen
-    graph); ``bf16=False`` the plain eager fp32 model."""
+    """``Detector()(rgb)`` -> boxes in the image's pixels, on the ``runtime``'s backend and
+    precision (default: ``runtime.choose()``, the choice for this CPU): torch bf16 is the
+    fast variant (``fast_variant``; ``freeze=False``: without the frozen graph), torch
+    fp32 the plain eager model, onnxruntime the exported graph (runtime/engines.py)."""
 
     def __init__(
         self,
         weights: Path | None = None,
         *,
-        bf16: bool = True,
+        runtime: Runtime | None = None,
         freeze: bool = True,
         score_threshold: float | None = None,
     ) -> None:
@@ -76,31 +82,46 @@ class Detector:
         self.weights_id = file_id(path)
         model = CenterNet(self.config.model)
         model.load_state_dict(blob["state_dict"])
-        self.bf16 = bf16
-        self.model: torch.nn.Module = (
-            fast_variant(model.eval(), self.config.input_size, freeze=freeze)
-            if bf16
-            else model.eval()
-        )
+        self.model = model.eval()  # the network as trained: fp32, BN unfolded
+        self.runtime = choose() if runtime is None else runtime
+        self.engine = self._engine(model, freeze)
         self.score_threshold = (
             float(self.meta.get("score_threshold", 0.3))
             if score_threshold is None
             else score_threshold
         )
 
-    @torch.inference_mode()
+    def _engine(self, model: CenterNet, freeze: bool) -> Engine:
+        w, h = self.config.input_size
+        rt = self.runtime
+        if rt.backend in GRAPH_BACKENDS:
+            return graph_engine(model, self.weights_id, rt, height=h, width=w, outputs=OUTPUTS)
+        if rt.precision == "bf16":
+            fast = fast_variant(model, (w, h), freeze=freeze)
+
+            def bf16(frames: np.ndarray) -> list[np.ndarray]:
+                # raw 0..255 values (exact in bf16): the fast variant's stem scales them
+                x = torch.from_numpy(frames).permute(0, 3, 1, 2).to(torch.bfloat16)
+                out = fast(x)
+                return [out[k].float().numpy() for k in OUTPUTS]
+
+            return TorchEngine(bf16, "torch bf16 (BN and 1/255 folded, frozen graph)", fast)
+
+        def fp32(frames: np.ndarray) -> list[np.ndarray]:
+            x = torch.from_numpy(frames).permute(0, 3, 1, 2).float().div_(255.0)
+            out = model(x)
+            return [out[k].numpy() for k in OUTPUTS]
+
+        return TorchEngine(fp32, "torch fp32 (eager)", model)
+
     def raw(self, rgb: np.ndarray, *, min_score: float = 0.05) -> Detections:
         """Every decoded peak above ``min_score`` (for AP evaluation)."""
         net, sx, sy = resize_for_network(rgb, self.config.input_size, self.config.infer.resize)
-        if self.bf16:  # raw 0..255 values: the fast variant's stem scales them
-            out = self.model(torch.from_numpy(net)[None].permute(0, 3, 1, 2).to(torch.bfloat16))
-        else:
-            out = self.model(to_tensor(net)[None])
-        o = {k: v[0].float().numpy() for k, v in out.items()}
+        heatmap, size, offset = (o[0] for o in self.engine(net[None]))
         return decode(
-            o["heatmap"],
-            o["size"],
-            o["offset"],
+            heatmap,
+            size,
+            offset,
             stride=self.config.model.stride,
             scale_x=sx,
             scale_y=sy,

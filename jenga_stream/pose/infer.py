@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -37,6 +38,8 @@ from jenga_stream.pose.soft import (
     soft_points,
     subsample,
 )
+from jenga_stream.runtime.choice import Runtime, choose
+from jenga_stream.runtime.engines import GRAPH_BACKENDS, Engine, TorchEngine, graph_engine
 from jenga_stream.weights_io import file_id, load_weights
 
 WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "pose.pt"
@@ -51,7 +54,7 @@ class PoseEstimator:
         self,
         weights: Path | None = None,
         *,
-        bf16: bool = True,
+        runtime: Runtime | None = None,
         max_points: int = 400,
         bit_margin: float = 0.25,
         min_bits: int = 7,
@@ -71,15 +74,12 @@ class PoseEstimator:
         self.weights_id = file_id(path)
         model = RoiUNet(self.config.model)
         model.load_state_dict(blob["state_dict"])
-        self.model: torch.nn.Module = model.eval()
-        self.bf16 = bf16
+        self.model = model.eval()  # the network as trained: fp32, BN unfolded
+        self.runtime = choose() if runtime is None else runtime
+        self.engine = self._engine(self.model)
         # an amodal net (PoseModelConfig.amodal) also gives codes where its brick is hidden;
         # False reads them under the visible mask only, as for a visible-only net
         self.read_hidden = read_hidden
-        if bf16:  # the fast variant: BN folded, bf16 weights cast once, NHWC (as the detector)
-            self.model = fuse_batchnorm(self.model).to(  # type: ignore[call-overload]
-                dtype=torch.bfloat16, memory_format=torch.channels_last
-            )
         self.max_points = max_points
         # prefix decoding: a pixel's code is read only down to its first uncertain bit
         # (|p - 0.5| < bit_margin); a k-bit prefix names a group whose 3D point is the mean
@@ -117,7 +117,32 @@ class PoseEstimator:
             **kw,
         )
 
-    @torch.inference_mode()
+    def _engine(self, model: RoiUNet) -> Engine:
+        """Crops (N, S, S, 3) uint8 -> logits (N, C, n, n) on the runtime's backend."""
+        rt, size = self.runtime, self.config.model.input_size
+        if rt.backend in GRAPH_BACKENDS:
+            return graph_engine(
+                model, self.weights_id, rt, height=size, width=size, dynamic_batch=True
+            )
+        if rt.precision == "bf16":
+            # the fast variant: BN folded, bf16 weights cast once, NHWC (as the detector)
+            fast = fuse_batchnorm(copy.deepcopy(model)).to(  # type: ignore[call-overload]
+                dtype=torch.bfloat16, memory_format=torch.channels_last
+            )
+
+            def bf16(crops: np.ndarray) -> list[np.ndarray]:
+                x = torch.from_numpy(crops).permute(0, 3, 1, 2).float().div_(255.0)
+                x = x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
+                return [fast(x).float().numpy()]
+
+            return TorchEngine(bf16, "torch bf16 (BN folded, NHWC)", fast)
+
+        def fp32(crops: np.ndarray) -> list[np.ndarray]:
+            x = torch.from_numpy(crops).permute(0, 3, 1, 2).float().div_(255.0)
+            return [model(x).numpy()]
+
+        return TorchEngine(fp32, "torch fp32 (eager)", model)
+
     def logits(self, rgb: np.ndarray, rois: list[RoI]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(visible-mask probabilities (N, n, n), bit logits (N, n, n, bits), channel last,
         code-region probabilities (N, n, n)) for the RoIs. The code region is where codes
@@ -127,15 +152,8 @@ class PoseEstimator:
         if not rois:
             z = np.zeros((0, m.output_size, m.output_size), np.float32)
             return z, np.zeros((0, m.output_size, m.output_size, m.bits), np.float32), z
-        x = torch.from_numpy(np.stack([crop(rgb, r, m.input_size) for r in rois])).permute(
-            0, 3, 1, 2
-        )
-        x = x.float().div_(255.0)
-        if self.bf16:
-            x = x.to(torch.bfloat16).contiguous(memory_format=torch.channels_last)
-            out = self.model(x).float()
-        else:
-            out = self.model(x)
+        (logits,) = self.engine(np.stack([crop(rgb, r, m.input_size) for r in rois]))
+        out = torch.from_numpy(logits)
         # bits channel last, a view: a cell's logits side by side (in memory too for the
         # NHWC model). The mask channel keeps its old path: sigmoid on another layout may
         # take another kernel and move a probability by one ulp across the 0.5 threshold

@@ -183,7 +183,7 @@ def train_pose(
         expand_head = cfg.model.amodal and not init_model.amodal
         orientation = carried_orientation(init_blob, cfg.model.bits)
     code = build_code(source, cfg.model.bits, cfg.model.samples_per_code, orientation=orientation)
-    if init_blob is not None:
+    if init_blob is not None and init is not None:
         if not np.allclose(init_blob["code_centres"].double().numpy(), code.centres, atol=1e-6):
             raise ValueError(
                 f"{init} was trained with another surface code (another object or sampling,"

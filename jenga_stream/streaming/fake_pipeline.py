@@ -52,6 +52,7 @@ class FakePipeline:
     delay_s: float = 0.0
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     calls: int = 0
+    runtime: None = None  # no network runs
 
     def __post_init__(self) -> None:
         self.model = cuboid_model()

@@ -98,6 +98,8 @@ class RunSummary:
     #: a sink process's CPU a frame (its wall time above includes waiting for the CPU
     #: at its lowered priority)
     sink_cpu_ms: float | None = None
+    #: what ran the networks (runtime.choice.Runtime.to_dict): backend, precision, CPU
+    runtime: dict[str, Any] | None = None
 
     def add_timings(self, timings: Mapping[str, float]) -> None:
         for k, v in timings.items():
@@ -113,7 +115,8 @@ class RunSummary:
         return times.median() if times is not None and len(times) else default
 
     def text(self) -> str:
-        lines = [
+        lines = [] if self.runtime is None else [_runtime_line(self.runtime)]
+        lines += [
             f"frames {self.frames} processed, {self.skipped} skipped, {self.dropped} dropped"
             + (f" (stopped: {self.interrupted})" if self.interrupted else ""),
             f"picks {self.picks} in {self.frames_with_picks} frames; gravity valid in "
@@ -171,4 +174,14 @@ class RunSummary:
             "selection_vs_truth": self.selection_vs_truth,
             "sink_worker_ms": self.sink_worker_ms,
             "sink_cpu_ms": self.sink_cpu_ms,
+            "runtime": self.runtime,
         }
+
+
+def _runtime_line(rt: dict[str, Any]) -> str:
+    cpu = rt.get("cpu", {})
+    flags = " ".join(cpu.get("flags", ()))
+    return (
+        f"networks on {rt.get('backend')} {rt.get('precision')}, {rt.get('threads')} threads; "
+        f"CPU {cpu.get('model')} ({flags})"
+    )

@@ -10,6 +10,7 @@ import torch
 from jenga_stream.detector.config import ModelConfig
 from jenga_stream.detector.infer import Detector, fast_variant, to_tensor
 from jenga_stream.detector.model import CenterNet
+from jenga_stream.runtime.choice import choose
 
 
 def _trained_like() -> CenterNet:
@@ -54,7 +55,10 @@ def test_the_fast_variant_leaves_the_given_network_as_it_was() -> None:
         assert torch.equal(after[k], v), k  # the stem is not rescaled
 
 
-def test_the_shipped_detector_runs_the_frozen_graph() -> None:
-    assert isinstance(Detector().model, torch.jit.ScriptModule)
-    assert not isinstance(Detector(freeze=False).model, torch.jit.ScriptModule)
+def test_the_bf16_detector_runs_the_frozen_graph() -> None:
+    bf16 = choose("torch", "bf16")
+    assert isinstance(Detector(runtime=bf16).engine.module, torch.jit.ScriptModule)
+    assert not isinstance(
+        Detector(runtime=bf16, freeze=False).engine.module, torch.jit.ScriptModule
+    )
     assert Detector().config.infer.resize == "linear"  # docs/detector.md, session 12

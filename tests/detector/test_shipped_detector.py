@@ -10,6 +10,7 @@ from jenga_stream.detector.data import load_rgb, read_split
 from jenga_stream.detector.evaluate import graspable_recall
 from jenga_stream.detector.infer import WEIGHTS, Detector
 from jenga_stream.detector.postprocess import iou_matrix
+from jenga_stream.runtime.choice import choose
 from jenga_stream.weights_io import load_weights
 
 
@@ -37,7 +38,7 @@ def test_shipped_weights_find_the_bricks(small_dataset: Path) -> None:
     split = small_dataset / "test"
     trained = visible_recall(Detector(), split)
     assert trained >= 0.9
-    untrained = Detector(bf16=False)  # the eager module: the fast variant's graph is frozen
+    untrained = Detector(runtime=choose("torch", "fp32"))  # the eager module itself runs
     torch.manual_seed(0)
     for p in untrained.model.parameters():
         torch.nn.init.normal_(p, 0.0, 0.02)
@@ -51,11 +52,15 @@ def test_shipped_weights_find_the_bricks(small_dataset: Path) -> None:
     assert t > 0 and m / t >= 0.8  # smoke floor; the acceptance figure is measured on 1000 images
 
 
-def test_fp32_and_bf16_agree(small_dataset: Path) -> None:
+@pytest.mark.parametrize(("backend", "precision"), [("torch", "bf16"), ("onnxruntime", "fp32")])
+def test_every_backend_finds_what_torch_fp32_finds(
+    small_dataset: Path, backend: str, precision: str
+) -> None:
     item = read_split(small_dataset / "test", limit=1)[0]
     rgb = load_rgb(item.path)
-    a, b = Detector(bf16=False)(rgb), Detector(bf16=True)(rgb)
-    assert abs(len(a) - len(b)) <= 2
+    a = Detector(runtime=choose("torch", "fp32"))(rgb)
+    b = Detector(runtime=choose(backend, precision))(rgb)
+    assert len(a) >= 5 and abs(len(a) - len(b)) <= 2
     iou = iou_matrix(a.xyxy, b.xyxy)
     assert np.median(iou.max(axis=1)) > 0.9
 

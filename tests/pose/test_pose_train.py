@@ -16,6 +16,7 @@ from jenga_stream.pose.infer import WEIGHTS, PoseEstimator
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.samples import crop, read_instances
 from jenga_stream.pose.train import code_weights, load_expanding_head, losses, train_pose
+from jenga_stream.runtime.choice import choose
 from jenga_stream.weights_io import file_id, load_weights
 
 
@@ -92,7 +93,7 @@ def test_fine_tune_an_amodal_net_from_the_shipped_weights(
     assert val["bit_accuracy_top8"] > 0.8 and 0.5 < val["amodal_iou"] <= 1.0
     assert "hidden_bit_accuracy_top8" in val
     # the estimator reads the last channel as the code region, and codes under it
-    est = PoseEstimator(out, decode_threads=1, bf16=False)
+    est = PoseEstimator(out, decode_threads=1, runtime=choose("torch", "fp32"))
     assert est.config.model.amodal
     inst = read_instances(tiny_detector_data / "val", min_visib=0.1, limit=40)[-1]
     rgb = load_rgb(inst.rgb_path)

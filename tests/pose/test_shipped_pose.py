@@ -11,6 +11,7 @@ from jenga_stream.detector.data import load_rgb
 from jenga_stream.evaluation import errors
 from jenga_stream.pose.infer import WEIGHTS, PoseEstimator
 from jenga_stream.pose.samples import by_image, read_instances
+from jenga_stream.runtime.choice import choose
 from jenga_stream.weights_io import load_weights
 
 
@@ -52,7 +53,7 @@ def test_shipped_weights_recover_poses_an_untrained_network_cannot(small_dataset
     adds_ok, iou = accuracy(trained, small_dataset)
     assert adds_ok >= 0.45
     assert iou >= 0.8
-    untrained = PoseEstimator()
+    untrained = PoseEstimator(runtime=choose("torch", "fp32"))  # the eager module itself runs
     torch.manual_seed(0)
     for p in untrained.model.parameters():
         torch.nn.init.normal_(p, std=0.05)

@@ -1,0 +1,188 @@
+"""Network engines: uint8 frames (B, H, W, 3) in, float32 outputs (B, C, h, w) out, on the
+backend and precision of the runtime choice (choice.py).
+
+torch engines wrap the eager fp32 module or the bf16 fast variant each network defines
+(detector/infer.py, pose/infer.py); the ONNX Runtime and OpenVINO engines run the graph
+exported from the same weights (onnx_export.py): fp32 from the cache (exported there at
+first use), int8 as shipped beside the weights (quantize.py).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+from torch import nn
+
+from jenga_stream.runtime.choice import Runtime, RuntimeChoiceError
+from jenga_stream.runtime.onnx_export import cache_dir, export, graph_name
+
+WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
+
+
+class Engine(Protocol):
+    label: str  # e.g. "onnxruntime fp32 (detector-6961488fb6ec.fp32.v1.onnx)"
+
+    def __call__(self, frames: np.ndarray) -> list[np.ndarray]: ...
+
+
+#: the backends that run the exported ONNX graphs
+GRAPH_BACKENDS = ("onnxruntime", "openvino")
+
+
+class TorchEngine:
+    """A torch callable (uint8 frames -> float32 arrays), under inference mode."""
+
+    def __init__(
+        self,
+        run: Callable[[np.ndarray], list[np.ndarray]],
+        label: str,
+        module: nn.Module | None = None,
+    ) -> None:
+        self._run, self.label = run, label
+        self.module = module  # what ``run`` calls (for inspection)
+
+    def __call__(self, frames: np.ndarray) -> list[np.ndarray]:
+        import torch
+
+        with torch.inference_mode():
+            return self._run(frames)
+
+
+class OrtEngine:
+    """An ONNX Runtime session on the CPU, ``threads`` intra-op threads that sleep when
+    idle (spinning threads cost the other stages and the sinks on 2 cores)."""
+
+    def __init__(self, graph: Path, threads: int) -> None:
+        import onnxruntime as ort
+
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = threads
+        so.inter_op_num_threads = 1
+        so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        so.log_severity_level = 3  # errors only: no notes on the user's console
+        try:
+            self.session = ort.InferenceSession(str(graph), so, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # a corrupt or foreign file in the cache
+            raise RuntimeChoiceError(f"ONNX Runtime cannot load {graph}: {exc}") from None
+        self.input = self.session.get_inputs()[0].name
+        self.graph = graph
+        self.label = f"onnxruntime ({graph.name})"
+
+    def __call__(self, frames: np.ndarray) -> list[np.ndarray]:
+        out = self.session.run(None, {self.input: np.ascontiguousarray(frames, np.uint8)})
+        return [np.asarray(o, np.float32) for o in out]
+
+
+class OpenVinoEngine:
+    """An OpenVINO compiled model on the CPU plugin: fp32 arithmetic outside the int8
+    parts of a quantised graph (the plugin would take bf16 where the CPU has it unless
+    told), one stream, ``threads`` threads. Outputs are the request's own buffers, valid
+    until the next call."""
+
+    def __init__(self, graph: Path, threads: int) -> None:
+        import openvino as ov
+
+        core = ov.Core()
+        config = {
+            "INFERENCE_NUM_THREADS": threads,
+            "NUM_STREAMS": 1,
+            "PERFORMANCE_HINT": "LATENCY",
+            "INFERENCE_PRECISION_HINT": "f32",
+        }
+        try:
+            self.compiled = core.compile_model(core.read_model(graph), "CPU", config)
+        except Exception as exc:  # a corrupt or foreign file in the cache
+            raise RuntimeChoiceError(f"OpenVINO cannot load {graph}: {exc}") from None
+        self.request = self.compiled.create_infer_request()
+        self.graph = graph
+        self.label = f"openvino ({graph.name})"
+
+    def __call__(self, frames: np.ndarray) -> list[np.ndarray]:
+        res = self.request.infer({0: np.ascontiguousarray(frames, np.uint8)})
+        return [np.asarray(res[o]) for o in self.compiled.outputs]
+
+
+def onnx_graph(
+    model: nn.Module,
+    weights_id: str,
+    precision: str,
+    *,
+    height: int,
+    width: int,
+    outputs: Sequence[str] | None = None,
+    dynamic_batch: bool = False,
+) -> Path:
+    """The ONNX graph of these weights at ``precision``: fp32 from the cache (exported
+    there on first use); int8 as shipped beside the weights (calibrated on training
+    crops by ``jenga-stream export --int8``; it cannot be made without the data)."""
+    name = graph_name(weights_id, precision)
+    if precision == "int8":
+        for folder in (WEIGHTS_DIR, cache_dir()):
+            if (folder / name).is_file():
+                return folder / name
+        raise RuntimeChoiceError(
+            f"no int8 graph for {weights_id} ({name}); make one with "
+            "jenga-stream export --int8 --data DIR, or run --precision fp32"
+        )
+    if precision != "fp32":
+        raise RuntimeChoiceError(f"the ONNX graphs are fp32 or int8, not {precision}")
+    path = cache_dir() / name
+    if not path.is_file():
+        try:
+            export(
+                model,
+                path,
+                height=height,
+                width=width,
+                outputs=outputs,
+                dynamic_batch=dynamic_batch,
+            )
+        except OSError as exc:
+            raise RuntimeChoiceError(f"cannot write the ONNX cache {path.parent}: {exc}") from None
+    return path
+
+
+def graph_engine(
+    model: nn.Module,
+    weights_id: str,
+    runtime: Runtime,
+    *,
+    height: int,
+    width: int,
+    outputs: Sequence[str] | None = None,
+    dynamic_batch: bool = False,
+) -> OrtEngine | OpenVinoEngine:
+    """The ONNX Runtime or OpenVINO engine of these weights (``runtime.backend``)."""
+    graph = onnx_graph(
+        model,
+        weights_id,
+        runtime.precision,
+        height=height,
+        width=width,
+        outputs=outputs,
+        dynamic_batch=dynamic_batch,
+    )
+    make = OpenVinoEngine if runtime.backend == "openvino" else OrtEngine
+    try:
+        return make(graph, runtime.threads)
+    except RuntimeChoiceError:
+        if runtime.precision != "fp32":
+            raise
+        # a cached export that does not load (truncated by a killed process, a foreign
+        # file): exported again, once
+        graph.unlink(missing_ok=True)
+        graph = onnx_graph(
+            model,
+            weights_id,
+            "fp32",
+            height=height,
+            width=width,
+            outputs=outputs,
+            dynamic_batch=dynamic_batch,
+        )
+        return make(graph, runtime.threads)

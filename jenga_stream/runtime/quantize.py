@@ -1,0 +1,112 @@
+"""Static int8 graphs (ONNX QDQ, weights per channel) calibrated on training crops.
+
+Activation ranges come from real inputs the networks see: the detector's resized frames
+and the pose stage's RoI crops around the bricks of a training split (``Calibration``).
+Without VNNI (AVX2-only CPUs) ONNX Runtime's u8 x s8 kernels can saturate their 16-bit
+intermediate sums; ``reduce_range`` (7-bit weights) avoids it, at a small cost in
+resolution. Whether int8 pays is measured (bench/backends.py, docs/runtime.md): it
+becomes a CPU kind's default only if it keeps the accuracy within 0.005 of fp32 on val.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from jenga_stream.detector.data import load_rgb, resize_for_network
+from jenga_stream.pose.decoding import RoI
+from jenga_stream.pose.samples import crop
+
+#: 7-bit weights per network, as measured on val (docs/runtime.md): what keeps the
+#: accuracy at the lower cost on the AVX2 CPUs
+REDUCE_RANGE = {"detector": False, "pose": True}
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Inputs to calibrate on: ``detector`` frames (1, H, W, 3) and ``pose`` crop batches
+    (B, S, S, 3), uint8."""
+
+    detector: list[np.ndarray]
+    pose: list[np.ndarray]
+
+
+def calibration_inputs(
+    split_dir: Path,
+    *,
+    detector_size: tuple[int, int],
+    resize: str,
+    crop_size: int,
+    images: int = 48,
+    crops_per_batch: int = 32,
+    min_visib: float = 0.1,
+) -> Calibration:
+    """The first ``images`` images of a BOP split: each resized for the detector, and
+    crops around the visible boxes of its bricks at least ``min_visib`` visible (what the
+    pose stage is trained on), in batches."""
+    from jenga_stream.pose.samples import read_instances
+
+    by_image: dict[Path, list[np.ndarray]] = {}
+    for inst in read_instances(split_dir, min_visib=min_visib):
+        if inst.rgb_path not in by_image and len(by_image) >= images:
+            break
+        by_image.setdefault(inst.rgb_path, []).append(inst.box)
+    frames, crops = [], []
+    for path, boxes in by_image.items():
+        rgb = load_rgb(path)
+        net, _, _ = resize_for_network(rgb, detector_size, resize)
+        frames.append(net[None])
+        crops += [crop(rgb, RoI.around(b), crop_size) for b in boxes]
+    if not frames:
+        raise ValueError(f"{split_dir} has no images with bricks to calibrate on")
+    batches = [
+        np.stack(crops[i : i + crops_per_batch]) for i in range(0, len(crops), crops_per_batch)
+    ]
+    return Calibration(frames, batches)
+
+
+class _Reader:
+    """onnxruntime's CalibrationDataReader protocol over a list of inputs."""
+
+    def __init__(self, name: str, inputs: list[np.ndarray]) -> None:
+        self._it: Iterator[np.ndarray] = iter(inputs)
+        self.name = name
+
+    def get_next(self) -> dict[str, np.ndarray] | None:
+        x = next(self._it, None)
+        return None if x is None else {self.name: x}
+
+
+def quantize(fp32: Path, out: Path, inputs: list[np.ndarray], *, reduce_range: bool) -> Path:
+    """``fp32`` (an exported graph) as a static int8 QDQ graph at ``out`` (atomic)."""
+    from onnxruntime.quantization import (
+        CalibrationMethod,
+        QuantFormat,
+        QuantType,
+        quantize_static,
+    )
+
+    tmp = out.with_name(f".{out.name}.tmp")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the quantiser's notes on pre-processing
+            quantize_static(
+                str(fp32),
+                str(tmp),
+                _Reader("frames", inputs),
+                quant_format=QuantFormat.QDQ,
+                per_channel=True,
+                reduce_range=reduce_range,
+                activation_type=QuantType.QUInt8,
+                weight_type=QuantType.QInt8,
+                calibrate_method=CalibrationMethod.MinMax,
+            )
+        tmp.replace(out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return out

@@ -1,0 +1,117 @@
+"""The graph backends compute what torch fp32 computes: on real frames and crops, and for
+the whole pipeline over a recorded sequence (the same picks)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jenga_stream.detector.data import load_rgb, resize_for_network
+from jenga_stream.detector.infer import Detector
+from jenga_stream.pose.decoding import RoI
+from jenga_stream.pose.infer import PoseEstimator
+from jenga_stream.pose.samples import by_image, crop, read_instances
+from jenga_stream.runtime.choice import RuntimeChoiceError, available, choose
+from jenga_stream.runtime.engines import WEIGHTS_DIR
+from jenga_stream.runtime.onnx_export import graph_name
+
+RECORDING = Path(__file__).resolve().parents[2] / "recordings" / "sample.mcap"
+GRAPH_BACKENDS = [b for b in ("onnxruntime", "openvino") if available(b)]
+TORCH = choose("torch", "fp32")
+
+
+@pytest.fixture(scope="module")
+def real_inputs(small_dataset: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A detector frame and 24 RoI crops around the GT bricks of the fixture split."""
+    images = by_image(read_instances(small_dataset / "test", min_visib=0.1))
+    insts = max(images.values(), key=len)
+    rgb = load_rgb(insts[0].rgb_path)
+    det = Detector(runtime=TORCH)
+    frame, _, _ = resize_for_network(rgb, det.config.input_size, det.config.infer.resize)
+    crops = np.stack([crop(rgb, RoI.around(i.box), 128) for i in insts[:24]])
+    return frame[None], crops
+
+
+@pytest.mark.parametrize("backend", GRAPH_BACKENDS)
+def test_graph_backends_equal_torch_fp32_on_real_inputs(real_inputs, backend) -> None:
+    frame, crops = real_inputs
+    rt = choose(backend, "fp32")
+    for torch_net, graph_net, x in (
+        (Detector(runtime=TORCH), Detector(runtime=rt), frame),
+        (PoseEstimator(runtime=TORCH), PoseEstimator(runtime=rt), crops),
+    ):
+        want, got = torch_net.engine(x), graph_net.engine(x)
+        assert len(want) == len(got)
+        for a, b in zip(want, got, strict=True):
+            assert a.shape == b.shape
+            # fp32 with BN and 1/255 folded: rounding only (measured 2e-5 on logits)
+            np.testing.assert_allclose(b, a, atol=1e-3, rtol=1e-4)
+
+
+def test_int8_graphs_keep_the_masks_and_the_first_bits(real_inputs) -> None:
+    _, crops = real_inputs
+    pose = PoseEstimator(runtime=TORCH)
+    assert (WEIGHTS_DIR / graph_name(pose.weights_id, "int8")).is_file()  # shipped
+    q = PoseEstimator(runtime=choose(GRAPH_BACKENDS[0], "int8"))
+    (a,), (b,) = pose.engine(crops), q.engine(crops)
+    assert ((a[:, 0] > 0) == (b[:, 0] > 0)).mean() > 0.98  # the visible mask
+    assert ((a[:, 1:4] > 0) == (b[:, 1:4] > 0)).mean() > 0.95  # the first three bits
+
+
+def test_the_graph_is_exported_once_per_weights(onnx_cache: Path) -> None:
+    rt = choose(GRAPH_BACKENDS[0], "fp32")
+    det = Detector(runtime=rt)
+    path = onnx_cache / graph_name(det.weights_id, "fp32")
+    assert path.is_file() and det.weights_id.startswith("detector-")
+    before = path.stat().st_mtime_ns
+    Detector(runtime=rt)
+    assert path.stat().st_mtime_ns == before  # read from the cache, not exported again
+
+
+def test_a_missing_int8_graph_is_a_clear_error(tmp_path: Path) -> None:
+    from jenga_stream.runtime.engines import onnx_graph
+
+    with pytest.raises(RuntimeChoiceError, match="no int8 graph for pose-000000000000"):
+        onnx_graph(
+            PoseEstimator(runtime=TORCH).model, "pose-000000000000", "int8", height=128, width=128
+        )
+
+
+def test_a_corrupt_cached_graph_is_exported_again(onnx_cache: Path) -> None:
+    rt = choose(GRAPH_BACKENDS[0], "fp32")
+    pose = PoseEstimator(runtime=rt)
+    path = onnx_cache / graph_name(pose.weights_id, "fp32")
+    path.write_bytes(b"truncated")
+    again = PoseEstimator(runtime=rt)
+    assert "truncated" not in path.read_bytes()[:20].decode(errors="ignore")
+    assert path.stat().st_size > 1_000_000
+    x = np.zeros((2, 128, 128, 3), np.uint8)
+    np.testing.assert_allclose(again.engine(x)[0], pose.engine(x)[0], atol=1e-4)
+
+
+@pytest.mark.parametrize("backend", GRAPH_BACKENDS)
+def test_the_pipeline_gives_the_same_picks_on_a_recording(backend) -> None:
+    from jenga_stream.pipeline import Pipeline
+    from jenga_stream.streaming.mcap_source import McapSource
+    from jenga_stream.streaming.runner import Runner
+
+    def picks(rt) -> list[list[np.ndarray]]:
+        pipe = Pipeline(Detector(runtime=rt), PoseEstimator(runtime=rt))
+        runner = Runner(McapSource(RECORDING), pipe, [], progress=False, track=False)
+        out = []
+        for i, frame in enumerate(runner.source):
+            if i >= 8:
+                break
+            result = runner.step(frame)
+            assert result is not None
+            out.append([p.cam_from_obj[:3, 3] for p in result.selection.picks])
+        return out
+
+    want, got = picks(TORCH), picks(choose(backend, "fp32"))
+    assert sum(len(f) for f in want) >= 8  # the recording has picks to compare
+    for a, b in zip(want, got, strict=True):
+        assert len(a) == len(b)
+        for ta, tb in zip(a, b, strict=True):  # same bricks, same order, same place
+            assert np.linalg.norm(ta - tb) < 2e-3
