@@ -1,12 +1,12 @@
-"""Detector latency per 640x480 frame (resize + network + decoding), eager fp32 vs the
-shipped fast variant (BN and input scale folded, bf16 weights, NHWC for AMX, frozen graph;
-detector/infer.py::fast_variant), side by side in one run, with session 11's variant
-(area resize, eager bf16 graph) beside them.
+"""Detector latency per 640x480 frame (resize + network + decoding) on several runtimes
+side by side in one run: what ``auto`` picks on this CPU, eager torch fp32, and any
+others named (runtime/choice.py).
 
-    python bench/detector.py [--frames 100] [--weights PATH] [--also-size WxH ...]
+    python bench/detector.py [--frames 100] [--weights PATH] [--runtimes auto,torch:fp32,...]
+        [--also-size WxH ...]
 
-``--also-size``: the shipped bf16 variant again with frames resized to that size instead of
-the weights' own (session 11: 512x384, the training size, beside the shipped 576x448).
+``--also-size``: the ``auto`` runtime again with frames resized to that size instead of
+the weights' own (e.g. 512x384, the training size, beside the shipped 576x448).
 
 Frames are rendered test-split images when --data is given, else random noise.
 """
@@ -26,6 +26,8 @@ import torch
 
 from jenga_stream.detector.config import InferenceConfig
 from jenga_stream.detector.infer import Detector
+from jenga_stream.runtime.choice import Runtime, from_spec
+from jenga_stream.runtime.cpu import probe
 
 
 def frames(data: Path | None, n: int) -> list[np.ndarray]:
@@ -43,25 +45,20 @@ def main() -> None:
     parser.add_argument("--weights", type=Path, default=None)
     parser.add_argument("--data", type=Path, default=None, help="a BOP split directory")
     parser.add_argument("--also-size", action="append", default=[], metavar="WxH")
+    parser.add_argument("--runtimes", default="auto,torch:fp32", help="backend:precision,...")
     args = parser.parse_args()
     imgs = frames(args.data, args.frames)
-    threads = torch.get_num_threads()
-    print(f"# torch {torch.__version__}, {threads} threads, {len(imgs)} frames 640x480")
-    # name, bf16, frozen graph, resize, other size
-    variants: list[tuple[str, bool, bool, str | None, InferenceConfig | None]] = [
-        ("eager fp32", False, False, None, None),
-        ("fast variant (shipped)", True, True, None, None),
-        ("session 11: area, eager bf16", True, False, "area", None),
+    print(f"# torch {torch.__version__}, {len(imgs)} frames 640x480; CPU {probe().describe()}")
+    variants: list[tuple[Runtime, InferenceConfig | None]] = [
+        (from_spec(s), None) for s in args.runtimes.split(",")
     ]
     for text in args.also_size:
-        size = InferenceConfig.parse(text)
-        variants.append((f"shipped at {size.width}x{size.height}", True, True, None, size))
-    for name, bf16, freeze, resize, size in variants:
-        det = Detector(args.weights, bf16=bf16, freeze=freeze)
+        variants.append((from_spec("auto"), InferenceConfig.parse(text)))
+    for rt, size in variants:
+        det = Detector(args.weights, runtime=rt)
+        name = f"{rt.backend} {rt.precision}" + ("" if size is None else " (other size)")
         if size is not None:
             det.config = replace(det.config, infer=replace(size, resize=det.config.infer.resize))
-        if resize is not None:
-            det.config = replace(det.config, infer=replace(det.config.infer, resize=resize))
         for img in imgs[:5]:
             det(img)  # warm-up
         ms = []

@@ -6,10 +6,11 @@
 Frames: the first images of a rendered split whose GT has between --min-bricks and
 --max-bricks bricks with a visible pixel; gravity from the dataset's IMU reading.
 Each frame runs once to warm up, then is timed. Prints p50/p90 per stage, side by side
-in one run: the shipped pose stage (bf16 weights, BN folded; the soft refinement of
-pose/soft.py, no mask-area correction), session 12's (the area correction, no soft
-refinement), and eager fp32 with the shipped refinements; plus the detections and picks
-per frame. Both refinements are timed inside "pnp_and_masks".
+in one run: the shipped default (the runtime ``auto`` picks on this CPU; the soft
+refinement of pose/soft.py, no mask-area correction), the same runtime with the other
+pose refinements (the area correction, no soft refinement), and eager torch fp32 with
+the shipped refinements; plus the detections and picks per frame. Both refinements are
+timed inside "pnp_and_masks". bench/backends.py compares every runtime.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from jenga_stream.detector.infer import Detector
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import Pipeline
 from jenga_stream.pose.infer import PoseEstimator
+from jenga_stream.runtime.choice import choose
 
 STAGES = ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total")
 
@@ -57,14 +59,17 @@ def main() -> None:
         raise SystemExit(f"no frame of {args.data} has {args.min_bricks}-{args.max_bricks} bricks")
     vis = [f[3] for f in frames]
     print(f"# {len(frames)} frames, {min(vis)}-{max(vis)} visible bricks (GT), 640x480")
-    variants = (  # (name, bf16, soft refinement, area correction)
-        ("shipped (bf16; soft refinement, no area correction)", True, True, False),
-        ("session 12 (bf16; area correction, no soft refinement)", True, False, True),
-        ("eager fp32 (soft refinement, no area correction)", False, True, False),
+    auto, fp32 = choose(), choose("torch", "fp32")
+    print(f"# CPU {auto.cpu.describe()}")
+    rt_name = f"{auto.backend} {auto.precision}"
+    variants = (  # (name, runtime, soft refinement, area correction)
+        (f"shipped default ({rt_name}; soft refinement, no area correction)", auto, True, False),
+        (f"{rt_name}; area correction, no soft refinement", auto, False, True),
+        ("torch fp32 (soft refinement, no area correction)", fp32, True, False),
     )
-    for name, bf16, soft, area in variants:
-        pose = PoseEstimator.with_refinements(args.pose_weights, soft=soft, area=area, bf16=bf16)
-        pipe = Pipeline(Detector(args.detector_weights, bf16=bf16), pose)
+    for name, rt, soft, area in variants:
+        pose = PoseEstimator.with_refinements(args.pose_weights, soft=soft, area=area, runtime=rt)
+        pipe = Pipeline(Detector(args.detector_weights, runtime=rt), pose)
         times: dict[str, list[float]] = {s: [] for s in STAGES}
         dets, picks = [], []
         for rgb, k, up, _ in frames:

@@ -1,7 +1,7 @@
 """Pose stage cost: network and PnP separately, for 1 and 40 RoIs a frame, side by side in
-one run: eager fp32 and the bf16 (AMX autocast + channels_last) variant with the shipped
-refinements (the soft refinement of pose/soft.py, no mask-area depth correction), and
-bf16 with session 12's (the area correction, no soft refinement).
+one run: the runtime ``auto`` picks on this CPU and eager torch fp32, each with the shipped
+refinements (the soft refinement of pose/soft.py, no mask-area depth correction), and the
+``auto`` runtime with the other refinements (the area correction, no soft refinement).
 
     python bench/pose.py --data DATA/test [--weights PATH] [--frames 10] [--repeat 3]
 
@@ -27,6 +27,7 @@ from jenga_stream.detections import Detections
 from jenga_stream.detector.data import load_rgb
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import read_instances
+from jenga_stream.runtime.choice import choose
 
 
 def main() -> None:
@@ -43,13 +44,15 @@ def main() -> None:
             break
     frames = list(by_image.values())[: args.frames]
     print(f"# {len(frames)} frames; RoIs from GT visible boxes")
-    variants = (  # (name, bf16, soft refinement, area correction)
-        ("eager fp32", False, True, False),
-        ("bf16 (shipped)", True, True, False),
-        ("bf16, session 12", True, False, True),
+    auto, fp32 = choose(), choose("torch", "fp32")
+    print(f"# CPU {auto.cpu.describe()}")
+    variants = (  # (name, runtime, soft refinement, area correction)
+        (f"{auto.backend} {auto.precision} (auto)", auto, True, False),
+        ("torch fp32", fp32, True, False),
+        (f"{auto.backend} {auto.precision}, area corr.", auto, False, True),
     )
-    for name, bf16, soft, area in variants:
-        est = PoseEstimator.with_refinements(args.weights, soft=soft, area=area, bf16=bf16)
+    for name, rt, soft, area in variants:
+        est = PoseEstimator.with_refinements(args.weights, soft=soft, area=area, runtime=rt)
         for n_roi in (1, 40):
             net, pnp = [], []
             for insts in frames:
@@ -66,7 +69,7 @@ def main() -> None:
             n50, p50 = np.percentile(net, 50), np.percentile(pnp, 50)
             t50, t90 = np.percentile(np.add(net, pnp), [50, 90])
             print(
-                f"{name:<20} {n_roi:>2} RoIs: network p50 {n50:7.1f} ms ({n50 / n_roi:5.2f}/RoI)  "
+                f"{name:<28} {n_roi:>2} RoIs: network p50 {n50:7.1f} ms ({n50 / n_roi:5.2f}/RoI)  "
                 f"PnP+mask p50 {p50:7.1f} ms ({p50 / n_roi:5.2f}/RoI)  total {n50 + p50:7.1f} ms"
                 f"  (per call p50 {t50:6.1f}, p90 {t90:6.1f})"
             )

@@ -102,6 +102,7 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
         ]
         if args.int8 and split is not None:
             from jenga_stream.runtime.quantize import (
+                KEEP_HEAD,
                 REDUCE_RANGE,
                 calibration_inputs,
                 quantize,
@@ -125,6 +126,7 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
                     q_out / graph_name(weights_id, "int8"),
                     inputs,
                     reduce_range=REDUCE_RANGE[role],
+                    keep_head=KEEP_HEAD[role],
                 )
                 q.with_suffix(".json").write_text(
                     json.dumps(
@@ -132,6 +134,7 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
                             "weights": weights_id,
                             "calibration": {**record, "inputs": sum(len(x) for x in inputs)},
                             "reduce_range": REDUCE_RANGE[role],
+                            "fp32_output_conv": KEEP_HEAD[role],
                         },
                         indent=1,
                     )

@@ -146,7 +146,8 @@ def _sink_specs(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -
     if args.rrd is not None or args.serve:
         from recorders.rerun_sink import RerunSink
 
-        kw = {"serve": args.serve, "bind": args.bind, "port": args.port, **common}
+        kw = {"serve": args.serve, "bind": args.bind, "port": args.port, "metadata": meta}
+        kw.update(common)
         specs.append(SinkSpec(RerunSink, (args.rrd,), kw))
     return specs
 

@@ -55,7 +55,7 @@ from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
@@ -93,6 +93,8 @@ BRICKS = "world/bricks"
 PICKS = "world/picks"
 TRUTH = "world/truth"
 LOG = "log"
+#: the recording property holding the run's metadata (as the MCAP's "jenga-stream" record)
+PROPERTY = "jenga_stream"
 #: Per-frame outputs of the pipeline: cleared on a skipped frame so that nothing stale
 #: is drawn over the new image.
 STAGE_ENTITIES = (BOXES, MASKS, CODES, BRICKS, PICKS, TRUTH)
@@ -152,6 +154,7 @@ class RerunSink:
         jpeg_quality: int | None = 85,
         flush_frames: int = 100,
         flush_s: float = 30.0,
+        metadata: Mapping[str, str] | None = None,
     ) -> None:
         sinks = make_sinks(rrd, serve=serve, bind=bind, port=port)
         extents = np.asarray(object_extents, dtype=np.float64).reshape(3)
@@ -182,6 +185,9 @@ class RerunSink:
         )
         self.rec = rr.RecordingStream(app_id, send_properties=True, batcher_config=batching)
         self.rec.set_sinks(*sinks, default_blueprint=blueprint())
+        if metadata:  # the run's configuration, weights and runtime: the recording's properties
+            values: dict[str, Any] = {k: str(v) for k, v in metadata.items()}
+            self.rec.send_property(PROPERTY, rr.AnyValues(**values))
         self._log_static()
         if self.url is not None:  # static, under its own entity: static data on "log"
             # itself would hide every timed line there

@@ -34,6 +34,7 @@ from jenga_stream.detector.losses import focal_loss, giou_loss
 from jenga_stream.detector.model import CenterNet
 from jenga_stream.detector.postprocess import decode
 from jenga_stream.detector.targets import make_targets
+from jenga_stream.runtime.cpu import train_bf16, train_machine
 from jenga_stream.stats import wilson_lower_bound
 from jenga_stream.weights_io import file_id, load_weights, save_weights, split_record
 
@@ -163,7 +164,7 @@ def _val_detector(
     def detect(item: ImageBoxes) -> Detections:
         net, sx, sy = resize_for_network(lookup[item.key], size, cfg.infer.resize)
         x = torch.from_numpy(net).permute(2, 0, 1).float().div(255.0)[None]
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=train_bf16(cfg.train.bf16)):
             o = model(x.contiguous(memory_format=torch.channels_last))
         o = {k: v[0].float().numpy() for k, v in o.items()}
         return decode(
@@ -305,7 +306,7 @@ def train_detector(
         for batch in loader:
             for g in opt.param_groups:
                 g["lr"] = _lr(step, total, cfg)
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=train_bf16(cfg.train.bf16)):
                 outputs = model(batch["x"])
             loss, parts = _loss(outputs, batch, cfg)
             opt.zero_grad(set_to_none=True)
@@ -350,6 +351,7 @@ def train_detector(
                 "val_data": split_record(data / "val", len(val_items)),
                 "score_threshold": 0.3,
                 "trained_with": "jenga-stream train detector",
+                **train_machine(cfg.train.bf16),
             }
             if init_id is not None:
                 meta["init"] = init_id

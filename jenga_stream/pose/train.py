@@ -28,6 +28,7 @@ from jenga_stream.pose.encoding import SurfaceCode, pack_orientation, unpack_ori
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.raycast import ConvexShape
 from jenga_stream.pose.samples import Instance, read_instances, training_sample
+from jenga_stream.runtime.cpu import train_bf16, train_machine
 from jenga_stream.weights_io import file_id, load_weights, save_weights, split_record
 
 
@@ -267,7 +268,7 @@ def train_pose(
             lr_scale *= 0.02 + 0.98 * 0.5 * (1 + math.cos(math.pi * min(step / max(total, 1), 1.0)))
             for g in opt.param_groups:
                 g["lr"] = cfg.train.lr * lr_scale
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=train_bf16(cfg.train.bf16)):
                 logits = model(x.contiguous(memory_format=torch.channels_last))
             w = hierarchical_weights(err_ema, cfg.train.hier_sigma)
             l_mask, l_bits, err = losses(
@@ -315,6 +316,7 @@ def train_pose(
                 "val_data": split_record(data / "val", len(val_inst)),
                 "epochs_history": history,
                 **({"init": init_record} if init_record else {}),
+                **train_machine(cfg.train.bf16),
             }
             centres = torch.from_numpy(code.centres.astype(np.float32))
             save_weights(out, model, cfg.to_dict(), meta, code_centres=centres, **code_tensors)
@@ -349,7 +351,7 @@ def validate(model: RoiUNet, samples: PoseSamples, cfg: PoseConfig) -> dict[str,
         visible = torch.stack([b[1] for b in batch]) > 0
         bits = torch.stack([b[2] for b in batch])
         hit = torch.stack([b[4] for b in batch]) > 0
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=train_bf16(cfg.train.bf16)):
             logits = model(x.contiguous(memory_format=torch.channels_last)).float()
         pred = logits[:, :1] > 0
         sums["inter"] += float((pred & visible).sum())

@@ -132,6 +132,12 @@ def choose(
     return Runtime(backend, p, n, cpu, f"requested {backend}; auto precision")
 
 
+def from_spec(spec: str, threads: int | None = None) -> Runtime:
+    """``"backend:precision"`` (either may be ``auto``; ``"auto"`` alone: both)."""
+    backend, _, precision = spec.partition(":")
+    return choose(backend or "auto", precision or "auto", threads)
+
+
 def _torch_precision(cpu: CpuCapability) -> str:
     return "bf16" if cpu.native_bf16 else "fp32"
 

@@ -128,3 +128,18 @@ def probe() -> CpuCapability:
         onednn_max_isa=cap,
         native_bf16=native,
     )
+
+
+def train_bf16(requested: bool) -> bool:
+    """bf16 autocast for training and validation where a config asks for it (the
+    ``train.bf16`` of the network configs) and this CPU runs it natively; elsewhere
+    fp32, which emulated bf16 would make several times slower."""
+    return requested and probe().native_bf16
+
+
+def train_machine(requested_bf16: bool) -> dict[str, str]:
+    """What a training run records of where it ran: its precision and the CPU."""
+    return {
+        "train_precision": "bf16" if train_bf16(requested_bf16) else "fp32",
+        "train_cpu": probe().describe(),
+    }

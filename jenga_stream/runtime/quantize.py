@@ -21,9 +21,10 @@ from jenga_stream.detector.data import load_rgb, resize_for_network
 from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.samples import crop
 
-#: 7-bit weights per network, as measured on val (docs/runtime.md): what keeps the
-#: accuracy at the lower cost on the AVX2 CPUs
+#: per network, as measured on val (docs/runtime.md): 7-bit weights (``reduce_range``),
+#: and the output conv kept in fp32 (``keep_head``)
 REDUCE_RANGE = {"detector": False, "pose": True}
+KEEP_HEAD = {"detector": True, "pose": False}
 
 
 @dataclass(frozen=True)
@@ -81,8 +82,20 @@ class _Reader:
         return None if x is None else {self.name: x}
 
 
-def quantize(fp32: Path, out: Path, inputs: list[np.ndarray], *, reduce_range: bool) -> Path:
-    """``fp32`` (an exported graph) as a static int8 QDQ graph at ``out`` (atomic)."""
+def output_convs(graph: Path) -> list[str]:
+    """The convs that write the network's outputs (its last one): kept in fp32, where a
+    quantisation step would move heatmap peaks, box sizes and code logits directly."""
+    import onnx
+
+    convs = [n.name for n in onnx.load(str(graph)).graph.node if n.op_type == "Conv"]
+    return convs[-1:]
+
+
+def quantize(
+    fp32: Path, out: Path, inputs: list[np.ndarray], *, reduce_range: bool, keep_head: bool
+) -> Path:
+    """``fp32`` (an exported graph) as a static int8 QDQ graph at ``out`` (atomic);
+    ``keep_head``: the output conv stays fp32 (``output_convs``)."""
     from onnxruntime.quantization import (
         CalibrationMethod,
         QuantFormat,
@@ -105,6 +118,7 @@ def quantize(fp32: Path, out: Path, inputs: list[np.ndarray], *, reduce_range: b
                 activation_type=QuantType.QUInt8,
                 weight_type=QuantType.QInt8,
                 calibrate_method=CalibrationMethod.MinMax,
+                nodes_to_exclude=output_convs(fp32) if keep_head else None,
             )
         tmp.replace(out)
     finally:

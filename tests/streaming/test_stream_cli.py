@@ -14,6 +14,7 @@ from mcap_ros2.writer import Writer
 from jenga_stream.cli import main
 from jenga_stream.geometry import invert
 from jenga_stream.pose.infer import WEIGHTS as POSE_WEIGHTS
+from jenga_stream.runtime.choice import choose
 from jenga_stream.scene import as_matrix
 from jenga_stream.streaming import topics as tp
 from jenga_stream.streaming.mcap_source import McapSource
@@ -223,12 +224,30 @@ def assert_outputs_readable(rrd: Path, mcap: Path, frames: int) -> None:
 
 @needs_weights
 def test_replay_with_the_networks(tmp_path: Path, capsys, recordings: dict[str, Path]) -> None:
-    rrd, mcap = tmp_path / "r.rrd", tmp_path / "r.mcap"
+    from rerun.chunk import RrdReader
+
+    rrd, mcap, summary = tmp_path / "r.rrd", tmp_path / "r.mcap", tmp_path / "s.json"
     args = ["replay", str(recordings["ros2"]), "--rrd", str(rrd), "--mcap", str(mcap)]
-    assert main([*args, "--max-frames", "2", "--no-progress"]) == 0
-    out = capsys.readouterr().out
+    assert main([*args, "--max-frames", "2", "--no-progress", "--summary", str(summary)]) == 0
+    captured = capsys.readouterr()
+    out = captured.out
     assert "frames 2 processed" in out and f"wrote {rrd}" in out and f"wrote {mcap}" in out
     assert_outputs_readable(rrd, mcap, 2)
+    # the runtime choice is printed at start and recorded in every output
+    want = choose()
+    assert captured.err.startswith("replaying") and want.describe() in captured.err
+    assert f"networks on {want.backend} {want.precision}" in out
+    recorded = json.loads(summary.read_text())["runtime"]
+    assert recorded["backend"] == want.backend and recorded["cpu"]["model"] == want.cpu.model
+    with open(mcap, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    assert json.loads(meta["jenga-stream"]["runtime"]) == recorded
+    props = [
+        ch.to_record_batch()
+        for ch in RrdReader(rrd).stream()
+        if ch.entity_path == "/__properties/jenga_stream"
+    ]
+    assert json.loads(props[0].column("runtime").to_pylist()[0][0]) == recorded
 
 
 @needs_weights
