@@ -98,7 +98,7 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
         b = out / graph_name(pose.weights_id, "fp32")
         written += [
             export(det.model, a, height=h, width=w, outputs=OUTPUTS),
-            export(pose.model, b, height=size, width=size, dynamic_batch=True),
+            export(pose.model, b, height=size, width=size),
         ]
         if args.int8 and split is not None:
             from jenga_stream.runtime.quantize import (

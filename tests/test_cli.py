@@ -94,7 +94,8 @@ def test_mesh_object_through_the_cli(tmp_path: Path) -> None:
 )
 def test_pose_refinement_flags_reach_the_pose_stage(flags, soft, area) -> None:
     from jenga_stream.cli import _pose_estimator, build_parser
+    from jenga_stream.runtime.choice import choose
 
     args = build_parser().parse_args(["predict", "--data", "d", "--out", "p.csv", *flags])
-    est = _pose_estimator(None, args)
+    est = _pose_estimator(None, args, choose())
     assert est.soft_refine.enabled is soft and est.area_depth.enabled is area

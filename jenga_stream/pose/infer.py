@@ -121,9 +121,7 @@ class PoseEstimator:
         """Crops (N, S, S, 3) uint8 -> logits (N, C, n, n) on the runtime's backend."""
         rt, size = self.runtime, self.config.model.input_size
         if rt.backend in GRAPH_BACKENDS:
-            return graph_engine(
-                model, self.weights_id, rt, height=size, width=size, dynamic_batch=True
-            )
+            return graph_engine(model, self.weights_id, rt, height=size, width=size)
         if rt.precision == "bf16":
             # the fast variant: BN folded, bf16 weights cast once, NHWC (as the detector)
             fast = fuse_batchnorm(copy.deepcopy(model)).to(  # type: ignore[call-overload]

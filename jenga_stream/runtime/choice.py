@@ -24,8 +24,8 @@ PRECISIONS = ("fp32", "bf16", "int8")
 DEFAULTS: dict[str, tuple[str, str]] = {
     "amx": ("torch", "bf16"),
     "avx512-bf16": ("torch", "bf16"),
-    "avx512": ("openvino", "fp32"),
-    "avx2": ("openvino", "fp32"),
+    "avx512": ("openvino", "fp32"),  # not measured yet: the fp32 path, exact
+    "avx2": ("openvino", "int8"),
 }
 #: the order ``auto`` falls back in when the CPU kind's default backend is not installed
 PREFERENCE = ("openvino", "onnxruntime", "torch")

@@ -115,7 +115,6 @@ def onnx_graph(
     height: int,
     width: int,
     outputs: Sequence[str] | None = None,
-    dynamic_batch: bool = False,
 ) -> Path:
     """The ONNX graph of these weights at ``precision``: fp32 from the cache (exported
     there on first use); int8 as shipped beside the weights (calibrated on training
@@ -140,7 +139,6 @@ def onnx_graph(
                 height=height,
                 width=width,
                 outputs=outputs,
-                dynamic_batch=dynamic_batch,
             )
         except OSError as exc:
             raise RuntimeChoiceError(f"cannot write the ONNX cache {path.parent}: {exc}") from None
@@ -155,7 +153,6 @@ def graph_engine(
     height: int,
     width: int,
     outputs: Sequence[str] | None = None,
-    dynamic_batch: bool = False,
 ) -> OrtEngine | OpenVinoEngine:
     """The ONNX Runtime or OpenVINO engine of these weights (``runtime.backend``)."""
     graph = onnx_graph(
@@ -165,7 +162,6 @@ def graph_engine(
         height=height,
         width=width,
         outputs=outputs,
-        dynamic_batch=dynamic_batch,
     )
     make = OpenVinoEngine if runtime.backend == "openvino" else OrtEngine
     try:
@@ -183,6 +179,5 @@ def graph_engine(
             height=height,
             width=width,
             outputs=outputs,
-            dynamic_batch=dynamic_batch,
         )
         return make(graph, runtime.threads)

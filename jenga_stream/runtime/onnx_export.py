@@ -23,7 +23,7 @@ from torch import nn
 from jenga_stream.detector.model import fuse_batchnorm
 
 #: bump when the exported graph changes for the same weights (it is in the cache key)
-EXPORT_VERSION = 1
+EXPORT_VERSION = 2
 OPSET = 17
 
 
@@ -76,14 +76,17 @@ def export(
     height: int,
     width: int,
     outputs: Sequence[str] | None = None,
-    dynamic_batch: bool = False,
 ) -> Path:
     """Write ``model`` (an eval torch module taking (B, 3, H, W) floats in [0, 1]) as an
-    ONNX graph taking uint8 frames; atomic (a partial file is never left at ``out``)."""
+    ONNX graph taking uint8 frames of any batch and size (``height`` x ``width``: the
+    example it is traced at); atomic (a partial file is never left at ``out``)."""
     net = Uint8Frames(for_export(model), outputs).eval()
     names = list(outputs) if outputs else ["logits"]
     example = torch.zeros((1, height, width, 3), dtype=torch.uint8)
-    axes = {"frames": {0: "batch"}, **{n: {0: "batch"} for n in names}} if dynamic_batch else None
+    axes = {
+        "frames": {0: "batch", 1: "height", 2: "width"},
+        **{n: {0: "batch", 2: "rows", 3: "cols"} for n in names},
+    }
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
     try:

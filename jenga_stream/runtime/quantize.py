@@ -24,7 +24,7 @@ from jenga_stream.pose.samples import crop
 #: per network, as measured on val (docs/runtime.md): 7-bit weights (``reduce_range``),
 #: and the output conv kept in fp32 (``keep_head``)
 REDUCE_RANGE = {"detector": False, "pose": True}
-KEEP_HEAD = {"detector": True, "pose": False}
+KEEP_HEAD = {"detector": True, "pose": True}
 
 
 @dataclass(frozen=True)
