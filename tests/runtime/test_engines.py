@@ -106,7 +106,7 @@ def test_the_pipeline_gives_the_same_picks_on_a_recording(backend) -> None:
                 break
             result = runner.step(frame)
             assert result is not None
-            out.append([p.cam_from_obj[:3, 3] for p in result.selection.picks])
+            out.append([p.cam_from_obj[:3, 3] for p in result.picks])
         return out
 
     want, got = picks(TORCH), picks(choose(backend, "fp32"))

@@ -1,0 +1,58 @@
+"""``jenga-stream export``: the fp32 graphs, and int8 graphs calibrated on a train split;
+bad requests are one error line; the runtime options are checked before any work."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from jenga_stream.cli import main
+from jenga_stream.pose.infer import PoseEstimator
+from jenga_stream.runtime.choice import choose
+from jenga_stream.runtime.engines import OpenVinoEngine, OrtEngine
+from jenga_stream.runtime.onnx_export import graph_name
+
+
+def test_export_writes_fp32_and_calibrated_int8_graphs(
+    tiny_detector_data: Path, tmp_path: Path, capsys
+) -> None:
+    out = tmp_path / "graphs"
+    args = ["export", "--int8", "--data", str(tiny_detector_data), "--out", str(out)]
+    assert main([*args, "--calibration-images", "6"]) == 0
+    pose = PoseEstimator(runtime=choose("torch", "fp32"))
+    names = {p.name for p in out.iterdir()}
+    for precision in ("fp32", "int8"):
+        assert graph_name(pose.weights_id, precision) in names
+    record = json.loads(
+        (out / graph_name(pose.weights_id, "int8")).with_suffix(".json").read_text()
+    )
+    assert record["weights"] == pose.weights_id and record["calibration"]["used"] == 6
+    assert record["calibration"]["inputs"] > 6  # crops: several bricks an image
+    assert "wrote" in capsys.readouterr().out
+    crops = np.random.default_rng(0).integers(0, 256, (3, 128, 128, 3), dtype=np.uint8)
+    (want,) = pose.engine(crops)
+    for engine in (OrtEngine, OpenVinoEngine):
+        (fp32,) = engine(out / graph_name(pose.weights_id, "fp32"), 1)(crops)
+        np.testing.assert_allclose(fp32, want, atol=1e-3, rtol=1e-4)
+        (int8,) = engine(out / graph_name(pose.weights_id, "int8"), 1)(crops)
+        assert int8.shape == want.shape and np.isfinite(int8).all()
+        assert np.corrcoef(int8.ravel(), want.ravel())[0, 1] > 0.95
+
+
+def test_int8_export_needs_training_data(tmp_path: Path, capsys) -> None:
+    assert main(["export", "--int8", "--out", str(tmp_path)]) == 2
+    assert "--int8 needs --data" in capsys.readouterr().err
+    assert main(["export", "--int8", "--data", str(tmp_path), "--out", str(tmp_path)]) == 2
+    assert "train does not exist" in capsys.readouterr().err
+    assert not list(tmp_path.glob("*.onnx"))
+
+
+def test_an_impossible_runtime_is_one_error_line(tmp_path: Path, capsys) -> None:
+    args = ["evaluate-detector", "--data", str(tmp_path), "--split", ".", "--out", "x.json"]
+    assert main([*args, "--backend", "torch", "--precision", "int8"]) == 2
+    err = capsys.readouterr().err
+    assert "torch does not run int8" in err and "Traceback" not in err
+    assert main([*args, "--threads", "0"]) == 2
+    assert "at least 1" in capsys.readouterr().err
