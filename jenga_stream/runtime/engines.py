@@ -9,7 +9,10 @@ first use), int8 as shipped beside the weights (quantize.py).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import ctypes
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Protocol
 
@@ -95,7 +98,8 @@ class OpenVinoEngine:
             "INFERENCE_PRECISION_HINT": "f32",
         }
         try:
-            self.compiled = core.compile_model(core.read_model(graph), "CPU", config)
+            with _signal_stack_kept():
+                self.compiled = core.compile_model(core.read_model(graph), "CPU", config)
         except Exception as exc:  # a corrupt or foreign file in the cache
             raise RuntimeChoiceError(f"OpenVINO cannot load {graph}: {exc}") from None
         self.request = self.compiled.create_infer_request()
@@ -105,6 +109,46 @@ class OpenVinoEngine:
     def __call__(self, frames: np.ndarray) -> list[np.ndarray]:
         res = self.request.infer({0: np.ascontiguousarray(frames, np.uint8)})
         return [np.asarray(res[o]) for o in self.compiled.outputs]
+
+
+class _StackT(ctypes.Structure):
+    _fields_ = (
+        ("ss_sp", ctypes.c_void_p),
+        ("ss_flags", ctypes.c_int),
+        ("ss_size", ctypes.c_size_t),
+    )
+
+
+@contextmanager
+def _signal_stack_kept() -> Iterator[None]:
+    """Put the calling thread's alternate signal stack back as it was.
+
+    OpenVINO's CPU plugin points the compiling thread's alternate signal stack at a buffer
+    of its own, remembers the stack before, and puts that back when the model goes. With
+    two models (detector, then pose) the second remembers the first's buffer; when the
+    first goes first, the second puts back a freed buffer. Python runs its signal
+    handlers on that stack (SA_ONSTACK), so the next SIGTERM or SIGINT crashes the process
+    (a segfault in kill(); tests/runtime/test_engines.py). Linux only."""
+    if sys.platform != "linux":
+        yield
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    before = _StackT()
+    libc.sigaltstack(None, ctypes.byref(before))
+    try:
+        yield
+    finally:
+        now = _StackT()
+        libc.sigaltstack(None, ctypes.byref(now))
+        if (now.ss_sp, now.ss_size) != (before.ss_sp, before.ss_size):
+            if before.ss_flags & _SS_DISABLE:
+                off = _StackT(None, _SS_DISABLE, 0)
+                libc.sigaltstack(ctypes.byref(off), None)
+            else:
+                libc.sigaltstack(ctypes.byref(before), None)
+
+
+_SS_DISABLE = 2  # <signal.h>
 
 
 def onnx_graph(

@@ -3,6 +3,7 @@ the whole pipeline over a recorded sequence (the same picks)."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -115,3 +116,40 @@ def test_the_pipeline_gives_the_same_picks_on_a_recording(backend) -> None:
         assert len(a) == len(b)
         for ta, tb in zip(a, b, strict=True):  # same bricks, same order, same place
             assert np.linalg.norm(ta - tb) < 2e-3
+
+
+@pytest.mark.skipif(not available("openvino"), reason="OpenVINO not installed")
+def test_signals_still_arrive_after_openvino_models_come_and_go(tmp_path: Path) -> None:
+    """OpenVINO points the thread's alternate signal stack at a buffer it frees with the
+    model: without the engine's guard the next SIGTERM crashes the process (in a child
+    here, so that a crash fails this test, not the suite)."""
+    import subprocess
+    import sys
+
+    script = """
+import gc, os, signal, time
+import numpy as np
+from jenga_stream.detector.infer import Detector
+from jenga_stream.pose.infer import PoseEstimator
+from jenga_stream.runtime.choice import choose
+rt = choose("openvino", "fp32")
+det = Detector(runtime=rt)
+pose = PoseEstimator(runtime=rt)
+pose.engine(np.zeros((2, 128, 128, 3), np.uint8))
+del det  # the first model goes first: the second then puts back the freed stack
+gc.collect()
+del pose
+gc.collect()
+got = []
+signal.signal(signal.SIGTERM, lambda s, f: got.append(s))
+for _ in range(3):
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(0.01)
+print("delivered", len(got))
+"""
+    env = {**os.environ, "JENGA_STREAM_CACHE": os.environ["JENGA_STREAM_CACHE"]}
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "delivered 3" in done.stdout
