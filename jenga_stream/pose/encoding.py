@@ -31,26 +31,39 @@ def balanced_split(points: F64, iters: int = 8) -> NDArray[np.bool_]:
     largest component positive; equal scores at the median go by sample index (stable
     sort). The "1" half is the far side of that axis.
     """
-    n = len(points)
-    if n < 2:
-        return np.zeros(n, bool)
+    if len(points) < 2:
+        return np.zeros(len(points), bool)
+    return balanced_splits(np.asarray(points)[None], iters)[0]
+
+
+def balanced_splits(points: F64, iters: int = 8) -> NDArray[np.bool_]:
+    """``balanced_split`` of G groups of n points at once, (G, n, 3) -> (G, n) (a level of
+    a code is 2**level groups of one size); each group stops its Lloyd steps when it
+    converges, as it would alone."""
+    g, n, _ = points.shape
     if n < 64:
         iters = 0
-    # initialise along the principal axis, then Lloyd steps with a median (balanced) cut
-    centred = points - points.mean(axis=0)
-    axis = np.linalg.svd(centred, full_matrices=False)[2][0]
-    axis = axis * np.sign(axis[np.argmax(np.abs(axis))])
-    score = centred @ axis
+    centred = points - points.mean(axis=1, keepdims=True)
+    axes = np.linalg.svd(centred, full_matrices=False)[2][:, 0]  # (G, 3)
+    axes = axes * np.sign(np.take_along_axis(axes, np.abs(axes).argmax(1)[:, None], 1))
+    score = np.einsum("gnk,gk->gn", centred, axes)
+    active = np.ones(g, bool)
     for _ in range(iters):
-        half = np.zeros(n, bool)
-        half[np.argsort(score, kind="stable")[n // 2 :]] = True
-        c0, c1 = points[~half].mean(axis=0), points[half].mean(axis=0)
-        new = np.linalg.norm(points - c0, axis=1) - np.linalg.norm(points - c1, axis=1)
-        if np.allclose(new, score):
+        if not active.any():
             break
-        score = new
-    half = np.zeros(n, bool)
-    half[np.argsort(score, kind="stable")[n // 2 :]] = True
+        a = np.flatnonzero(active)
+        pts, sc = points[a], score[a]
+        order = np.argsort(sc, axis=1, kind="stable")
+        # each half's mean over its points in index order, as a boolean selection takes them
+        low, high = np.sort(order[:, : n // 2], axis=1), np.sort(order[:, n // 2 :], axis=1)
+        c0 = np.take_along_axis(pts, low[..., None], 1).mean(axis=1)
+        c1 = np.take_along_axis(pts, high[..., None], 1).mean(axis=1)
+        new = np.linalg.norm(pts - c0[:, None], axis=2) - np.linalg.norm(pts - c1[:, None], axis=2)
+        done = np.isclose(new, sc).all(axis=1)  # np.allclose, group by group
+        score[a[~done]] = new[~done]
+        active[a[done]] = False
+    half = np.zeros((g, n), bool)
+    np.put_along_axis(half, np.argsort(score, axis=1, kind="stable")[:, n // 2 :], True, 1)
     return half
 
 
@@ -87,6 +100,17 @@ class SurfaceCode:
         codes = np.zeros(len(samples), np.int64)
         groups = [np.arange(len(samples))]  # groups[p]: the samples with code prefix p
         for level in range(bits):
+            sizes = {len(idx) for idx in groups}
+            if len(sizes) == 1 and (n := sizes.pop()) >= 2 and n % 2 == 0:  # all at once
+                members = np.stack(groups)  # (G, n)
+                ones = balanced_splits(samples[members])
+                ones ^= flips[node_index(level, np.arange(len(groups)))][:, None]
+                codes[members] = codes[members] * 2 + ones
+                # each group's members in order, the "0" half first (as one by one)
+                order = np.argsort(ones, axis=1, kind="stable")
+                ordered = np.take_along_axis(members, order, 1)
+                groups = list(ordered.reshape(-1, n // 2))
+                continue
             nxt = []
             for prefix, idx in enumerate(groups):
                 one = balanced_split(samples[idx])
