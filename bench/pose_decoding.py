@@ -59,7 +59,7 @@ SETTINGS: list[tuple[float | int | bool, ...]] = [
     (0.25, 9, 10.0, 10, 200),
     (0.35, 7, 10.0, 10, 200),
     (0.15, 7, 10.0, 10, 200),
-    # session 5: the refinement on all the inliers, beside the shipped session-3 setting
+    # the refinement on all the inliers, beside the shipped setting (inliers only)
     (0.25, 7, 10.0, 10, 400, False),
     (0.25, 7, 10.0, 10, 400, True),
     (0.25, 7, 10.0, 5, 400, True),

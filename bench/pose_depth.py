@@ -28,7 +28,7 @@ from jenga_stream.pose.depth import AreaDepthConfig, depth_scales
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import by_image, read_instances
 
-#: (c, alpha, min_free[, max_step, clip]); None: no correction (the session-5 decoding).
+#: (c, alpha, min_free[, max_step, clip]); None: no correction (PnP alone).
 #: Without a step limit the row has none (max_step = inf).
 SETTINGS: list[tuple[float, ...] | None] = [
     None,

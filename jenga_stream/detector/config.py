@@ -40,12 +40,11 @@ class TrainConfig:
     wh_weight: float = 0.1
     offset_weight: float = 1.0
     # 1 - GIoU of the decoded box (detector/losses.py), on top of the L1 terms: weighs a
-    # box's error at its own scale (weights from before session 10 trained without it)
+    # box's error at its own scale (0: the L1 terms alone)
     giou_weight: float = 5.0
     # > 0: validate and ship the moving average of the weights with this decay
-    # (detector/ema.py); 0: the raw weights of the epoch. Off: session 11 trained the
-    # shipped recipe with 0.999 and it scored val AP 0.765 / AP50 0.946 against 0.766 /
-    # 0.951 without (docs/detector.md)
+    # (detector/ema.py); 0: the raw weights of the epoch. Off: the shipped recipe with
+    # 0.999 scores val AP 0.765 / AP50 0.946 against 0.766 / 0.951 without (docs/detector.md)
     ema_decay: float = 0.0
     bf16: bool = True
     seed: int = 0
@@ -53,7 +52,7 @@ class TrainConfig:
     val_images: int = 200  # val images scored after each epoch (AP50 for model selection)
     # where a brick's peak is trained: "centre" of its visible box (CenterNet), or
     # "visible": the centre if it is on the brick's visible mask, else the nearest visible
-    # pixel (detector/anchors.py; weights from before session 9 say "centre")
+    # pixel (detector/anchors.py)
     anchor: Literal["centre", "visible"] = "visible"
 
     def __post_init__(self) -> None:
@@ -67,16 +66,15 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class InferenceConfig:
-    """How frames are fed to the trained network. Chosen on val after training (session 11:
-    the trained 512x384 network reads val AP50 0.9545 at 576x448 against 0.9510;
+    """How frames are fed to the trained network. Chosen on val after training (the
+    trained 512x384 network reads val AP50 0.9545 at 576x448 against 0.9510;
     docs/detector.md), so a resumed training does not compare it."""
 
     # the size the frame is resized to; None: the model's training input size
     width: int | None = None
     height: int | None = None
-    # how: "linear", as the training crops are scaled (cv2.warpAffine), or "area". Session
-    # 12: val AP50 0.9546 against 0.9545, and 0.3 ms against 2.4 ms a frame (docs/detector.md);
-    # weights from before session 12 were measured with "area"
+    # how: "linear", as the training crops are scaled (cv2.warpAffine), or "area": val AP50
+    # 0.9546 against 0.9545, and 0.3 ms against 2.4 ms a frame (docs/detector.md)
     resize: Literal["linear", "area"] = "linear"
 
     def __post_init__(self) -> None:

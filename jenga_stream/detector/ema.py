@@ -1,11 +1,11 @@
 """An exponential moving average of a model's weights, validated and shipped instead of them.
 
-Why it was tried: the last epochs of a 30-epoch schedule still move the weights step to
-step, and their running average is often a better-converged network at no cost at run
-time. Measured in session 11 (``TrainConfig.ema_decay`` 0.999, the shipped recipe
-otherwise): far ahead early (val-200 AP 0.568 at epoch 4, against 0.493 for the shipped
-run, validated with 3x3 peaks) but level at the end, and on all 500 val images AP 0.765 /
-AP50 0.946 against 0.766 / 0.951 for the shipped weights. So it is off by default
+Why: the last epochs of a 30-epoch schedule still move the weights step to step, and
+their running average is often a better-converged network at no cost at run time.
+Measured (``TrainConfig.ema_decay`` 0.999, the shipped recipe otherwise): far ahead
+early (val-200 AP 0.568 at epoch 4, against 0.493 for the shipped run, validated with
+3x3 peaks) but level at the end, and on all 500 val images AP 0.765 / AP50 0.946
+against 0.766 / 0.951 for the shipped weights. So it is off by default
 (docs/detector.md); ``--ema-decay`` turns it on.
 
 After each optimiser step ``t`` (1, 2, ...), every floating tensor of the state dict

@@ -32,7 +32,7 @@ def fast_variant(
     """The eval ``model`` for bf16 frames of raw uint8 values (0..255, exact in bf16), NHWC:
     BN folded into the convs, the 1/255 input scale folded into the stem, weights cast to
     bf16 once (autocast would re-cast them every frame), and the graph frozen with oneDNN's
-    conv+add+ReLU fusion. Session 12, 576x448 on these 2 cores: the freeze takes the network
+    conv+add+ReLU fusion. At 576x448 on the 2-core AMX machine the freeze takes the network
     from 15.0 to 13.5 ms (docs/detector.md).
 
     torch.jit is deprecated in favour of torch.compile, which costs 20-50 s a shape here

@@ -10,7 +10,7 @@ from jenga_stream.detections import Detections
 F32 = NDArray[np.float32]
 
 
-#: Decoding defaults, chosen on val (all 500 images, session-10 weights, docs/detector.md):
+#: Decoding defaults, chosen on val (all 500 images, docs/detector.md):
 #: peaks over the 4-neighbourhood with box NMS at IoU 0.8 gave AP 0.766 / AP50 0.951,
 #: against 0.758 / 0.944 for 3x3 peaks with NMS 0.7. A brick peeking out beside another
 #: has its peak in a diagonal cell of the other's; a 3x3 maximum drops it, and the box NMS

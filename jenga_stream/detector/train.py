@@ -68,8 +68,8 @@ class Samples(torch.utils.data.Dataset):
 
 #: The operating threshold: the highest detector score at which the graspable recall on
 #: all the val images (visible fraction >= min_visib, IoU >= 0.5) reaches this with 95%
-#: confidence (its Wilson lower bound over the val bricks; session 10: the recall alone on
-#: 200 images put the threshold where the recall just touched the target). A missed top
+#: confidence (its Wilson lower bound over the val bricks: the recall alone on 200 images
+#: put the threshold where the recall just touched the target). A missed top
 #: brick is a lost pick; a false box only costs a pose RoI, and the selection's filters
 #: reject it. Lower thresholds are tried down to the last of the grid.
 OPERATING_RECALL = 0.98

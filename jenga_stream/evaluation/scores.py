@@ -8,9 +8,9 @@ whose first candidate is within ``TOP1_THRESHOLD`` x diameter (MSSD) of a
 graspable brick; an image with no candidate is a failure.
 
 Intervals resample whole scenes (clusters), not images: the images of a scene are views
-of one stack, and their outcomes go together. Session 12 measured the image bootstrap's
-interval of a paired difference at two thirds of the scene bootstrap's width
-(docs/benchmark.md). Images given no scene are their own cluster.
+of one stack, and their outcomes go together: an image bootstrap gives the interval of a
+paired difference about two thirds of the scene bootstrap's width (docs/benchmark.md).
+Images given no scene are their own cluster.
 """
 
 from __future__ import annotations

@@ -157,8 +157,8 @@ def versus_default(
     bootstrap: int = 2000,
 ) -> dict[str, Any]:
     """Should the sweep's choice replace the default? Only when the paired 95% interval of
-    mAP(challenger) - mAP(incumbent) on this split excludes 0 (session 11: a +0.004 "best"
-    on val with an interval of -0.018 to +0.025 scored 0.02 lower on two fresh splits)."""
+    mAP(challenger) - mAP(incumbent) on this split excludes 0 (a +0.004 "best" on val with
+    an interval of -0.018 to +0.025 scored 0.02 lower on two fresh splits; docs/benchmark.md)."""
     incumbent = incumbent or SelectionConfig()
     model = load_error_model(data / "models")
     pred = read_predictions(predictions)

@@ -43,8 +43,8 @@ from jenga_stream.runtime.engines import GRAPH_BACKENDS, Engine, TorchEngine, gr
 from jenga_stream.weights_io import file_id, load_weights
 
 WEIGHTS = Path(__file__).resolve().parent.parent / "weights" / "pose.pt"
-# Since session 15 the mask-area depth correction (pose/depth.py) is off by default: after
-# the soft refinement it costs the selection on val (ours top-1 0.862 without, 0.841 with;
+# The mask-area depth correction (pose/depth.py) is off by default: after the soft
+# refinement it costs the selection on val (ours top-1 0.862 without, 0.841 with;
 # docs/pose.md, "Soft decoding"). ``AreaDepthConfig()`` still turns it on.
 DEFAULT_AREA_DEPTH = AreaDepthConfig(enabled=False)
 

@@ -1,4 +1,4 @@
-"""Soft decoding of the surface codes and a PnP refinement on it (session 15).
+"""Soft decoding of the surface codes and a PnP refinement on it.
 
 Prefix decoding (``decoding.read_codes``) reads a cell's code only down to its first
 unsure bit and drops the cell below ``min_bits`` sure bits. On a partly hidden brick

@@ -219,7 +219,7 @@ def train_pose(
         saved = PoseConfig.from_dict(state["config"]).to_dict()
         if _without_epochs(saved) != _without_epochs(cfg.to_dict()):
             raise ValueError(f"{ckpt} was made with another config; delete it or use another --out")
-        # only the schedule's length may change on resume (shortened to fit a session):
+        # only the schedule's length may change on resume (e.g. shortened to fit the time at hand):
         # the cosine then continues from the same step over the new total; recorded
         history = list(state.get("epochs_history", []))
         old_epochs = int(state["config"]["train"]["epochs"])

@@ -62,13 +62,10 @@ class SelectionConfig:
     """The default composition and thresholds: chosen on the val split (docs/benchmark.md)."""
 
     # chosen by `jenga-stream sweep` on the val split: the best mAP (top-1) among the
-    # configurations whose coverage has a 95% lower bound >= 0.95 (docs/benchmark.md).
-    # Session 10, the GIoU detector with 4-neighbourhood peaks: val mAP 0.839, coverage
-    # 0.980. The default chosen for its old decoding (eps 0.8, no inlier minimum, no
-    # contradiction check, unexplained <= 0.07) scores 0.840 at coverage 0.970 with it,
-    # but was not among the configurations this sweep refined. Session 11, the detector
-    # at 576x448: kept. The sweep's best (eps 0.8, inliers >= 100, no contradiction check;
-    # val 0.832) beat it by 0.004 on val, paired 95% CI -0.018 to +0.025: no evidence
+    # configurations whose coverage has a 95% lower bound >= 0.95, and it replaces the
+    # default only when the paired 95% interval of the val mAP difference excludes 0
+    # (docs/benchmark.md). With the shipped networks (AMX, torch bf16) the sweep's best on
+    # val is this default (0.862; paired difference +0.000, 95% CI -0.020 to +0.021).
     steps: tuple[str, ...] = ("vision", "structural")
     eps_vis: float = 0.9
     layer_tol: float = 0.5
