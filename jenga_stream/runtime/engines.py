@@ -55,8 +55,8 @@ class TorchEngine:
 
 
 class OrtEngine:
-    """An ONNX Runtime session on the CPU, ``threads`` intra-op threads that sleep when
-    idle (spinning threads cost the other stages and the sinks on 2 cores)."""
+    """An ONNX Runtime InferenceSession on the CPU, ``threads`` intra-op threads that sleep
+    when idle (spinning threads cost the other stages and the sinks on 2 cores)."""
 
     def __init__(self, graph: Path, threads: int) -> None:
         import onnxruntime as ort
@@ -69,15 +69,15 @@ class OrtEngine:
         so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         so.log_severity_level = 3  # errors only: no notes on the user's console
         try:
-            self.session = ort.InferenceSession(str(graph), so, providers=["CPUExecutionProvider"])
+            self.ort = ort.InferenceSession(str(graph), so, providers=["CPUExecutionProvider"])
         except Exception as exc:  # a corrupt or foreign file in the cache
             raise RuntimeChoiceError(f"ONNX Runtime cannot load {graph}: {exc}") from None
-        self.input = self.session.get_inputs()[0].name
+        self.input = self.ort.get_inputs()[0].name
         self.graph = graph
         self.label = f"onnxruntime ({graph.name})"
 
     def __call__(self, frames: np.ndarray) -> list[np.ndarray]:
-        out = self.session.run(None, {self.input: np.ascontiguousarray(frames, np.uint8)})
+        out = self.ort.run(None, {self.input: np.ascontiguousarray(frames, np.uint8)})
         return [np.asarray(o, np.float32) for o in out]
 
 
