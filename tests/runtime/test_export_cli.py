@@ -56,3 +56,14 @@ def test_an_impossible_runtime_is_one_error_line(tmp_path: Path, capsys) -> None
     assert "torch does not run int8" in err and "Traceback" not in err
     assert main([*args, "--threads", "0"]) == 2
     assert "at least 1" in capsys.readouterr().err
+
+
+def test_the_evaluate_json_records_the_runtime(small_dataset: Path, tmp_path: Path) -> None:
+    want = choose()
+    for command, extra in (("evaluate-detector", []), ("evaluate-pose", ["--limit", "6"])):
+        out = tmp_path / f"{command}.json"
+        args = [command, "--data", str(small_dataset), "--split", "test", "--out", str(out)]
+        assert main([*args, *extra]) == 0
+        rt = json.loads(out.read_text())["runtime"]
+        assert (rt["backend"], rt["precision"]) == (want.backend, want.precision)
+        assert rt["cpu"]["model"] == want.cpu.model and not rt["emulated"]
