@@ -1,0 +1,57 @@
+"""Two predictions files of one split, e.g. two runtimes or precisions: each one's ours
+top-1 mAP and coverage, and the paired difference with a 95% interval that resamples
+whole scenes on both sides together.
+
+    python bench/paired_predictions.py DATA SPLIT A.csv B.csv [--bootstrap 2000]
+
+A and B are ``jenga-stream predict`` files of DATA/SPLIT (say ``--backend openvino
+--precision int8`` and ``--backend torch --precision fp32``); the difference is A - B.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from functools import partial
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from jenga_stream.dataset.reader import iter_split
+from jenga_stream.evaluation.errors import load_error_model
+from jenga_stream.evaluation.predictions import read_predictions
+from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference
+from jenga_stream.evaluation.strategies import ours
+
+
+def accumulate(data: Path, split: str, predictions: Path) -> MethodAccumulator:
+    ev = Evaluation(
+        load_error_model(data / "models"),
+        strategies={"ours_top1": partial(ours, k=1)},
+        oracle_pose={},
+    )
+    pred = read_predictions(predictions)
+    for truth in iter_split(data / split):
+        ev.update(truth, pred.get(truth.key))
+    return ev.accumulators["ours_top1"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("data", type=Path)
+    ap.add_argument("split")
+    ap.add_argument("a", type=Path)
+    ap.add_argument("b", type=Path)
+    ap.add_argument("--bootstrap", type=int, default=2000)
+    args = ap.parse_args()
+    acc = {p: accumulate(args.data, args.split, p) for p in (args.a, args.b)}
+    for p, a in acc.items():
+        s = a.compute(bootstrap=0)
+        print(f"{p}: ours top-1 mAP {s.map:.4f}, coverage {s.coverage:.3f} ({len(a)} images)")
+    d, lo, hi = paired_map_difference(acc[args.a], acc[args.b], bootstrap=args.bootstrap)
+    print(f"A - B: {d:+.4f}, paired 95% interval {lo:+.4f}..{hi:+.4f} (scenes resampled)")
+
+
+if __name__ == "__main__":
+    main()
