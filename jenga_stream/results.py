@@ -31,7 +31,7 @@ class Pick:
     track_id: int = -1  # identity across frames (streaming.tracker); -1 untracked
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class FrameResult:
     image_size: tuple[int, int]  # (width, height)
     camera_matrix: F64
@@ -52,6 +52,26 @@ class FrameResult:
     #: not computed
     contradicted_px: F64 | None = None
     unexplained_px: F64 | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self.detections)
+        per_candidate = {
+            "poses": len(self.poses.cam_from_obj),
+            "visible_px": len(self.visible_px),
+            "amodal_px": len(self.amodal_px),
+            "visib_ratio": len(self.visib_ratio),
+            "selection.heights": len(self.selection.heights),
+        }
+        for name, arr in (
+            ("track_ids", self.track_ids),
+            ("contradicted_px", self.contradicted_px),
+            ("unexplained_px", self.unexplained_px),
+        ):
+            if arr is not None:
+                per_candidate[name] = len(arr)
+        wrong = {k: v for k, v in per_candidate.items() if v != n}
+        if wrong:
+            raise ValueError(f"FrameResult of {n} detections has other lengths: {wrong}")
 
     def __len__(self) -> int:
         return len(self.detections)

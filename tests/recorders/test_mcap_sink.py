@@ -3,6 +3,7 @@ and what a reader can recover from a file whose writer never closed."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import re
@@ -425,18 +426,7 @@ def test_a_frame_without_gravity_is_still_strict_json(tmp_path: Path) -> None:
         "vision_only",
         SelectionConfig(),
     )
-    result = FrameResult(
-        result.image_size,
-        K,
-        result.detections,
-        result.poses,
-        result.visible_px,
-        result.amodal_px,
-        result.visib_ratio,
-        vision_only,
-        none,
-        result.timings_ms,
-    )
+    result = dataclasses.replace(result, camera_matrix=K, selection=vision_only, gravity=none)
     path = tmp_path / "nogravity.mcap"
     with McapSink(path) as sink:
         sink.write(camera_frame(0), result, none, {"gravity": float("nan")})

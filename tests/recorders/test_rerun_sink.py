@@ -403,16 +403,16 @@ def empty_result() -> FrameResult:
         {},
     )
     return FrameResult(
-        (W, H),
-        K,
-        Detections.empty(),
-        poses,
-        np.zeros(0),
-        np.zeros(0),
-        np.zeros(0),
-        sel,
-        None,
-        r.timings_ms,
+        image_size=(W, H),
+        camera_matrix=K,
+        detections=Detections.empty(),
+        poses=poses,
+        visible_px=np.zeros(0),
+        amodal_px=np.zeros(0),
+        visib_ratio=np.zeros(0),
+        selection=sel,
+        gravity=None,
+        timings_ms=r.timings_ms,
     )
 
 

@@ -40,7 +40,17 @@ def result_with(est: np.ndarray, picks_something: bool = True) -> FrameResult:
     g = GravityEstimate.from_up(UP)
     sel = select_poses(poses, ratios, g, BOX, SelectionConfig(steps=("vision",), k=1))
     det = Detections(np.zeros((n, 4), np.float32), np.full(n, 0.9, np.float32))
-    return FrameResult((640, 480), K, det, poses, np.ones(n), np.ones(n), ratios, sel, g, {})
+    return FrameResult(
+        image_size=(640, 480),
+        camera_matrix=K,
+        detections=det,
+        poses=poses,
+        visible_px=np.ones(n),
+        amodal_px=np.ones(n),
+        visib_ratio=ratios,
+        selection=sel,
+        gravity=g,
+    )
 
 
 def truth(graspable: list[bool]) -> FrameTruth:

@@ -54,7 +54,17 @@ def make_result(
     gravity = GravityEstimate.from_up(up)
     sel = select_poses(poses, ratios, gravity, BOX, cfg)
     det = Detections(np.zeros((n, 4), np.float32), np.full(n, 0.9, np.float32))
-    return FrameResult((640, 480), K, det, poses, np.ones(n), np.ones(n), ratios, sel, gravity, {})
+    return FrameResult(
+        image_size=(640, 480),
+        camera_matrix=K,
+        detections=det,
+        poses=poses,
+        visible_px=np.ones(n),
+        amodal_px=np.ones(n),
+        visib_ratio=ratios,
+        selection=sel,
+        gravity=gravity,
+    )
 
 
 def camera(i: int) -> np.ndarray:
