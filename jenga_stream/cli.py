@@ -521,7 +521,14 @@ def _one_line(text: str) -> str:
     return out
 
 
+def _warning_line(message: Warning | str, category: type[Warning], *_: object, **__: object) -> str:
+    return f"jenga-stream: warning: {message}\n"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    import warnings
+
+    warnings.formatwarning = _warning_line  # one line on stderr, no source excerpt
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -115,7 +115,8 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
                 crop_size=size,
                 images=args.calibration_images,
             )
-            q_out = args.out or WEIGHTS_DIR
+            shipped = args.detector_weights is None and args.pose_weights is None
+            q_out = args.out or (WEIGHTS_DIR if shipped else cache_dir())
             record = split_record(split, len(cal.detector))
             for fp32, weights_id, inputs, role in (
                 (a, det.weights_id, cal.detector, "detector"),

@@ -48,6 +48,9 @@ class Runtime:
     threads: int
     cpu: CpuCapability = field(compare=False)
     reason: str = field(default="", compare=False)  # why: auto's rule, or "requested"
+    #: the precision is auto's pick: a network without an int8 graph (weights other than
+    #: the shipped ones) then runs fp32 on the same backend, with a warning
+    auto_precision: bool = field(default=False, compare=False)
 
     @property
     def emulated(self) -> bool:
@@ -114,10 +117,12 @@ def choose(
         return Runtime(backend, precision, n, cpu, "requested")
     if backend == "auto" and precision == "auto":
         if available(best_backend):
-            return Runtime(best_backend, best_precision, n, cpu, f"auto: measured for {cpu.kind}")
+            why = f"auto: measured for {cpu.kind}"
+            return Runtime(best_backend, best_precision, n, cpu, why, auto_precision=True)
         b = next(b for b in PREFERENCE if available(b))
         p = _torch_precision(cpu) if b == "torch" else "fp32"
-        return Runtime(b, p, n, cpu, f"auto: {best_backend} not installed")
+        why = f"auto: {best_backend} not installed"
+        return Runtime(b, p, n, cpu, why, auto_precision=True)
     if backend == "auto":  # a precision asked for: the best installed backend that runs it
         order = (best_backend, *PREFERENCE)
         runs = [b for b in order if precision in SUPPORTED[b] and available(b)]
@@ -129,7 +134,8 @@ def choose(
     p = best_precision if best_precision in SUPPORTED[backend] else "fp32"
     if backend == "torch":
         p = _torch_precision(cpu)
-    return Runtime(backend, p, n, cpu, f"requested {backend}; auto precision")
+    why = f"requested {backend}; auto precision"
+    return Runtime(backend, p, n, cpu, why, auto_precision=True)
 
 
 def from_spec(spec: str, threads: int | None = None) -> Runtime:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import sys
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
@@ -151,6 +152,19 @@ def _signal_stack_kept() -> Iterator[None]:
 _SS_DISABLE = 2  # <signal.h>
 
 
+class RuntimeFallback(UserWarning):
+    """A network runs on another precision than the runtime's auto pick (no int8 graph)."""
+
+
+def int8_graph(weights_id: str) -> Path | None:
+    """The int8 graph of these weights: shipped beside them, or made into the cache."""
+    name = graph_name(weights_id, "int8")
+    for folder in (WEIGHTS_DIR, cache_dir()):
+        if (folder / name).is_file():
+            return folder / name
+    return None
+
+
 def onnx_graph(
     model: nn.Module,
     weights_id: str,
@@ -165,9 +179,9 @@ def onnx_graph(
     crops by ``jenga-stream export --int8``; it cannot be made without the data)."""
     name = graph_name(weights_id, precision)
     if precision == "int8":
-        for folder in (WEIGHTS_DIR, cache_dir()):
-            if (folder / name).is_file():
-                return folder / name
+        found = int8_graph(weights_id)
+        if found is not None:
+            return found
         raise RuntimeChoiceError(
             f"no int8 graph for {weights_id} ({name}); make one with "
             "jenga-stream export --int8 --data DIR, or run --precision fp32"
@@ -199,10 +213,19 @@ def graph_engine(
     outputs: Sequence[str] | None = None,
 ) -> OrtEngine | OpenVinoEngine:
     """The ONNX Runtime or OpenVINO engine of these weights (``runtime.backend``)."""
+    precision = runtime.precision
+    if precision == "int8" and runtime.auto_precision and int8_graph(weights_id) is None:
+        warnings.warn(
+            f"no int8 graph for {weights_id}: it runs fp32 on {runtime.backend} "
+            "(jenga-stream export --int8 --data DIR, given these weights, makes one)",
+            RuntimeFallback,
+            stacklevel=3,
+        )
+        precision = "fp32"
     graph = onnx_graph(
         model,
         weights_id,
-        runtime.precision,
+        precision,
         height=height,
         width=width,
         outputs=outputs,

@@ -153,3 +153,26 @@ print("delivered", len(got))
     )
     assert done.returncode == 0, done.stderr[-2000:]
     assert "delivered 3" in done.stdout
+
+
+def test_other_weights_without_an_int8_graph_run_fp32_under_auto(tmp_path: Path) -> None:
+    import dataclasses
+
+    import torch
+
+    from jenga_stream.pose.infer import WEIGHTS
+    from jenga_stream.runtime.cpu import CpuCapability
+    from jenga_stream.runtime.engines import RuntimeFallback
+
+    blob = torch.load(WEIGHTS, map_location="cpu", weights_only=True)
+    blob["meta"] = {**blob["meta"], "note": "retrained"}  # other bytes: another weights id
+    other = tmp_path / "mine.pt"
+    torch.save(blob, other)
+    avx2 = CpuCapability("AMD EPYC", ("avx2", "fma"), 2, "AVX2", None, False)
+    rt = choose(cpu=avx2)
+    assert rt.precision == "int8" and rt.auto_precision
+    with pytest.warns(RuntimeFallback, match="no int8 graph for mine-"):
+        est = PoseEstimator(other, runtime=rt)
+    assert ".fp32." in est.engine.label
+    with pytest.raises(RuntimeChoiceError, match="no int8 graph"):  # asked for: refused
+        PoseEstimator(other, runtime=dataclasses.replace(rt, auto_precision=False))
