@@ -229,9 +229,10 @@ def _cmd_predict(args: argparse.Namespace) -> int:
         pipeline = Pipeline(Detector(args.detector_weights, runtime=rt), pose)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    summary = predict_split(
-        split_dir, args.out, pipeline, limit=args.limit, progress=not args.no_progress
-    )
+    with pipeline:  # its decoding threads stop with the command
+        summary = predict_split(
+            split_dir, args.out, pipeline, limit=args.limit, progress=not args.no_progress
+        )
     print(
         f"wrote {summary['rows']} hypotheses for {summary['images']} images to {args.out} "
         f"({summary['ms_per_frame_p50']:.0f} ms/frame p50; weights {pipeline.versions})"
@@ -457,7 +458,8 @@ def _cmd_evaluate_pose(args: argparse.Namespace) -> int:
             detect = Detector(runtime=rt)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    result = evaluate_pose(args.data, args.split, estimator, detect, limit=args.limit)
+    with estimator:
+        result = evaluate_pose(args.data, args.split, estimator, detect, limit=args.limit)
     result["runtime"] = rt.to_dict()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1) + "\n")

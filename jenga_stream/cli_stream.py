@@ -203,6 +203,8 @@ def _run(args: argparse.Namespace, source: Any, pipeline: Any, sinks: list[Any])
         )
     except SinkFailure as exc:  # the outputs are closed with the frames written before it
         raise StreamError(f"a sink failed: {exc}; the outputs keep the frames before") from None
+    finally:
+        pipeline.close()  # the pose stage's decoding threads
     print(summary.text())
     for p in (args.rrd, args.mcap):
         if p is not None:

@@ -52,6 +52,16 @@ class Pipeline:
         self.box = ObjectBox.from_vertices(self.model.vertices)
         self.selection = selection or SelectionConfig()
 
+    def close(self) -> None:
+        """Stop the pose stage's decoding threads (the pipeline still works after)."""
+        self.pose.close()
+
+    def __enter__(self) -> Pipeline:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     @property
     def runtime(self) -> Runtime:
         """What runs the networks (the detector's and the pose stage's are one choice)."""

@@ -104,6 +104,18 @@ class PoseEstimator:
         source.pop("name", None)
         self.object_model: ObjectModel = model_from_source(source)
 
+    def close(self) -> None:
+        """Stop the decoding threads (they start again at the next frame)."""
+        pool, self._pool = self._pool, None
+        if pool is not None:
+            pool.shutdown(wait=True)
+
+    def __enter__(self) -> PoseEstimator:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     @classmethod
     def with_refinements(
         cls, weights: Path | None = None, *, soft: bool = True, area: bool = False, **kw: Any

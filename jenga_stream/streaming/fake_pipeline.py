@@ -64,6 +64,9 @@ class FakePipeline:
             [cam_from_world @ make_transform(rot_z(0.1), t) for t in BRICKS_WORLD]
         )
 
+    def close(self) -> None:
+        """As Pipeline.close: this pipeline starts no threads."""
+
     @property
     def versions(self) -> dict[str, str]:
         return {"detector": self.detector.weights_id, "pose": self.pose.weights_id}

@@ -1,5 +1,6 @@
 """The shipped pose weights recover poses and masks on freshly rendered images."""
 
+import threading
 from pathlib import Path
 
 import cv2
@@ -70,7 +71,14 @@ def test_threaded_decoding_gives_the_serial_result(small_dataset: Path) -> None:
         np.stack([i.box for i in insts]).astype(np.float32), np.ones(len(insts), np.float32)
     )
     serial = PoseEstimator(decode_threads=1)(rgb, insts[0].camera_matrix, boxes)
-    threaded = PoseEstimator(decode_threads=2)(rgb, insts[0].camera_matrix, boxes)
+    with PoseEstimator(decode_threads=2) as est:
+        threaded = est(rgb, insts[0].camera_matrix, boxes)
+        threads = [t for t in threading.enumerate() if t.name.startswith("pose-decode")]
+        assert len(threads) == 2
+    assert not any(t.is_alive() for t in threads)  # closed with the block
+    again = est(rgb, insts[0].camera_matrix, boxes)  # and it starts them again
+    est.close()
+    np.testing.assert_array_equal(again.cam_from_obj, threaded.cam_from_obj)
     np.testing.assert_array_equal(serial.cam_from_obj, threaded.cam_from_obj)
     np.testing.assert_array_equal(serial.masks, threaded.masks)
     np.testing.assert_array_equal(serial.codes, threaded.codes)
