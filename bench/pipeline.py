@@ -17,14 +17,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import numpy as np
+from frames import crowded_frames
 
-from jenga_stream.dataset.reader import iter_split
-from jenga_stream.detector.data import load_rgb
 from jenga_stream.detector.infer import Detector
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pipeline import Pipeline
@@ -43,21 +44,8 @@ def main() -> None:
     p.add_argument("--detector-weights", type=Path, default=None)
     p.add_argument("--pose-weights", type=Path, default=None)
     args = p.parse_args()
-    frames = []
-    try:
-        truths = list(iter_split(args.data))  # ground truth only: JSON, no images
-    except FileNotFoundError as exc:  # the split was not generated here
-        raise SystemExit(f"bench/pipeline.py: {exc} (jenga-stream generate)") from None
-    for truth in truths:
-        n_vis = int((truth.visib_fract > 0).sum())
-        if args.min_bricks <= n_vis <= args.max_bricks and truth.up_cam is not None:
-            path = args.data / f"{truth.scene_id:06d}" / "rgb" / f"{truth.im_id:06d}.jpg"
-            frames.append((load_rgb(path), truth.camera_matrix, truth.up_cam, n_vis))
-        if len(frames) >= args.frames:
-            break
-    if not frames:
-        raise SystemExit(f"no frame of {args.data} has {args.min_bricks}-{args.max_bricks} bricks")
-    vis = [f[3] for f in frames]
+    frames = crowded_frames(args.data, args.frames, args.min_bricks, args.max_bricks)
+    vis = [f.visible_bricks for f in frames]
     print(f"# {len(frames)} frames, {min(vis)}-{max(vis)} visible bricks (GT), 640x480")
     auto, fp32 = choose(), choose("torch", "fp32")
     print(f"# CPU {auto.cpu.describe()}")
@@ -72,10 +60,10 @@ def main() -> None:
         pipe = Pipeline(Detector(args.detector_weights, runtime=rt), pose)
         times: dict[str, list[float]] = {s: [] for s in STAGES}
         dets, picks = [], []
-        for rgb, k, up, _ in frames:
-            g = GravityEstimate.from_up(up)
-            pipe(rgb, k, g)  # warm-up on this frame
-            r = pipe(rgb, k, g)
+        for f in frames:
+            g = GravityEstimate.from_up(f.up_cam)
+            pipe(f.rgb, f.camera_matrix, g)  # warm-up on this frame
+            r = pipe(f.rgb, f.camera_matrix, g)
             for s in STAGES:
                 times[s].append(r.timings_ms[s])
             dets.append(len(r))

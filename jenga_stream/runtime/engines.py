@@ -222,29 +222,18 @@ def graph_engine(
             stacklevel=3,
         )
         precision = "fp32"
-    graph = onnx_graph(
-        model,
-        weights_id,
-        precision,
-        height=height,
-        width=width,
-        outputs=outputs,
-    )
+
+    def graph() -> Path:
+        return onnx_graph(model, weights_id, precision, height=height, width=width, outputs=outputs)
+
     make = OpenVinoEngine if runtime.backend == "openvino" else OrtEngine
+    path = graph()
     try:
-        return make(graph, runtime.threads)
+        return make(path, runtime.threads)
     except RuntimeChoiceError:
-        if runtime.precision != "fp32":
+        if precision != "fp32":  # a shipped int8 graph is not re-made here
             raise
         # a cached export that does not load (truncated by a killed process, a foreign
         # file): exported again, once
-        graph.unlink(missing_ok=True)
-        graph = onnx_graph(
-            model,
-            weights_id,
-            "fp32",
-            height=height,
-            width=width,
-            outputs=outputs,
-        )
-        return make(graph, runtime.threads)
+        path.unlink(missing_ok=True)
+        return make(graph(), runtime.threads)

@@ -49,19 +49,15 @@ def calibration_inputs(
     """The first ``images`` images of a BOP split: each resized for the detector, and
     crops around the visible boxes of its bricks at least ``min_visib`` visible (what the
     pose stage is trained on), in batches."""
-    from jenga_stream.pose.samples import read_instances
+    from jenga_stream.pose.samples import by_image, read_instances
 
-    by_image: dict[Path, list[np.ndarray]] = {}
-    for inst in read_instances(split_dir, min_visib=min_visib):
-        if inst.rgb_path not in by_image and len(by_image) >= images:
-            break
-        by_image.setdefault(inst.rgb_path, []).append(inst.box)
+    groups = list(by_image(read_instances(split_dir, min_visib=min_visib)).values())[:images]
     frames, crops = [], []
-    for path, boxes in by_image.items():
-        rgb = load_rgb(path)
+    for insts in groups:
+        rgb = load_rgb(insts[0].rgb_path)
         net, _, _ = resize_for_network(rgb, detector_size, resize)
         frames.append(net[None])
-        crops += [crop(rgb, RoI.around(b), crop_size) for b in boxes]
+        crops += [crop(rgb, RoI.around(i.box), crop_size) for i in insts]
     if not frames:
         raise ValueError(f"{split_dir} has no images with bricks to calibrate on")
     batches = [
