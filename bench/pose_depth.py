@@ -87,7 +87,6 @@ def main() -> None:
         r_g = np.stack([i.cam_from_obj[:3, :3] for i in insts])
         t_g = np.stack([i.cam_from_obj[:3, 3] for i in insts])
         visib = np.array([i.visib for i in insts])
-        windows = [r.window(rgb.shape[1], rgb.shape[0]) for r in poses.rois]
         t0 = time.perf_counter()  # the shipped setting's cost
         depth_scales(
             est.object_model,
@@ -96,7 +95,6 @@ def main() -> None:
             poses.masks,
             k_mat,
             AreaDepthConfig(),
-            windows,
         )
         secs += time.perf_counter() - t0
         for s, setting in enumerate(SETTINGS):
@@ -108,7 +106,6 @@ def main() -> None:
                 poses.masks,
                 k_mat,
                 cfg,
-                windows,
             )
             r_e, t_e = poses.cam_from_obj[:, :3, :3], poses.cam_from_obj[:, :3, 3] * scale[:, None]
             for j in range(len(insts)):

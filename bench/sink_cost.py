@@ -3,9 +3,9 @@
     python bench/sink_cost.py [--recording recordings/sample.mcap] [--frames 45]
 
 The pipeline runs once over the recording; then, per frame, p50 / p90 of:
-- the hand-off to the sink process: building and pickling the message that crosses
-  to the child (what the pipeline's process pays), and its size;
-- the child's side: unpickling it back into what the sinks read;
+- the hand-off to the sink process: pickling the message that crosses to the child
+  (what the pipeline's process pays), and its size;
+- the child's side: unpickling it back into the record the sinks read;
 - each sink's own ``write`` (Rerun to an .rrd, the annotated MCAP), in this process.
 """
 
@@ -26,7 +26,7 @@ from jenga_stream.gravity import GravityFilter
 from jenga_stream.pipeline import Pipeline
 from jenga_stream.runtime.cpu import probe
 from jenga_stream.streaming.mcap_source import McapSource
-from jenga_stream.streaming.sink_process import pack, unpack
+from jenga_stream.streaming.record import FrameRecord
 from recorders.mcap_sink import McapSink
 from recorders.rerun_sink import RerunSink
 
@@ -50,22 +50,20 @@ def main() -> None:
             grav.update(frame.imu.t_ns, frame.imu.acc, frame.imu.gyro)
             g = grav.estimate(frame.t_ns, frame.cam_from_imu)
             result = pipe(frame.rgb, frame.camera_matrix, g)
-            items.append((frame, result, g, {"gravity": 0.2, **result.timings_ms}))
+            items.append(FrameRecord(frame, g, result, {"gravity": 0.2, **result.timings_ms}))
             if len(items) >= args.frames:
                 break
         ex = pipe.box.extents
         extents = (float(ex[0]), float(ex[1]), float(ex[2]))
         bits = pipe.pose.config.model.bits
-    n_bricks = np.mean([len(r) for _, r, _, _ in items])
+    n_bricks = np.mean([len(r.result) for r in items if r.result is not None])
     print(f"# {args.recording}: {len(items)} frames, {n_bricks:.1f} detections a frame")
     send, size, receive = [], [], []
-    for frame, result, g, timings in items:
+    for record in items:
         t0 = time.perf_counter()
-        lean, packed = pack(result)
-        blob = pickle.dumps(("write", (frame, lean, packed, g, dict(timings))), protocol=5)
+        blob = pickle.dumps(("write", (record,)), protocol=5)  # what SinkProcess.write queues
         t1 = time.perf_counter()
-        _, (_, r2, p2, _, _) = pickle.loads(blob)
-        unpack(r2, p2)
+        pickle.loads(blob)
         t3 = time.perf_counter()
         send.append(1000 * (t1 - t0))
         receive.append(1000 * (t3 - t1))
@@ -73,7 +71,7 @@ def main() -> None:
     print("figure                                   p50      p90")
     print(f"hand-off to the sink process, ms     {p50_p90(send)}")
     print(f"message to the sink process, KiB     {p50_p90(size)}")
-    print(f"unpacking in the sink process, ms    {p50_p90(receive)}")
+    print(f"unpickling in the sink process, ms    {p50_p90(receive)}")
     with tempfile.TemporaryDirectory() as tmp:
         for name, sink in (
             (
@@ -86,9 +84,9 @@ def main() -> None:
             ),
         ):
             ms = []
-            for frame, result, g, timings in items:
+            for record in items:
                 t0 = time.perf_counter()
-                sink.write(frame, result, g, timings)
+                sink.write(record)
                 ms.append(1000 * (time.perf_counter() - t0))
             sink.close()
             print(f"{name:<36} {p50_p90(ms[1:])}")

@@ -32,6 +32,7 @@ import numpy as np
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from jenga_stream.streaming.frames import CameraFrame, ImuSamples
+from jenga_stream.streaming.sink import FrameList
 
 EPOCH_NS = 1_767_225_600_000_000_000
 
@@ -172,7 +173,7 @@ def soak(
                 )
 
     print(f"soak: {recording} through {kind} and {names}; RSS {rss_mb():.1f} MB", flush=True)
-    summary = Runner(frames(), pipeline, sinks, progress=False).run(max_frames)  # type: ignore[arg-type]
+    summary = Runner(FrameList(frames()), pipeline, sinks, progress=False).run(max_frames)
     closed = rss_mb()
     print(summary.text())
     base = next((r for k, r in samples if k == warmup), None)

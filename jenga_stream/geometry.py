@@ -171,14 +171,3 @@ def matrix_from_quat_xyzw(q: ArrayLike) -> F64:
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
     )
-
-
-def world_from_camera_rotation(up_cam: ArrayLike) -> F64:
-    """A gravity-aligned ``world_from_cam`` rotation (world z = up) for display: world x is
-    the camera's x axis made horizontal (or its z axis when x points along gravity)."""
-    z = np.asarray(up_cam, dtype=np.float64) / np.linalg.norm(up_cam)
-    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
-    if np.linalg.norm(x) < 1e-3:
-        x = np.array([0.0, 0.0, 1.0]) - z[2] * z
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(z, x), z])

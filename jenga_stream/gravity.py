@@ -27,8 +27,13 @@ class GravityEstimate:
         up = np.asarray(up_cam, dtype=np.float64).reshape(3)
         norm = float(np.linalg.norm(up))
         if not np.isfinite(norm) or norm < 1e-9:
-            return GravityEstimate(np.full(3, np.nan), False, np.inf, "up-vector has no direction")
+            return GravityEstimate.unknown("up-vector has no direction")
         return GravityEstimate(up / norm, True, sigma_rad)
+
+    @staticmethod
+    def unknown(reason: str) -> GravityEstimate:
+        """No estimate at all (no direction), and why."""
+        return GravityEstimate(np.full(3, np.nan), False, math.inf, reason)
 
     @property
     def usable_up(self) -> NDArray[np.float64] | None:
@@ -182,7 +187,7 @@ class GravityFilter:
         """The estimate at an image's capture time, in the camera frame."""
         c = self.cfg
         if self.u is None or self.t_ns is None:
-            return GravityEstimate(np.full(3, np.nan), False, math.inf, "no usable IMU sample yet")
+            return GravityEstimate.unknown("no usable IMU sample yet")
         gap = (int(t_ns) - self.t_ns) * 1e-9
         sigma = math.sqrt(self.p) + c.gyro_bias * max(gap, 0.0)
         up = np.asarray(cam_from_imu, dtype=np.float64)[:3, :3] @ np.array(self.u)

@@ -24,7 +24,6 @@ from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import Selection, SelectionConfig, select
 from jenga_stream.selection.silhouette import (
     amodal_counts,
-    mask_areas,
     mask_disagreement,
     silhouette_rows,
     visibility_ratios,
@@ -88,8 +87,7 @@ class Pipeline:
         t1 = time.perf_counter()
         poses = self.pose(rgb, k, det)
         t2 = time.perf_counter()
-        windows = [r.window(w, h) for r in poses.rois]  # each mask is zero outside its RoI
-        visible = mask_areas(poses.masks, windows)
+        visible = poses.masks.areas()
         rows = silhouette_rows(self.model, poses.cam_from_obj, k, w, h)  # one raster, two uses
         amodal = amodal_counts(self.model, poses.cam_from_obj, k, w, h, rows=rows)
         ratio = visibility_ratios(visible, amodal)
@@ -99,7 +97,6 @@ class Pipeline:
             poses.masks,
             k,
             use=poses.ok & np.isfinite(ratio),
-            windows=windows,
             rows=rows,
             areas=visible,
         )

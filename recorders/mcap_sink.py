@@ -1,14 +1,15 @@
 """The annotated output MCAP, in Foxglove schemas (protobuf), for review in Foxglove or Rerun.
 
-Topics (frame ids: ``camera`` = colour optical frame, ``world`` = gravity-aligned,
-z up, origin at the camera; quaternions x, y, z, w):
+Topics (frame ids: ``camera`` = colour optical frame, ``world`` = the 3D frame the Rerun
+sink draws in too, recorders/world.py: z up along gravity, x along the bricks' rows,
+origin at the median brick and the camera's height; quaternions x, y, z, w):
 
     /camera/image            foxglove.CompressedImage   the input frame (JPEG)
     /camera/calibration      foxglove.CameraCalibration K of the frame
     /pipeline/annotations    foxglove.ImageAnnotations  boxes coloured by fate + labels
     /pipeline/masks          foxglove.CompressedImage   visible masks coloured by fate (PNG)
     /pipeline/codes          foxglove.CompressedImage   mosaic of the surface-code images (PNG)
-    /tf                      foxglove.FrameTransforms   world <- camera (from gravity)
+    /tf                      foxglove.FrameTransforms   world <- camera
     /pipeline/scene          foxglove.SceneUpdate       a cube per pose hypothesis, arrows at picks
     /pipeline/picks          foxglove.PosesInFrame      the picks, ranked, in the camera frame
     /pipeline/result         JSON                       the whole per-frame result
@@ -71,15 +72,13 @@ from foxglove.messages import (
     Vector3,
 )
 
-from jenga_stream.geometry import quat_xyzw, quats_xyzw, world_from_camera_rotation
-from jenga_stream.gravity import GravityEstimate
+from jenga_stream.geometry import quat_xyzw, quats_xyzw
+from jenga_stream.objects import NF_SIZE_M
 from jenga_stream.results import FrameResult
-from jenga_stream.streaming.frames import CameraFrame
+from jenga_stream.streaming.record import FrameRecord
 from recorders.renderings import pngs
-from recorders.style import (
-    FATE_LABELS,
-    fate_colour,
-)
+from recorders.style import candidate_label, fate_colour, log_level, pick_label
+from recorders.world import centred_box, drawn, world_frame
 
 RESULT_SCHEMA = {
     "title": "jenga.FrameResult",
@@ -97,6 +96,16 @@ RESULT_SCHEMA = {
 
 #: turns +x onto +z (about y by -90 degrees): an arrow posed with it points along object +z
 _X_TO_Z = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]])
+
+
+#: recorders.style.LEVELS -> Foxglove's
+_LOG_LEVELS = {
+    "DEBUG": LogLevel.Debug,
+    "INFO": LogLevel.Info,
+    "WARN": LogLevel.Warning,
+    "ERROR": LogLevel.Error,
+    "CRITICAL": LogLevel.Fatal,
+}
 
 
 def _ts(t_ns: int) -> Any:
@@ -129,27 +138,22 @@ def _strict_json(value: Any) -> Any:
     return value
 
 
-def result_record(
-    frame: CameraFrame,
-    result: FrameResult | None,
-    gravity: GravityEstimate | None,
-    timings: Mapping[str, float],
-) -> dict[str, Any]:
+def result_record(record: FrameRecord) -> dict[str, Any]:
     """The per-frame result as plain JSON (metres, radians, ns; matrices row-major).
     A NaN may remain: :func:`result_json` makes it strict."""
+    frame, result, gravity = record.frame, record.result, record.gravity
     rec: dict[str, Any] = {
         "t_ns": int(frame.t_ns),
         "frame": int(frame.index),
         "skipped": result is None,
     }
-    if gravity is not None:
-        rec["gravity"] = {
-            "up_cam": [float(v) for v in gravity.up_cam],
-            "valid": bool(gravity.valid),
-            "sigma_deg": float(np.rad2deg(gravity.sigma_rad)),
-            "reason": gravity.reason,
-        }
-    rec["timings_ms"] = {k: round(float(v), 3) for k, v in timings.items()}
+    rec["gravity"] = {
+        "up_cam": [float(v) for v in gravity.up_cam],
+        "valid": bool(gravity.valid),
+        "sigma_deg": float(np.rad2deg(gravity.sigma_rad)),
+        "reason": gravity.reason,
+    }
+    rec["timings_ms"] = {k: round(float(v), 3) for k, v in record.timings_ms.items()}
     if result is None:
         return rec
     sel, p = result.selection, result.poses
@@ -198,15 +202,10 @@ def result_record(
     return rec
 
 
-def result_json(
-    frame: CameraFrame,
-    result: FrameResult | None,
-    gravity: GravityEstimate | None,
-    timings: Mapping[str, float],
-) -> bytes:
+def result_json(record: FrameRecord) -> bytes:
     """:func:`result_record` as strict JSON (a NaN is ``null``): one ``dumps`` when
     there is no NaN (the usual frame), the NaN pass and a second one otherwise."""
-    rec = result_record(frame, result, gravity, timings)
+    rec = result_record(record)
     try:
         return _dumps(rec)
     except ValueError:
@@ -224,13 +223,14 @@ class McapSink:
         path: Path,
         *,
         metadata: Mapping[str, str] | None = None,
-        object_extents: tuple[float, float, float] = (0.24, 0.115, 0.071),
+        object_extents: tuple[float, float, float] = NF_SIZE_M,
         code_bits: int = 17,
         chunk_size: int = 1 << 20,
         flush_s: float = 0.5,
         jpeg_quality: int = 90,
         background_flush: bool = True,
     ) -> None:
+        self.box = centred_box(object_extents)
         self.path = Path(path)
         if self.path.exists():
             raise FileExistsError(f"{self.path} exists; choose another output file")
@@ -258,7 +258,6 @@ class McapSink:
         self.log = LogChannel("/diagnostics", context=c)
         if metadata:
             self.writer.write_metadata("jenga-stream", {k: str(v) for k, v in metadata.items()})
-        self.extents = object_extents
         self.bits = code_bits
         self.flush_s = flush_s
         self.quality = jpeg_quality
@@ -300,28 +299,17 @@ class McapSink:
             raise ValueError("image encoding failed")
         return buf.tobytes()
 
-    def write(
-        self,
-        frame: CameraFrame,
-        result: FrameResult | None,
-        gravity: GravityEstimate | None,
-        timings_ms: Mapping[str, float],
-    ) -> None:
+    def write(self, record: FrameRecord) -> None:
         with self._lock:
             if self.closed:
                 raise ValueError(f"{self.path}: the sink is closed")
-            self._write(frame, result, gravity, timings_ms)
+            self._write(record)
             self.frames += 1
             self._dirty = True
             self._flush_if_due()
 
-    def _write(
-        self,
-        frame: CameraFrame,
-        result: FrameResult | None,
-        gravity: GravityEstimate | None,
-        timings_ms: Mapping[str, float],
-    ) -> None:
+    def _write(self, record: FrameRecord) -> None:
+        frame, result = record.frame, record.result
         t = int(frame.t_ns)
         ts = _ts(t)
         w, h = frame.size
@@ -350,29 +338,28 @@ class McapSink:
             ),
             log_time=t,
         )
-        up = None if gravity is None else gravity.usable_up
-        if up is None and gravity is not None and np.all(np.isfinite(gravity.up_cam)):
-            up = gravity.up_cam  # for display only, even when not trusted
-        if up is not None:
-            q = quat_xyzw(world_from_camera_rotation(up))
-            self.tf.log(
-                FrameTransforms(
-                    transforms=[
-                        FrameTransform(
-                            timestamp=ts,
-                            parent_frame_id="world",
-                            child_frame_id="camera",
-                            translation=Vector3(x=0.0, y=0.0, z=0.0),
-                            rotation=Quaternion(
-                                x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])
-                            ),
-                        )
-                    ]
-                ),
-                log_time=t,
-            )
-        self.result.log(result_json(frame, result, gravity, timings_ms), log_time=t)
+        world = world_frame(result, record.gravity, self.box)
+        q = quat_xyzw(world.world_from_cam)  # the camera's pose in the world: p_w = R p_c + c
+        c = world.camera_position
+        self.tf.log(
+            FrameTransforms(
+                transforms=[
+                    FrameTransform(
+                        timestamp=ts,
+                        parent_frame_id="world",
+                        child_frame_id="camera",
+                        translation=Vector3(x=float(c[0]), y=float(c[1]), z=float(c[2])),
+                        rotation=Quaternion(
+                            x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3])
+                        ),
+                    )
+                ]
+            ),
+            log_time=t,
+        )
+        self.result.log(result_json(record), log_time=t)
         if result is not None:
+            rank = {int(i): r for r, i in enumerate(result.selection.picks)}
             boxes, texts = [], []
             for i in range(len(result)):
                 x0, y0, x1, y1 = (float(v) for v in result.detections.xyxy[i])
@@ -392,25 +379,26 @@ class McapSink:
                         thickness=3.0 if reason == "" else 1.5,
                     )
                 )
-                r = result.visib_ratio[i]
+                label = candidate_label(
+                    i, reason, rank.get(i), result.visib_ratio[i], result.heights[i]
+                )
                 texts.append(
                     TextAnnotation(
                         timestamp=ts,
                         position=Point2(x=x0, y=max(y0 - 2.0, 0.0)),
-                        text=f"#{i} {FATE_LABELS.get(reason, reason)} r={r:.2f}"
-                        if np.isfinite(r)
-                        else f"#{i} {FATE_LABELS.get(reason, reason)}",
+                        text=label,
                         font_size=12.0,
                         text_color=col,
                         background_color=_colour((0, 0, 0), 0.6),
                     )
                 )
             self.annotations.log(ImageAnnotations(points=boxes, texts=texts), log_time=t)
+            images = pngs(result, self.bits)
             self.masks.log(
                 CompressedImage(
                     timestamp=ts,
                     frame_id="camera",
-                    data=pngs(result, self.bits).masks,
+                    data=images.masks,
                     format="png",
                 ),
                 log_time=t,
@@ -419,7 +407,7 @@ class McapSink:
                 CompressedImage(
                     timestamp=ts,
                     frame_id="codes",
-                    data=pngs(result, self.bits).codes,
+                    data=images.codes,
                     format="png",
                 ),
                 log_time=t,
@@ -435,12 +423,10 @@ class McapSink:
             )
 
     def _scene(self, result: FrameResult, ts: Any, t: int) -> None:
-        sx, sy, sz = self.extents
+        sx, sy, sz = (float(v) for v in self.box.extents)
         cubes = []
         quats = quats_xyzw(result.poses.cam_from_obj[:, :3, :3])  # one vectorised pass
-        for i in range(len(result)):
-            if not result.poses.ok[i]:
-                continue
+        for i in drawn(result):
             reason = result.selection.reasons[i]
             cubes.append(
                 CubePrimitive(
@@ -471,8 +457,7 @@ class McapSink:
                     font_size=14.0,
                     scale_invariant=True,
                     color=_colour((255, 255, 255)),
-                    text=f"pick {pk.rank + 1} h={pk.height_m:.3f} m"
-                    + (f" id {pk.track_id}" if pk.track_id >= 0 else ""),
+                    text=pick_label(pk.rank, pk.index, pk.height_m, pk.track_id),
                 )
             )
         self.scene.log(
@@ -492,12 +477,7 @@ class McapSink:
         )
 
     def diagnostic(self, t_ns: int, level: str, text: str) -> None:
-        lv = {
-            "debug": LogLevel.Debug,
-            "info": LogLevel.Info,
-            "warning": LogLevel.Warning,
-            "error": LogLevel.Error,
-        }.get(level, LogLevel.Info)
+        lv = _LOG_LEVELS[log_level(level)]
         with self._lock:
             if self.closed:  # a note from a shutdown path after the file was finalised
                 return

@@ -66,21 +66,15 @@ def fate_classes(reasons: tuple[str, ...]) -> NDArray[np.uint8]:
 def fate_label_image(
     result: FrameResult, reasons: tuple[str, ...], width: int, height: int
 ) -> NDArray[np.uint8]:
-    """(H, W) class ids of the visible masks (0 = background), picks painted last.
-
-    Only each mask's RoI window is touched: the pose stage pastes masks into that
-    window and nowhere else, and a full-image pass per mask would cost ~10 ms."""
+    """(H, W) class ids of the visible masks (0 = background), picks painted last; each
+    mask touches only its RoI window."""
     labels = np.zeros((height, width), np.uint8)
-    masks, rois = result.poses.masks, result.poses.rois
+    masks = result.poses.masks
     rank = {r: k for k, r in enumerate(DRAW_ORDER)}
-    order = sorted(range(len(masks)), key=lambda i: rank.get(reasons[i], -1))
-    for i in order:
-        ys, xs = (slice(0, height), slice(0, width))
-        if len(rois) == len(masks):
-            xa, ya, xb, yb = rois[i].window(width, height)
-            xs, ys = slice(xa, max(xb, xa)), slice(ya, max(yb, ya))
-        window = labels[ys, xs]
-        window[masks[i][ys, xs]] = FATE_CLASS.get(reasons[i], OTHER_CLASS)
+    for i in sorted(range(len(masks)), key=lambda i: rank.get(reasons[i], -1)):
+        xa, ya, xb, yb = masks.windows[i]
+        if masks.crops[i].size:
+            labels[ya:yb, xa:xb][masks.crops[i]] = FATE_CLASS.get(reasons[i], OTHER_CLASS)
     return labels
 
 

@@ -3,8 +3,8 @@
 Usage::
 
     with RerunSink(Path("out.rrd"), object_extents=tuple(pipeline.box.extents)) as sink:
-        for frame in source:
-            sink.write(frame, result, gravity, {"gravity": 0.4})
+        for record in records:  # FrameRecord: frame, gravity, result, timings
+            sink.write(record)
 
 Entity tree (what the blueprint sent at start shows)::
 
@@ -28,12 +28,10 @@ Entity tree (what the blueprint sent at start shows)::
 Timelines: ``sensor_time`` (the source's capture stamp, ns) and ``frame`` (the source's
 frame index, which counts dropped frames). IMU samples are on ``sensor_time`` only.
 
-The 3D frame: z is up (the frame's gravity estimate), x follows the bricks' dominant long
-axis modulo 90 deg (:func:`~jenga_stream.selection.filters.gravity_frame`); the origin is
-horizontally at the median estimated brick and vertically at the camera, so a brick's z
-is its height ``h`` as the selection uses it. It is rebuilt every frame (no odometry):
-the stack stays put while the camera moves. Without a usable gravity estimate the
-camera's -y ("image up") stands in for up and the log says so.
+The 3D frame is the one the MCAP's ``world`` uses (recorders/world.py): z up along the
+frame's gravity estimate, x along the bricks' rows, the origin horizontally at the median
+brick and vertically at the camera (a brick's z is its height as the selection uses it).
+Without a usable gravity estimate image up stands in, and the log says so.
 
 ``gravity/tilt_deg``: angle between the estimated up and the image's up (-y): 0 = camera
 level and upright, 90 = looking straight down. ``gravity/error_deg``: angle to the truth.
@@ -55,7 +53,7 @@ from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import cv2
 import numpy as np
@@ -66,18 +64,21 @@ from numpy.typing import NDArray
 from jenga_stream.geometry import quats_xyzw
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.objects import NF_SIZE_M
-from jenga_stream.selection.filters import ObjectBox, gravity_frame
+from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
+from jenga_stream.streaming.record import FrameRecord
 from recorders.renderings import FATE_CLASS, MASK_PALETTE, OTHER_CLASS, fate_classes, pngs
 from recorders.style import (
     FATE_COLOURS,
     FATE_LABELS,
+    candidate_label,
     fate_colour,
+    fmt_m,
+    log_level,
     mosaic_origins,
+    pick_label,
 )
-
-if TYPE_CHECKING:  # the pipeline pulls in torch; the sink only reads its result
-    from jenga_stream.results import FrameResult
+from recorders.world import CAMERA_UP, WorldFrame, centred_box, drawn, world_frame
 
 F64 = NDArray[np.float64]
 
@@ -108,12 +109,10 @@ def viewer_url(bind: str, port: int | None) -> str:
     return f"rerun+http://{bind}:{DEFAULT_GRPC_PORT if port is None else port}/proxy"
 
 
-CAMERA_UP = np.array([0.0, -1.0, 0.0])  # OpenCV optical frame: image up is -y
 PICK_ARROW_M = 0.10
 MASK_OPACITY = 0.6  # the fate-coloured masks over the camera image
 _TRUTH_GRASPABLE = np.array([255, 255, 255, 160])  # GT boxes: white, fainter grey if not
 _TRUTH_OTHER = np.array([140, 140, 140, 110])
-TEXT_LEVELS = {"WARNING": "WARN", "FATAL": "CRITICAL", "ERR": "ERROR"}
 
 
 class RerunSink:
@@ -156,14 +155,11 @@ class RerunSink:
         flush_s: float = 30.0,
         metadata: Mapping[str, str] | None = None,
     ) -> None:
+        self._box = centred_box(object_extents)
         sinks = make_sinks(rrd, serve=serve, bind=bind, port=port)
-        extents = np.asarray(object_extents, dtype=np.float64).reshape(3)
-        if not np.all(extents > 0):
-            raise ValueError(f"object_extents must be positive metres, got {object_extents}")
         self.rrd = rrd
         self.url = next((s.uri for s in sinks if isinstance(s, rr.GrpcServerSink)), None)
-        self._half = extents / 2.0
-        self._box = ObjectBox(_corners(self._half), extents)
+        self._half = self._box.extents / 2.0
         self._code_bits = code_bits
         self._jpeg_quality = jpeg_quality
         self._last_frame: int | None = None
@@ -197,37 +193,26 @@ class RerunSink:
 
     # -- public API ------------------------------------------------------------------
 
-    def write(
-        self,
-        frame: CameraFrame,
-        result: FrameResult | None,
-        gravity: GravityEstimate | None,
-        timings_ms: Mapping[str, float],
-    ) -> None:
-        """Log one frame. ``result=None``: the pipeline skipped it (image and IMU only;
-        the previous frame's overlays are cleared). ``gravity`` falls back to the
-        result's. ``timings_ms`` adds to (and overrides) the result's stage timings.
-        ``frame.notes`` are not logged here: the runner passes them to :meth:`diagnostic`."""
+    def write(self, record: FrameRecord) -> None:
+        """Log one frame. A skipped frame (no result) logs its image and IMU only, and
+        clears the previous frame's overlays. ``frame.notes`` are not logged here: the
+        runner passes them to :meth:`diagnostic`."""
         if self._closed:
             raise RuntimeError("RerunSink.write after close()")
         t0 = time.perf_counter()
+        frame, result = record.frame, record.result
         # IMU first: send_columns carries its own timestamps and ignores the frame's time
         self._log_imu(frame.imu)
         self._set_time(frame.t_ns, frame.index)
         self._log_image(frame.rgb, frame.jpeg)
-        if gravity is None and result is not None:
-            gravity = result.gravity
-        self._log_gravity(gravity, frame.truth)
-        stages: dict[str, float] = {}
+        self._log_gravity(record.gravity, frame.truth)
         if result is None:
             for path in STAGE_ENTITIES:
                 self.rec.log(path, rr.Clear(recursive=True))
             self._text(f"frame {frame.index}: skipped (no pipeline result)", "DEBUG")
         else:
-            self._log_result(frame, result, gravity)
-            stages.update(result.timings_ms)
-        stages.update(timings_ms)
-        for stage, ms in stages.items():
+            self._log_result(frame, result, record.gravity)
+        for stage, ms in record.timings_ms.items():
             self._scalar(f"timing/{stage}", ms)
         self._scalar("timing/rerun_sink", 1000.0 * (time.perf_counter() - t0))
         self._maybe_flush()
@@ -311,8 +296,7 @@ class RerunSink:
             )
 
     def _text(self, text: str, level: str) -> None:
-        lvl = level.strip().upper()
-        self.rec.log(LOG, rr.TextLog(text, level=TEXT_LEVELS.get(lvl, lvl)))
+        self.rec.log(LOG, rr.TextLog(text, level=log_level(level)))
 
     def _log_image(self, rgb: NDArray[np.uint8], jpeg: bytes | None = None) -> None:
         if jpeg is not None and self._jpeg_quality is not None:  # as recorded: no re-encode
@@ -385,7 +369,7 @@ class RerunSink:
     ) -> None:
         n = len(result)
         labels = [
-            box_label(i, reasons[i], rank.get(i), result.visib_ratio[i], result.heights[i])
+            candidate_label(i, reasons[i], rank.get(i), result.visib_ratio[i], result.heights[i])
             for i in range(n)
         ]
         self.rec.log(
@@ -440,12 +424,13 @@ class RerunSink:
         rank: Mapping[int, int],
     ) -> None:
         poses = result.poses
-        ok = np.flatnonzero(poses.ok & np.isfinite(poses.cam_from_obj).all(axis=(1, 2)))
-        up = None if gravity is None else gravity.usable_up
-        world_from_cam, origin = self._world_frame(poses.cam_from_obj[ok], up)
-        self.rec.log(CAMERA, rr.Transform3D(translation=-origin, mat3x3=world_from_cam))
+        ok = drawn(result)
+        world = world_frame(result, gravity, self._box)
+        self.rec.log(
+            CAMERA, rr.Transform3D(translation=world.camera_position, mat3x3=world.world_from_cam)
+        )
         self._log_pinhole(result.camera_matrix, result.image_size)
-        centres, rot = self._to_world(poses.cam_from_obj[ok], world_from_cam, origin)
+        centres, rot = world.to_world(poses.cam_from_obj[ok])
         self.rec.log(
             BRICKS,
             rr.Boxes3D(
@@ -457,12 +442,12 @@ class RerunSink:
                 class_ids=classes[ok],
             ),
         )
-        self._log_picks(centres, rot, ok, rank, result.track_ids)
+        self._log_picks(result, centres, rot, ok, rank)
         if frame.truth is not None:
-            self._log_truth(frame.truth, world_from_cam, origin)
+            self._log_truth(frame.truth, world)
         else:
             self.rec.log(TRUTH, rr.Clear(recursive=True))
-        if up is None:
+        if not world.up_from_gravity:
             self._text(
                 f"frame {frame.index}: no usable gravity: 3D shown with image-up as up", "WARN"
             )
@@ -483,29 +468,13 @@ class RerunSink:
             ),
         )
 
-    def _world_frame(self, cam_from_obj: F64, up: F64 | None) -> tuple[F64, F64]:
-        """(world_from_cam rotation, world origin in rotated camera coordinates)."""
-        rot = gravity_frame(cam_from_obj[:, :3, :3], CAMERA_UP if up is None else up, self._box)
-        origin = np.zeros(3)
-        if len(cam_from_obj):  # centre the stack; keep z = height relative to the camera
-            origin[:2] = np.median(cam_from_obj[:, :3, 3] @ rot.T, axis=0)[:2]
-        return rot, origin
-
-    @staticmethod
-    def _to_world(cam_from_obj: F64, world_from_cam: F64, origin: F64) -> tuple[F64, F64]:
-        """Poses (N, 4, 4) -> (centres (N, 3), rotations (N, 3, 3)) in the world frame."""
-        cam_from_obj = np.asarray(cam_from_obj, dtype=np.float64).reshape(-1, 4, 4)
-        centres = cam_from_obj[:, :3, 3] @ world_from_cam.T - origin
-        rot = np.einsum("ij,njk->nik", world_from_cam, cam_from_obj[:, :3, :3])
-        return centres, rot
-
     def _log_picks(
         self,
+        result: FrameResult,
         centres: F64,
         rot: F64,
         ok: NDArray[np.int64],
         rank: Mapping[int, int],
-        track_ids: NDArray[np.int64] | None = None,
     ) -> None:
         """An arrow straight down onto each pick's top face, labelled by rank (and the
         brick's track identity when the runner tracks)."""
@@ -513,6 +482,7 @@ class RerunSink:
         at = [j for _, j, _ in rows]
         top = np.abs(rot[at, 2, :]) @ self._half  # half-height of each pick along z
         tips = centres[at] + np.outer(top, [0.0, 0.0, 1.0])
+        tracks = result.track_ids
         self.rec.log(
             PICKS,
             rr.Arrows3D(
@@ -520,15 +490,17 @@ class RerunSink:
                 vectors=np.tile([0.0, 0.0, -PICK_ARROW_M], (len(rows), 1)),
                 colors=[fate_colour("")] * len(rows),
                 labels=[
-                    f"pick {r} (#{i}" + ("" if track_ids is None else f", id {track_ids[i]}") + ")"
+                    pick_label(
+                        r, i, float(result.heights[i]), -1 if tracks is None else int(tracks[i])
+                    )
                     for r, _, i in rows
                 ],
                 radii=0.004,
             ),
         )
 
-    def _log_truth(self, truth: FrameTruth, world_from_cam: F64, origin: F64) -> None:
-        centres, rot = self._to_world(truth.cam_from_obj, world_from_cam, origin)
+    def _log_truth(self, truth: FrameTruth, world: WorldFrame) -> None:
+        centres, rot = world.to_world(truth.cam_from_obj)
         grasp = np.asarray(truth.graspable, dtype=bool)
         self.rec.log(
             TRUTH,
@@ -633,22 +605,7 @@ def blueprint() -> rrb.Blueprint:
     )
 
 
-def box_label(index: int, reason: str, rank: int | None, ratio: float, height: float) -> str:
-    """ "#3 occluded r=0.62 h=0.41m"; a pick reads "#3 PICK rank 0 r=... h=..."."""
-    fate = f"PICK rank {rank}" if rank is not None else FATE_LABELS.get(reason, reason)
-    r = f"{ratio:.2f}" if math.isfinite(ratio) else "n/a"
-    return f"#{index} {fate} r={r} h={fmt_m(height)}"
-
-
-def fmt_m(value: float) -> str:
-    return f"{value:.2f}m" if math.isfinite(value) else "n/a"
-
-
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     cos = float(a @ b) / (float(np.linalg.norm(a) * np.linalg.norm(b)) or 1.0)
     return math.degrees(math.acos(min(1.0, max(-1.0, cos))))
-
-
-def _corners(half: F64) -> F64:
-    return np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * half

@@ -3,6 +3,7 @@ the false colours of code images and the mosaic that tiles them."""
 
 from __future__ import annotations
 
+import math
 from functools import cache
 from typing import TypeVar
 
@@ -140,3 +141,32 @@ def colour_codes(codes: NDArray[np.int32], bits: int) -> NDArray[np.uint8]:
     """Code image(s) -> RGB (..., 3) through the palette: one gather, ~10x faster than
     :func:`code_colours` on a mosaic of 40 tiles of 64 x 64."""
     return code_palette(bits)[code_colour_index(codes, bits)]
+
+
+def fmt_m(value: float) -> str:
+    return f"{value:.2f}m" if math.isfinite(value) else "n/a"
+
+
+def candidate_label(index: int, reason: str, rank: int | None, ratio: float, height: float) -> str:
+    """A candidate's label in both sinks: "#3 occluded r=0.62 h=0.41m"; a pick reads
+    "#3 PICK rank 0 r=... h=..."."""
+    fate = f"PICK rank {rank}" if rank is not None else FATE_LABELS.get(reason, reason)
+    r = f"{ratio:.2f}" if math.isfinite(ratio) else "n/a"
+    return f"#{index} {fate} r={r} h={fmt_m(height)}"
+
+
+def pick_label(rank: int, index: int, height: float, track_id: int = -1) -> str:
+    """A pick's label in the 3D views: "pick 0 #3 h=0.41m", with ", id 7" when tracked."""
+    return f"pick {rank} #{index} h={fmt_m(height)}" + (f", id {track_id}" if track_id >= 0 else "")
+
+
+#: The levels of a diagnostic, as both sinks log them; other spellings map onto them
+LEVELS = ("DEBUG", "INFO", "WARN", "ERROR", "CRITICAL")
+_LEVEL_ALIASES = {"WARNING": "WARN", "FATAL": "CRITICAL", "ERR": "ERROR"}
+
+
+def log_level(level: str) -> str:
+    """A diagnostic's level as one of :data:`LEVELS` ("warning" -> "WARN"; unknown: INFO)."""
+    name = level.strip().upper()
+    name = _LEVEL_ALIASES.get(name, name)
+    return name if name in LEVELS else "INFO"

@@ -58,18 +58,6 @@ def test_quaternion_xyzw_round_trip_and_order() -> None:
         assert np.allclose(matrix_from_quat_xyzw(quat_xyzw(r)), r, atol=1e-9)
 
 
-def test_gravity_aligned_display_frame() -> None:
-    from jenga_stream.geometry import world_from_camera_rotation
-
-    rng = np.random.default_rng(4)
-    for _ in range(20):
-        up = rng.normal(size=3)
-        up /= np.linalg.norm(up)
-        r = world_from_camera_rotation(up)
-        assert np.allclose(r @ r.T, np.eye(3), atol=1e-12) and np.linalg.det(r) > 0
-        assert np.allclose(r @ up, [0, 0, 1], atol=1e-12)
-
-
 def test_vectorised_quaternions_match_scipy_up_to_sign() -> None:
     from scipy.spatial.transform import Rotation
 

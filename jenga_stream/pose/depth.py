@@ -24,7 +24,6 @@ comes from something else. One step: V hardly changes with the small correction.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -32,6 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from jenga_stream.objects import ObjectModel
+from jenga_stream.pose.masks import RoiMasks
 from jenga_stream.render.raster import (
     convex_silhouette_rows_batch,
     rows_in_image,
@@ -62,29 +62,22 @@ def depth_scales(
     model: ObjectModel,
     cam_from_obj: F64,
     ok: NDArray[np.bool_],
-    masks: NDArray[np.bool_],
+    masks: RoiMasks,
     camera_matrix: F64,
     config: AreaDepthConfig,
-    windows: Sequence[tuple[int, int, int, int]] | None = None,
 ) -> F64:
     """The factor (N,) by which each pose's translation is scaled; 1 where no correction
-    applies (pose failed, too occluded, too small, or the correction is disabled).
-
-    ``windows``: per mask, an image window (x0, y0, x1, y1; exclusive ends) outside
-    which it is all False (the pasted RoI); the whole image if not given.
-    """
+    applies (pose failed, too occluded, too small, or the correction is disabled)."""
     n = len(cam_from_obj)
     scales = np.ones(n)
     if not config.enabled or n == 0:
         return scales
-    h, w = masks.shape[1:]
-    wins = [(0, 0, w, h)] * n if windows is None else list(windows)
+    w, h = masks.size
     # how many predicted masks cover each pixel: "another mask" is count > own
     count = np.zeros((h, w), np.uint8)
     areas = np.zeros(n, np.int64)
-    for i, (xa, ya, xb, yb) in enumerate(wins):
-        if xa < xb and ya < yb:
-            part = masks[i, ya:yb, xa:xb]
+    for i, ((xa, ya, xb, yb), part) in enumerate(zip(masks.windows, masks.crops, strict=True)):
+        if part.size:
             count[ya:yb, xa:xb] += part
             areas[i] = np.count_nonzero(part)
     usable = ok & (areas >= config.min_pixels) & np.isfinite(cam_from_obj).all(axis=(1, 2))
@@ -106,7 +99,7 @@ def free_pixels(
     model: ObjectModel,
     cam_from_obj: F64,
     use: NDArray[np.bool_],
-    masks: NDArray[np.bool_],
+    masks: RoiMasks,
     count: np.ndarray,
     camera_matrix: F64,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
@@ -125,7 +118,7 @@ def free_pixels(
                 )
             except ValueError:
                 continue
-            free[i] = int((sil.in_image(w, h) & ~(count > masks[i])).sum())
+            free[i] = int((sil.in_image(w, h) & ~(count > masks.full(i))).sum())
             total[i] = sil.count
         return free, total
     poses = np.where(use[:, None, None], cam_from_obj, np.eye(4))
@@ -140,6 +133,6 @@ def free_pixels(
         if got is None:  # nothing of it in the image
             continue
         (xa, ya, xb, yb), inside = got
-        blocked = count[ya:yb, xa:xb] > masks[i, ya:yb, xa:xb]
+        blocked = count[ya:yb, xa:xb] > masks.in_window(i, (xa, ya, xb, yb))
         free[i] = np.count_nonzero(inside & ~blocked)
     return free, total

@@ -68,7 +68,7 @@ def evaluate_pose(
             if gt_png is None:
                 raise FileNotFoundError(f"{inst.mask_path} is missing or unreadable")
             gt_mask = gt_png > 0
-            pm = poses.masks[k]
+            pm = poses.masks.full(k)
             union = (pm | gt_mask).sum()
             rows.append(
                 (inst.visib, e_adds, e_mssd, float((pm & gt_mask).sum() / union) if union else 0.0)

@@ -28,6 +28,7 @@ from jenga_stream.pose.decoding import (
     solve_pnp,
 )
 from jenga_stream.pose.depth import AreaDepthConfig, depth_scales
+from jenga_stream.pose.masks import RoiMasks, Window
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.poses import Poses
 from jenga_stream.pose.samples import crop
@@ -192,10 +193,11 @@ class PoseEstimator:
         xyz = prefix_points(codes[use], depth[use], self.level_centres)
         uv = cells_uv(rois, n_out, which[use], rows[use], cols[use])
         bounds = np.searchsorted(which[use], np.arange(len(rois) + 1))
-        masks = np.zeros((len(rois), h, w), bool)
+        windows = tuple(r.window(w, h) for r in rois)
+        crops: list[NDArray[np.bool_]] = [np.zeros((0, 0), bool)] * len(rois)
 
         def decode(i: int) -> PoseEstimate:
-            paste_mask(prob[i], rois[i], w, h, out=masks[i])
+            crops[i] = paste_window(prob[i], rois[i], windows[i])
             a, b = bounds[i], bounds[i + 1]
             return solve_pnp(
                 uv[a:b],
@@ -221,6 +223,7 @@ class PoseEstimator:
             np.stack([e.cam_from_obj for e in estimates]) if estimates else np.zeros((0, 4, 4))
         )
         ok = np.array([e.ok for e in estimates], bool)
+        masks = RoiMasks((w, h), windows, tuple(crops))
         if self.soft_refine.enabled and ok.any():
             if soft is None:
                 soft = self._soft_points(rois, cell_logits, codes, depth, which, rows, cols)
@@ -232,7 +235,6 @@ class PoseEstimator:
             masks,
             camera_matrix,
             self.area_depth,
-            [r.window(w, h) for r in rois],
         )
         cam_from_obj[:, :3, 3] *= scales[:, None]
         t2 = time.perf_counter()
@@ -323,23 +325,16 @@ class SoftPoints:
     pixel_var: np.ndarray  # (n,) each RoI's cell variance in the image, pixel^2
 
 
-def paste_mask(
-    prob: np.ndarray, roi: RoI, width: int, height: int, out: NDArray[np.bool_] | None = None
-) -> NDArray[np.bool_]:
-    """An n x n RoI probability map back into the image: bilinear, threshold 0.5.
-
-    Only the RoI's window of the image is resampled (the rest stays False; ``out``, if
-    given, must be all False and is filled in place).
-    """
+def paste_window(prob: np.ndarray, roi: RoI, window: Window) -> NDArray[np.bool_]:
+    """An n x n RoI probability map resampled onto the image pixels of ``window`` (the
+    RoI's, ``roi.window``): bilinear, threshold 0.5; a (0, 0) array for an empty window."""
     n = prob.shape[0]
     a = roi.side / n  # image px per cell; cell centre c -> image u = x0 + (c + 0.5) a - 0.5
-    if out is None:
-        out = np.zeros((height, width), bool)
-    xa, ya, xb, yb = roi.window(width, height)
+    xa, ya, xb, yb = window
     if xa >= xb or ya >= yb:
-        return out
+        return np.zeros((0, 0), bool)
     m = np.array([[a, 0.0, roi.x0 + 0.5 * a - 0.5 - xa], [0.0, a, roi.y0 + 0.5 * a - 0.5 - ya]])
-    window = cv2.warpAffine(
+    resampled = cv2.warpAffine(
         prob.astype(np.float32),
         m,
         (xb - xa, yb - ya),
@@ -347,5 +342,13 @@ def paste_mask(
         borderMode=cv2.BORDER_CONSTANT,
         borderValue=0,
     )
-    out[ya:yb, xa:xb] = window > 0.5
-    return out
+    return np.asarray(resampled > 0.5)
+
+
+def paste_mask(prob: np.ndarray, roi: RoI, width: int, height: int) -> NDArray[np.bool_]:
+    """:func:`paste_window` as a full width x height mask (False outside the RoI)."""
+    return RoiMasks(
+        (width, height),
+        (roi.window(width, height),),
+        (paste_window(prob, roi, roi.window(width, height)),),
+    ).full(0)

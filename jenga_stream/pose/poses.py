@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from jenga_stream.pose.decoding import RoI
+from jenga_stream.pose.masks import RoiMasks
 
 
 @dataclass(frozen=True)
@@ -19,7 +20,7 @@ class Poses:
     ok: NDArray[np.bool_]  # (N,) PnP succeeded
     n_inliers: NDArray[np.int64]  # (N,)
     confidence: NDArray[np.float64]  # (N,) inlier ratio
-    masks: NDArray[np.bool_]  # (N, H, W) visible mask in the full image
+    masks: RoiMasks  # (N) visible masks, each in its RoI's window
     codes: NDArray[np.int32]  # (N, n, n) code image, -1 outside the predicted mask
     rois: tuple[RoI, ...]
     timings_ms: dict[str, float]

@@ -19,12 +19,11 @@ the network segmented.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 from numpy.typing import NDArray
 
 from jenga_stream.objects import ObjectModel
+from jenga_stream.pose.masks import RoiMasks
 from jenga_stream.render.raster import (
     Silhouette,
     convex_silhouette_rows_batch,
@@ -108,22 +107,6 @@ def amodal_counts(
     return out
 
 
-def mask_areas(
-    masks: NDArray[np.bool_], windows: Sequence[tuple[int, int, int, int]] | None = None
-) -> F64:
-    """Pixels of each mask (N,), counted inside its window (x0, y0, x1, y1; exclusive
-    ends) outside which it is all False (the pasted RoI; whole image if not given)."""
-    n, h, w = masks.shape
-    wins = [(0, 0, w, h)] * n if windows is None else windows
-    return np.array(
-        [
-            np.count_nonzero(m[ya:yb, xa:xb])
-            for m, (xa, ya, xb, yb) in zip(masks, wins, strict=True)
-        ],
-        dtype=np.float64,
-    )
-
-
 def visibility_ratios(visible_counts: np.ndarray, amodal: np.ndarray) -> F64:
     """visible / amodal, clipped to [0, 1]; NaN where the amodal count is unknown or 0.
 
@@ -140,11 +123,10 @@ def visibility_ratios(visible_counts: np.ndarray, amodal: np.ndarray) -> F64:
 def mask_disagreement(
     model: ObjectModel,
     cam_from_objs: np.ndarray,
-    masks: NDArray[np.bool_],
+    masks: RoiMasks,
     camera_matrix: np.ndarray,
     *,
     use: NDArray[np.bool_] | None = None,
-    windows: Sequence[tuple[int, int, int, int]] | None = None,
     margin_m: float = 0.0,
     rows: Rows | None = None,
     areas: np.ndarray | None = None,
@@ -157,35 +139,32 @@ def mask_disagreement(
     - unexplained: pixels of its own mask outside its silhouette.
 
     NaN where the pose is not used (``use``, default: all finite) or not in front.
-    ``windows``: per mask, an image window (x0, y0, x1, y1; exclusive ends) outside
-    which it is all False (the pasted RoI); the whole image if not given. ``rows``:
-    :func:`silhouette_rows` of the same poses, ``areas``: :func:`mask_areas` of the
-    masks, if already made."""
+    ``rows``: :func:`silhouette_rows` of the same poses, ``areas``: ``masks.areas()``,
+    if already made."""
     t = np.asarray(cam_from_objs, np.float64).reshape(-1, 4, 4)
     n = len(t)
     contradicted, unexplained = np.full(n, np.nan), np.full(n, np.nan)
     if n == 0:
         return contradicted, unexplained
-    h, w = masks.shape[1:]
+    w, h = masks.size
     usable = np.asarray(np.isfinite(t).all(axis=(1, 2)), dtype=bool)
     if use is not None:
         usable &= np.asarray(use, dtype=bool)
     z = t[:, 2, 3]
     # the depth of the nearest pose whose mask covers each pixel (inf: no mask)
     nearest = np.full((h, w), np.inf, np.float32)
-    wins = [(0, 0, w, h)] * n if windows is None else list(windows)
     if areas is None:
-        areas = mask_areas(masks, wins)
+        areas = masks.areas()
     for i in np.flatnonzero(usable):
-        xa, ya, xb, yb = wins[i]
-        if xa < xb and ya < yb:
+        xa, ya, xb, yb = masks.windows[i]
+        if masks.crops[i].size:
             part = nearest[ya:yb, xa:xb]  # a view: written in place
-            np.minimum(part, np.float32(z[i]), out=part, where=masks[i, ya:yb, xa:xb])
+            np.minimum(part, np.float32(z[i]), out=part, where=masks.crops[i])
 
     def behind(i: int, ya: int, yb: int, xa: int, xb: int) -> np.ndarray:
         """Pixels of the window on a mask whose pose is farther than pose i's."""
         near = nearest[ya:yb, xa:xb]
-        mine = masks[i, ya:yb, xa:xb]
+        mine = masks.in_window(i, (xa, ya, xb, yb))
         return np.asarray((near > z[i] + margin_m) & np.isfinite(near) & ~mine)
 
     if not model.is_convex:  # the general raster, one pose at a time
@@ -194,7 +173,7 @@ def mask_disagreement(
             if sil is not None:
                 inside = sil.in_image(w, h)
                 contradicted[i] = np.count_nonzero(inside & behind(int(i), 0, h, 0, w))
-                unexplained[i] = areas[i] - np.count_nonzero(inside & masks[i])
+                unexplained[i] = areas[i] - np.count_nonzero(inside & masks.full(i))
         return contradicted, unexplained
     made = rows if rows is not None else silhouette_rows(model, t, camera_matrix, w, h)
     assert made is not None  # a convex model has rows
@@ -207,5 +186,5 @@ def mask_disagreement(
             continue
         (xa, ya, xb, yb), inside = got
         contradicted[i] = np.count_nonzero(inside & behind(int(i), ya, yb, xa, xb))
-        unexplained[i] = areas[i] - np.count_nonzero(inside & masks[i, ya:yb, xa:xb])
+        unexplained[i] = areas[i] - np.count_nonzero(inside & masks.in_window(i, (xa, ya, xb, yb)))
     return contradicted, unexplained

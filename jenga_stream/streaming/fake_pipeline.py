@@ -27,6 +27,7 @@ from jenga_stream.objects import cuboid_model
 from jenga_stream.pipeline import FrameResult, select_poses
 from jenga_stream.pose.config import PoseConfig
 from jenga_stream.pose.decoding import RoI
+from jenga_stream.pose.masks import RoiMasks
 from jenga_stream.pose.poses import Poses
 from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import SelectionConfig
@@ -94,6 +95,7 @@ class FakePipeline:
             xyxy[i] = (*lo, *hi)
             x0, y0, x1, y1 = (int(v) for v in xyxy[i])
             masks[i, y0:y1, x0:x1] = True
+        rois = tuple(RoI.around(b) for b in xyxy)
         codes = np.full((n, 64, 64), -1, np.int32)
         codes[:, 16:48, 16:48] = np.arange(n)[:, None, None] * 30000 + 5
         ratio = np.array(VISIBILITY, dtype=np.float64)
@@ -103,9 +105,9 @@ class FakePipeline:
             ok=np.ones(n, bool),
             n_inliers=np.full(n, 360),  # of 400 correspondences: the confidence 0.9 above
             confidence=conf,
-            masks=masks,
+            masks=RoiMasks.from_full(masks, [r.window(w, h) for r in rois]),
             codes=codes,
-            rois=tuple(RoI.around(b) for b in xyxy),
+            rois=rois,
             timings_ms={"network": 0.0, "pnp_and_masks": 0.0},
         )
         sel = select_poses(poses, ratio, gravity, self.box, self.selection)

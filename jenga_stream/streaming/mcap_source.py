@@ -418,6 +418,14 @@ class McapSource:
         self._read_static()
         self._static_stats = self.stats.copy()
 
+    @property
+    def dropped(self) -> int:
+        """A log is read at its own pace: no frame is dropped to keep up."""
+        return 0
+
+    def close(self) -> None:
+        """Each pass opens and closes the file itself: nothing is held between passes."""
+
     # -- diagnostics --------------------------------------------------------------------
 
     def take_diagnostics(self) -> list[tuple[int, str, str]]:

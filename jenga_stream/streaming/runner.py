@@ -1,8 +1,9 @@
 """The runner: frame by frame — IMU into the gravity filter, the pipeline, the sinks.
 
-Sinks get every frame (with its result, or None when the frame was skipped)
-and diagnostics; they are closed on every exit path — end of stream, Ctrl-C,
-SIGTERM, an exception — so their files are always finalised. Live sources
+Sinks get every frame as one :class:`~jenga_stream.streaming.record.FrameRecord` (its
+result is None when the frame was skipped) and the diagnostics; they are closed on every
+exit path — end of stream, Ctrl-C, SIGTERM, an exception — so their files are always
+finalised. Live sources
 drop frames themselves (they render the newest due frame) and report the
 count as ``dropped``. After the pipeline, the pick tracker
 (:mod:`jenga_stream.streaming.tracker`) gives every candidate an identity across
@@ -16,18 +17,18 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
 
 from jenga_stream.evaluation.errors import error_model_of
 from jenga_stream.gravity import GravityFilter
-from jenga_stream.pipeline import Pipeline
 from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import CameraFrame
+from jenga_stream.streaming.record import FrameRecord
 from jenga_stream.streaming.run_summary import RunSummary
 from jenga_stream.streaming.selection_score import SelectionScore
-from jenga_stream.streaming.sink import Sink
+from jenga_stream.streaming.sink import FramePipeline, Sink, SinkWorker, Source
 from jenga_stream.streaming.sink_thread import SinkCloseError, SinkThread
 from jenga_stream.streaming.tracker import PickTracker
 
@@ -79,8 +80,8 @@ def _signals_held() -> Iterator[list[int]]:
 class Runner:
     def __init__(
         self,
-        source: Iterable[CameraFrame],
-        pipeline: Pipeline,
+        source: Source,
+        pipeline: FramePipeline,
         sinks: list[Sink],
         gravity: GravityFilter | None = None,
         *,
@@ -136,7 +137,6 @@ class Runner:
                 self._diagnose(frame.t_ns, "info", f"frame {frame.index}: gravity valid again")
             self._gravity_ok = g.valid
         result: FrameResult | None = None
-        timings: dict[str, float] = {"gravity": t_gravity}
         try:
             result = self.pipeline(frame.rgb, frame.camera_matrix, g)
         except Exception as exc:  # a frame the pipeline refuses or fails on: skip it, say why
@@ -148,17 +148,17 @@ class Runner:
                 result = self.tracker(result)
             if frame.truth is not None:
                 self._score(result, frame)
-            timings.update(result.timings_ms)
             self.summary.frames += 1
             self.summary.gravity_valid += int(g.valid)
             n = len(result.selection.picks)
             self.summary.picks += n
             self.summary.frames_with_picks += int(n > 0)
+        stages = {} if result is None else result.timings_ms
+        record = FrameRecord(frame, g, result, {"gravity": t_gravity, **stages})
         t1 = time.perf_counter()
         for s in self.sinks:
-            s.write(frame, result, g, timings)
-        timings["sinks"] = 1000 * (time.perf_counter() - t1)
-        self.summary.add_timings(timings)
+            s.write(record)
+        self.summary.add_timings({**record.timings_ms, "sinks": 1000 * (time.perf_counter() - t1)})
         return result
 
     def run(self, max_frames: int | None = None) -> RunSummary:
@@ -195,7 +195,7 @@ class Runner:
             if requests.signum is not None and not self.summary.interrupted:
                 self.summary.interrupted = signal.Signals(requests.signum).name
             self.summary.wall_s = time.perf_counter() - start
-            self.summary.dropped = int(getattr(self.source, "dropped", 0))
+            self.summary.dropped = int(self.source.dropped)
             if self.tracker is not None:
                 self.summary.tracking = self.tracker.stats.as_dict()
             if self.score is not None:
@@ -210,12 +210,12 @@ class Runner:
                 if got and not self.summary.interrupted:
                     self.summary.interrupted = signal.Signals(got[0]).name
                 # a worker thread's or sink process's own time: every frame is written now
-                worker = self._thread or next((s for s in self.sinks if hasattr(s, "busy_s")), None)
+                worker = next((s for s in self.sinks if isinstance(s, SinkWorker)), None)
                 if worker is not None:
-                    n = self.summary.frames + self.summary.skipped
-                    self.summary.sink_worker_ms = 1000 * float(worker.busy_s) / max(n, 1)
-                    if hasattr(worker, "cpu_s"):  # a sink process: its CPU, apart from waits
-                        self.summary.sink_cpu_ms = 1000 * float(worker.cpu_s) / max(n, 1)
+                    n = max(self.summary.frames + self.summary.skipped, 1)
+                    self.summary.sink_worker_ms = 1000 * worker.busy_s / n
+                    if worker.cpu_s is not None:  # a sink process: its CPU, apart from waits
+                        self.summary.sink_cpu_ms = 1000 * worker.cpu_s / n
             finally:  # also when a sink failed to close: leave no handler of ours behind
                 for number, handler in previous.items():
                     signal.signal(number, handler)  # type: ignore[arg-type]
@@ -223,11 +223,8 @@ class Runner:
 
     def _score(self, result: FrameResult, frame: CameraFrame) -> None:
         assert frame.truth is not None
-        model = getattr(self.pipeline, "model", None)
-        if model is None:  # a pipeline without an object model: nothing to score with
-            return
         if self.score is None:
-            self.score = SelectionScore(error_model_of(model))
+            self.score = SelectionScore(error_model_of(self.pipeline.model))
         try:
             self.score.update(result, frame.truth)
         except ValueError as exc:  # truth that does not fit (shapes): say so, keep running
@@ -235,13 +232,11 @@ class Runner:
 
     def _source_diagnostics(self) -> None:
         """What the source queued (skipped frames, damaged input) to the sinks."""
-        take = getattr(self.source, "take_diagnostics", None)
-        if callable(take):
-            for t_ns, level, text in take():
-                self._diagnose(t_ns, level, text)
+        for t_ns, level, text in self.source.take_diagnostics():
+            self._diagnose(t_ns, level, text)
 
     def _imu_diagnostics(self) -> None:
-        faults = getattr(self.gravity, "faults", {})
+        faults = self.gravity.faults
         if faults and self._last_t is not None:
             text = ", ".join(f"{why} {n}" for why, n in sorted(faults.items()))
             self._diagnose(self._last_t, "warning", f"IMU samples rejected by gravity: {text}")
@@ -255,8 +250,6 @@ class Runner:
                 errors.extend(exc.failures)
             except Exception as exc:  # finalise every sink even if one fails
                 errors.append(f"{type(s).__name__}: {exc}")
-        close = getattr(self.source, "close", None)
-        if callable(close):
-            close()
+        self.source.close()
         if errors:
             raise RuntimeError("sinks failed to close: " + "; ".join(errors))

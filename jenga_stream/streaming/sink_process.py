@@ -6,8 +6,8 @@ sinks' ~10 ms of CPU a frame would fit into; but on a worker thread
 (``sink_thread.py``) most of that time is Python (building Rerun archetypes,
 Foxglove messages, JSON) and holds the GIL, which stalls the pipeline's own Python
 (PnP loops, rasters, the selection) for as long. A child process has its own
-interpreter: only the transfer (a pickle of the frame and the result, ~1-2 MB) is
-paid in the pipeline's process. At its default priority (:data:`PRIORITIES`, "idle")
+interpreter: only the transfer (a pickle of the frame's record, ~1.5 MB with its image)
+is paid in the pipeline's process. At its default priority (:data:`PRIORITIES`, "idle")
 the child also keeps off the CPU the pipeline's threads want.
 
 The sinks are built in the child from :class:`SinkSpec` (a class and its arguments),
@@ -35,15 +35,11 @@ import signal
 import time
 import traceback
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
-from jenga_stream.gravity import GravityEstimate
-from jenga_stream.results import FrameResult
-from jenga_stream.streaming.frames import CameraFrame
-from jenga_stream.streaming.sink import Sink
+from jenga_stream.streaming.record import FrameRecord
+from jenga_stream.streaming.sink import Sink, SinkWorker
 from jenga_stream.streaming.sink_thread import SinkCloseError
 
 _STOP = "stop"
@@ -65,44 +61,6 @@ class SinkSpec:
     @property
     def name(self) -> str:
         return str(getattr(self.factory, "__name__", self.factory))
-
-
-@dataclass(frozen=True)
-class _PackedMasks:
-    """The visible masks as their RoI windows: (x0, y0, x1, y1) and the crop of each."""
-
-    shape: tuple[int, int, int]
-    windows: tuple[tuple[int, int, int, int], ...]
-    crops: tuple[np.ndarray, ...]
-
-
-def pack(result: FrameResult | None) -> tuple[FrameResult | None, _PackedMasks | None]:
-    """``result`` without its full-size mask stack, and the masks' windows."""
-    if result is None:
-        return None, None
-    masks = result.poses.masks
-    n, h, w = masks.shape
-    if len(result.poses.rois) != n:  # no windows to trust: send the stack as it is
-        return result, None
-    windows = tuple(r.window(w, h) for r in result.poses.rois)
-    crops = tuple(
-        masks[i, ya:yb, xa:xb].copy() if xa < xb and ya < yb else np.zeros((0, 0), bool)
-        for i, (xa, ya, xb, yb) in enumerate(windows)
-    )
-    empty = np.zeros((n, 0, 0), bool)
-    return replace(result, poses=replace(result.poses, masks=empty)), _PackedMasks(
-        (n, h, w), windows, crops
-    )
-
-
-def unpack(result: FrameResult | None, packed: _PackedMasks | None) -> FrameResult | None:
-    if result is None or packed is None:
-        return result
-    masks = np.zeros(packed.shape, bool)
-    for i, ((xa, ya, xb, yb), crop) in enumerate(zip(packed.windows, packed.crops, strict=True)):
-        if crop.size:
-            masks[i, ya:yb, xa:xb] = crop
-    return replace(result, poses=replace(result.poses, masks=masks))
 
 
 #: How the child yields the CPU to the pipeline (its threads inherit it: the SDKs'
@@ -164,9 +122,6 @@ def _child(specs: Sequence[SinkSpec], inbox: Any, outbox: Any, priority: str) ->
         t0 = time.perf_counter()
         sink = None
         try:
-            if kind == "write":
-                frame, result, packed, gravity, timings = args
-                args = (frame, unpack(result, packed), gravity, timings)
             for sink in sinks:
                 getattr(sink, kind)(*args)
         except BaseException as exc:
@@ -189,7 +144,7 @@ def _child(specs: Sequence[SinkSpec], inbox: Any, outbox: Any, priority: str) ->
     os._exit(0)
 
 
-class SinkProcess:
+class SinkProcess(SinkWorker):
     """One sink made of the sinks ``specs`` build, written from a child process."""
 
     def __init__(
@@ -211,7 +166,7 @@ class SinkProcess:
         self._closed = False
         self._errors: list[str] = []  # reported by the child, raised at the next call
         self.busy_s = 0.0  # the child's time in the sinks (known after close)
-        self.cpu_s = 0.0  # the child's CPU time after it started (known after close)
+        self.cpu_s: float | None = 0.0  # the child's CPU time after it started (after close)
         self._process = ctx.Process(
             target=_child,
             args=(list(specs), self._inbox, self._outbox, priority),
@@ -266,15 +221,8 @@ class SinkProcess:
             raise SinkFailure(f"the sink process died (exit code {self._process.exitcode})")
         self._inbox.put(item)
 
-    def write(
-        self,
-        frame: CameraFrame,
-        result: FrameResult | None,
-        gravity: GravityEstimate | None,
-        timings_ms: Mapping[str, float],
-    ) -> None:
-        lean, packed = pack(result)
-        self._put(("write", (frame, lean, packed, gravity, dict(timings_ms))))
+    def write(self, record: FrameRecord) -> None:
+        self._put(("write", (record,)))
 
     def diagnostic(self, t_ns: int, level: str, text: str) -> None:
         self._put(("diagnostic", (t_ns, level, text)))

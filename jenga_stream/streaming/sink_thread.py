@@ -18,13 +18,11 @@ from __future__ import annotations
 import queue
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
-from jenga_stream.gravity import GravityEstimate
-from jenga_stream.results import FrameResult
-from jenga_stream.streaming.frames import CameraFrame
-from jenga_stream.streaming.sink import Sink
+from jenga_stream.streaming.record import FrameRecord
+from jenga_stream.streaming.sink import Sink, SinkWorker
 
 _STOP = object()
 
@@ -37,7 +35,7 @@ class SinkCloseError(RuntimeError):
         self.failures = failures
 
 
-class SinkThread:
+class SinkThread(SinkWorker):
     """One sink made of ``sinks``, written from a worker thread."""
 
     def __init__(self, sinks: Sequence[Sink], *, depth: int = 2) -> None:
@@ -78,15 +76,8 @@ class SinkThread:
         self._raise_pending()
         self._queue.put(item)
 
-    def write(
-        self,
-        frame: CameraFrame,
-        result: FrameResult | None,
-        gravity: GravityEstimate | None,
-        timings_ms: Mapping[str, float],
-    ) -> None:
-        # the timings are the runner's dict, updated after this call: pass a copy
-        self._put(("write", (frame, result, gravity, dict(timings_ms))))
+    def write(self, record: FrameRecord) -> None:
+        self._put(("write", (record,)))
 
     def diagnostic(self, t_ns: int, level: str, text: str) -> None:
         self._put(("diagnostic", (t_ns, level, text)))

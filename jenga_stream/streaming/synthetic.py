@@ -124,5 +124,9 @@ class LiveLikeSource:
             yield self._frame(index)
             index += 1
 
+    def take_diagnostics(self) -> list[tuple[int, str, str]]:
+        """A rendered source has no damaged input to report."""
+        return []
+
     def close(self) -> None:
         self.renderer.close()

@@ -26,6 +26,7 @@ from jenga_stream.gravity import GravityEstimate
 from jenga_stream.streaming.fake_pipeline import FakePipeline
 from jenga_stream.streaming.frames import CameraFrame, ImuSamples
 from jenga_stream.streaming.mcap_source import McapSource
+from jenga_stream.streaming.record import FrameRecord
 from recorders.mcap_sink import McapSink
 
 pytestmark = pytest.mark.faults
@@ -85,7 +86,7 @@ def test_a_killed_annotated_output_keeps_its_metadata(
     written = []
     for i, (t, rgb) in enumerate(zip(s.stamps, s.rgbs, strict=True)):
         frame = CameraFrame(i, t, rgb, K, np.eye(4), ImuSamples.empty())
-        sink.write(frame, pipe(rgb, K, up), up, {})
+        sink.write(FrameRecord(frame, up, pipe(rgb, K, up), {}))
         written.append(t)
         if i == 19:
             shutil.copyfile(out, snap)

@@ -5,6 +5,7 @@ import numpy as np
 
 from jenga_stream.geometry import axis_angle, make_transform
 from jenga_stream.pose.depth import AreaDepthConfig, depth_scales, free_pixels
+from jenga_stream.pose.masks import RoiMasks
 from jenga_stream.render.raster import silhouette
 
 K = np.array([[615.0, 0, 320], [0, 615.0, 240], [0, 0, 1]])
@@ -26,10 +27,15 @@ def test_a_too_far_pose_is_brought_back_to_the_mask_s_distance(brick) -> None:
     for wrong in (1.04, 0.97):
         pose = truth.copy()
         pose[:3, 3] *= wrong
-        s = depth_scales(brick, pose[None], np.array([True]), masks, K, FULL)
+        s = depth_scales(brick, pose[None], np.array([True]), RoiMasks.from_full(masks), K, FULL)
         assert abs(wrong * s[0] - 1.0) < 0.004  # 4% / 3% off -> under 0.4%
         half = depth_scales(
-            brick, pose[None], np.array([True]), masks, K, AreaDepthConfig(1.0, weight=0.5)
+            brick,
+            pose[None],
+            np.array([True]),
+            RoiMasks.from_full(masks),
+            K,
+            AreaDepthConfig(1.0, weight=0.5),
         )
         # half the log correction: the error about halves
         assert abs(np.log(wrong * half[0])) < 0.6 * abs(np.log(wrong))
@@ -48,14 +54,14 @@ def test_another_mask_is_an_occluder_not_a_shrunken_brick(brick) -> None:
     pose[:3, 3] *= 1.03
     poses = np.stack([pose, np.eye(4)])
     ok = np.array([True, False])
-    s = depth_scales(brick, poses, ok, masks, K, FULL)
+    s = depth_scales(brick, poses, ok, RoiMasks.from_full(masks), K, FULL)
     assert abs(1.03 * s[0] - 1.0) < 0.006
     assert s[1] == 1.0  # a failed pose is left alone
     # without the other mask the hidden third reads as distance: the brick would be pushed away
-    alone = depth_scales(brick, pose[None], ok[:1], visible[None], K, FULL)
+    alone = depth_scales(brick, pose[None], ok[:1], RoiMasks.from_full(visible[None]), K, FULL)
     assert 1.03 * alone[0] > 1.1
     # the default gate declines a brick with a third of its silhouette hidden
-    gated = depth_scales(brick, poses, ok, masks, K, AreaDepthConfig())
+    gated = depth_scales(brick, poses, ok, RoiMasks.from_full(masks), K, AreaDepthConfig())
     assert gated[0] == 1.0
 
 
@@ -66,12 +72,20 @@ def test_the_image_border_is_not_seen_and_the_switch_turns_it_off(brick) -> None
     edge[0, 3] = -0.75
     masks = mask_at(brick, edge)[None]
     assert masks.sum() > 0
-    assert depth_scales(brick, edge[None], np.array([True]), masks, K, AreaDepthConfig())[0] == 1.0
+    assert (
+        depth_scales(
+            brick, edge[None], np.array([True]), RoiMasks.from_full(masks), K, AreaDepthConfig()
+        )[0]
+        == 1.0
+    )
     pose = truth.copy()
     pose[:3, 3] *= 1.05
     off = AreaDepthConfig(enabled=False)
     masks = mask_at(brick, truth)[None]
-    assert depth_scales(brick, pose[None], np.array([True]), masks, K, off)[0] == 1.0
+    assert (
+        depth_scales(brick, pose[None], np.array([True]), RoiMasks.from_full(masks), K, off)[0]
+        == 1.0
+    )
 
 
 def test_the_row_count_of_free_pixels_equals_the_mask_count(brick) -> None:
@@ -81,7 +95,9 @@ def test_the_row_count_of_free_pixels_equals_the_mask_count(brick) -> None:
         sil = silhouette(brick.vertices, None, pose, K, W, H, convex=True)
         own = sil.in_image(W, H) & (rng.random((H, W)) < 0.7)
         count = own.astype(np.uint8) + (rng.random((H, W)) < 0.3)
-        free, total = free_pixels(brick, pose[None], np.array([True]), own[None], count, K)
+        free, total = free_pixels(
+            brick, pose[None], np.array([True]), RoiMasks.from_full(own[None]), count, K
+        )
         assert total[0] == sil.count
         assert free[0] == int((sil.in_image(W, H) & ~(count > own)).sum())
         assert 0 < free[0] < total[0]
@@ -96,9 +112,11 @@ def test_the_row_count_of_free_pixels_equals_the_mask_count(brick) -> None:
     )
     count = own.sum(axis=0, dtype=np.uint8)
     use = np.array([True, False, True, True])
-    free, total = free_pixels(brick, poses, use, own, count, K)
+    free, total = free_pixels(brick, poses, use, RoiMasks.from_full(own), count, K)
     for i in (0, 2):
-        one = free_pixels(brick, poses[i : i + 1], use[i : i + 1], own[i : i + 1], count, K)
+        one = free_pixels(
+            brick, poses[i : i + 1], use[i : i + 1], RoiMasks.from_full(own[i : i + 1]), count, K
+        )
         assert (free[i], total[i]) == (one[0][0], one[1][0])
     assert free[1] == total[1] == free[3] == total[3] == 0
 
@@ -112,6 +130,11 @@ def test_a_large_disagreement_is_skipped_or_clipped(brick) -> None:
     skip = AreaDepthConfig(1.0, weight=1.0, min_free=0.0, max_step=0.05, beyond="skip")
     clip = AreaDepthConfig(1.0, weight=1.0, min_free=0.0, max_step=0.05, beyond="clip")
     free = AreaDepthConfig(1.0, weight=1.0, min_free=0.0, max_step=float("inf"))
-    assert depth_scales(brick, pose[None], ok, masks, K, skip)[0] == 1.0
-    assert np.isclose(depth_scales(brick, pose[None], ok, masks, K, clip)[0], np.exp(-0.05))
-    assert abs(1.10 * depth_scales(brick, pose[None], ok, masks, K, free)[0] - 1.0) < 0.005
+    assert depth_scales(brick, pose[None], ok, RoiMasks.from_full(masks), K, skip)[0] == 1.0
+    assert np.isclose(
+        depth_scales(brick, pose[None], ok, RoiMasks.from_full(masks), K, clip)[0], np.exp(-0.05)
+    )
+    assert (
+        abs(1.10 * depth_scales(brick, pose[None], ok, RoiMasks.from_full(masks), K, free)[0] - 1.0)
+        < 0.005
+    )

@@ -234,7 +234,7 @@ def test_the_estimator_refines_only_the_poses(small_dataset: Path) -> None:
         rgb, insts[0].camera_matrix, boxes
     )
     soft = PoseEstimator(soft_refine=SoftRefineConfig())(rgb, insts[0].camera_matrix, boxes)
-    np.testing.assert_array_equal(plain.masks, soft.masks)
+    np.testing.assert_array_equal(plain.masks.stack(), soft.masks.stack())
     np.testing.assert_array_equal(plain.codes, soft.codes)
     assert (plain.ok == soft.ok).all() and (plain.n_inliers == soft.n_inliers).all()
     moved = [

@@ -36,7 +36,8 @@ def accuracy(est: PoseEstimator, data: Path, n: int = 60) -> tuple[float, float]
         )
         ok.append(bool(out.ok[0]) and float(e.ravel()[0]) < 0.1 * model.diameter)
         gt = cv2.imread(str(inst.mask_path), cv2.IMREAD_GRAYSCALE) > 0
-        ious.append((gt & out.masks[0]).sum() / max((gt | out.masks[0]).sum(), 1))
+        mask = out.masks.full(0)
+        ious.append((gt & mask).sum() / max((gt | mask).sum(), 1))
     return float(np.mean(ok)), float(np.mean(ious))
 
 
@@ -80,10 +81,11 @@ def test_threaded_decoding_gives_the_serial_result(small_dataset: Path) -> None:
     est.close()
     np.testing.assert_array_equal(again.cam_from_obj, threaded.cam_from_obj)
     np.testing.assert_array_equal(serial.cam_from_obj, threaded.cam_from_obj)
-    np.testing.assert_array_equal(serial.masks, threaded.masks)
+    assert serial.masks.windows == threaded.masks.windows
+    np.testing.assert_array_equal(serial.masks.stack(), threaded.masks.stack())
     np.testing.assert_array_equal(serial.codes, threaded.codes)
     assert (serial.ok == threaded.ok).all() and (serial.n_inliers == threaded.n_inliers).all()
-    assert serial.masks.any(axis=(1, 2)).all()  # every RoI got its own mask pasted
+    assert (serial.masks.areas() > 0).all()  # every RoI got its own mask pasted
 
 
 def test_batched_decoding_equals_decoding_each_roi_on_its_own(small_dataset: Path) -> None:

@@ -26,14 +26,17 @@ from jenga_stream.detections import Detections
 from jenga_stream.geometry import invert, look_at, make_transform, project, rot_z
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pose.decoding import RoI
+from jenga_stream.pose.masks import RoiMasks
 from jenga_stream.pose.poses import Poses
 from jenga_stream.results import FrameResult
 from jenga_stream.selection.select import Selection, SelectionConfig
 from jenga_stream.streaming.frames import CameraFrame, ImuSamples
+from jenga_stream.streaming.record import FrameRecord
 from recorders import mcap_sink, style
 from recorders.mcap_sink import McapSink
 from recorders.renderings import code_image, mask_image
 from recorders.style import FATE_LABELS, code_colours, fate_colour
+from recorders.world import centred_box, world_frame
 
 W, H = 160, 120
 K = np.array([[140.0, 0.0, 80.0], [0.0, 140.0, 60.0], [0.0, 0.0, 1.0]])
@@ -90,7 +93,7 @@ def frame_result(gravity: GravityEstimate) -> FrameResult:
             ok=np.array([True, False, True]),
             n_inliers=np.array([50, 0, 70]),
             confidence=np.array([0.8, 0.0, 0.95]),
-            masks=masks,
+            masks=RoiMasks.from_full(masks, [RoI.around(b).window(W, H) for b in xyxy]),
             codes=codes,
             rois=tuple(RoI.around(b) for b in xyxy),
             timings_ms={"network": 5.0, "pnp_and_masks": 2.0},
@@ -137,7 +140,9 @@ def write_run(path: Path, **kw: Any) -> McapSink:
     sink = McapSink(path, metadata=META, object_extents=EXTENTS, **kw)
     for i in range(3):
         result = None if i == 1 else frame_result(gravity(i))
-        sink.write(camera_frame(i), result, gravity(i), {"gravity": 0.25, "detect": 12.5})
+        sink.write(
+            FrameRecord(camera_frame(i), gravity(i), result, {"gravity": 0.25, "detect": 12.5})
+        )
         if i == 1:
             sink.diagnostic(DIAG_T, "warning", "frame 1 skipped: bad image")
     return sink
@@ -250,13 +255,14 @@ def test_refuses_to_overwrite(recorded: Path) -> None:
 def test_close_is_idempotent_and_a_context_manager(tmp_path: Path) -> None:
     path = tmp_path / "sub" / "c.mcap"  # the folder is created
     with McapSink(path) as sink:
-        sink.write(camera_frame(0), None, None, {})
+        sink.write(FrameRecord(camera_frame(0), GravityEstimate.unknown("not given"), None, {}))
     sink.close()
     assert sink.closed and sink.frames == 1
     messages = read_all(path)
-    assert set(messages) == {"/camera/image", "/camera/calibration", "/pipeline/result"}
+    # no gravity: image up stands in for the world frame (recorders/world.py)
+    assert set(messages) == {"/camera/image", "/camera/calibration", "/pipeline/result", "/tf"}
     ((_, _, rec),) = messages["/pipeline/result"]
-    assert rec["skipped"] is True and "gravity" not in rec  # no estimate: no tf, no gravity
+    assert rec["skipped"] is True and rec["gravity"]["valid"] is False
 
 
 # -- contents -----------------------------------------------------------------------------
@@ -326,7 +332,8 @@ def test_masks_and_codes_are_lossless_renderings_of_the_result(messages) -> None
     np.testing.assert_array_equal(decode_image(masks), mask_image(result))
     # the picked brick is painted in the pick colour, the occluded one in orange
     painted = decode_image(masks)
-    only = result.poses.masks[PICK] & ~result.poses.masks[:PICK].any(axis=0)
+    stack = result.poses.masks.stack()
+    only = stack[PICK] & ~stack[:PICK].any(axis=0)
     assert only.any() and (painted[only] == fate_colour("")).all()
     codes = messages["/pipeline/codes"][0][2]
     assert codes.format == "png" and codes.frame_id == "codes"
@@ -354,18 +361,27 @@ def test_annotations_have_one_box_per_detection_in_its_fate_colour(messages) -> 
         t = text.text_color
         np.testing.assert_allclose([t.r, t.g, t.b], want, atol=1e-6)
         assert stamp_ns(box.timestamp) == T0
-    assert ann.texts[0].text == "#0 occluded r=0.62"
-    assert ann.texts[1].text == "#1 no pose"  # no visibility ratio without a pose
+    h0 = frame_result(gravity(0)).heights[0]
+    assert ann.texts[0].text == f"#0 occluded r=0.62 h={h0:.2f}m"  # as the Rerun sink's
+    assert ann.texts[1].text == "#1 no pose r=n/a h=n/a"  # no ratio or height without a pose
     assert ann.points[PICK].thickness > ann.points[0].thickness  # the pick stands out
 
 
 def test_tf_scene_and_picks(messages) -> None:
-    for i, (_, _, tfs) in enumerate(messages["/tf"]):  # the invalid frame is drawn too
+    for i, (_, _, tfs) in enumerate(messages["/tf"]):  # the skipped frame has one too
         (tf,) = tfs.transforms
         assert (tf.parent_frame_id, tf.child_frame_id) == ("world", "camera")
-        q = tf.rotation
+        q, c = tf.rotation, tf.translation
         world_from_cam = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
-        np.testing.assert_allclose(world_from_cam @ UP_CAM, [0.0, 0.0, 1.0], atol=1e-6), i
+        # the frame the Rerun sink draws in: z along trusted gravity, else image up
+        g = gravity(i)
+        up = UP_CAM if g.usable_up is not None else np.array([0.0, -1.0, 0.0])
+        np.testing.assert_allclose(world_from_cam @ up, [0.0, 0.0, 1.0], atol=1e-6)
+        world = world_frame(None if i == 1 else frame_result(g), g, centred_box(EXTENTS))
+        np.testing.assert_allclose(world_from_cam, world.world_from_cam, atol=1e-6)
+        np.testing.assert_allclose([c.x, c.y, c.z], world.camera_position, atol=1e-9)
+        # the camera sits at the stack's centre horizontally for frames with bricks
+        assert (abs(c.x) > 1e-3) == (i != 1)
     (entity,) = messages["/pipeline/scene"][0][2].entities
     assert entity.frame_id == "camera" and stamp_ns(entity.timestamp) == T0
     assert len(entity.cubes) == 2  # the failed pose is not drawn
@@ -386,7 +402,7 @@ def test_tf_scene_and_picks(messages) -> None:
     np.testing.assert_allclose(
         [arrow.position.x, arrow.position.y, arrow.position.z], p[PICK, :3, 3], atol=1e-6
     )
-    assert entity.texts[0].text == f"pick 1 h={frame_result(gravity(0)).heights[PICK]:.3f} m"
+    assert entity.texts[0].text == f"pick 0 #{PICK} h={frame_result(gravity(0)).heights[PICK]:.2f}m"
     picks = messages["/pipeline/picks"][0][2]
     assert picks.frame_id == "camera" and len(picks.poses) == 1
     pose = picks.poses[0]
@@ -429,8 +445,8 @@ def test_a_frame_without_gravity_is_still_strict_json(tmp_path: Path) -> None:
     result = dataclasses.replace(result, camera_matrix=K, selection=vision_only, gravity=none)
     path = tmp_path / "nogravity.mcap"
     with McapSink(path) as sink:
-        sink.write(camera_frame(0), result, none, {"gravity": float("nan")})
-        sink.write(camera_frame(1), None, none, {})
+        sink.write(FrameRecord(camera_frame(0), none, result, {"gravity": float("nan")}))
+        sink.write(FrameRecord(camera_frame(1), none, None, {}))
     with open(path, "rb") as f:
         raw = [
             m.data for _, c, m in make_reader(f).iter_messages() if c.topic == "/pipeline/result"
@@ -449,7 +465,8 @@ def test_a_frame_without_gravity_is_still_strict_json(tmp_path: Path) -> None:
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
-    assert "/tf" not in {c.topic for c in summary.channels.values()}  # no direction to draw
+    # no direction from gravity: the world frame's up is the image's (recorders/world.py)
+    assert "/tf" in {c.topic for c in summary.channels.values()}
 
 
 # -- an unfinished file -------------------------------------------------------------------
@@ -519,7 +536,7 @@ def test_a_stalled_writer_still_flushes_what_it_was_given(tmp_path: Path) -> Non
     assert counts["/diagnostics"] == 1
     sink.close()
     with pytest.raises(ValueError, match="closed"):
-        sink.write(camera_frame(3), None, gravity(3), {})
+        sink.write(FrameRecord(camera_frame(3), gravity(3), None, {}))
     sink.diagnostic(STAMPS[-1] + 1, "info", "after close")  # a no-op, not an error
 
 

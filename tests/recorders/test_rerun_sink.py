@@ -20,10 +20,12 @@ from jenga_stream.detections import Detections
 from jenga_stream.geometry import invert, look_at, make_transform, project, rot_z
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.pose.decoding import RoI
+from jenga_stream.pose.masks import RoiMasks
 from jenga_stream.pose.poses import Poses
 from jenga_stream.results import FrameResult
 from jenga_stream.selection.select import Selection, SelectionConfig
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
+from jenga_stream.streaming.record import FrameRecord
 from recorders import rerun_sink, style
 from recorders.renderings import FATE_CLASS, code_image, fate_label_image, mask_image
 from recorders.rerun_sink import RerunSink, make_sinks, viewer_url
@@ -86,7 +88,7 @@ def frame_result(gravity: GravityEstimate | None = None) -> FrameResult:
             ok=ok,
             n_inliers=np.array([50, 60, 0, 70]),
             confidence=np.array([0.8, 0.9, 0.0, 0.95]),
-            masks=masks,
+            masks=RoiMasks.from_full(masks, [r.window(W, H) for r in rois]),
             codes=codes,
             rois=rois,
             timings_ms={"network": 5.0, "pnp_and_masks": 2.0},
@@ -196,7 +198,8 @@ def recorded(tmp_path: Path) -> Path:
         for i in range(3):
             g = gravity_estimate(np.radians(2.0))
             result = None if i == 1 else frame_result(g)
-            sink.write(camera_frame(i), result, g, {"gravity": 0.25})
+            stages = {} if result is None else result.timings_ms  # merged by the runner
+            sink.write(FrameRecord(camera_frame(i), g, result, {"gravity": 0.25, **stages}))
         sink.diagnostic(T0_NS + 250_000_000, "warning", "imu: 3 samples out of order")
     return path
 
@@ -264,7 +267,7 @@ def test_masks_and_codes_are_pngs_of_the_shared_renderings(recorded: Path) -> No
     result = frame_result()
     masks = blob_rgba(recorded, "camera/image/masks")
     np.testing.assert_array_equal(masks[..., :3], mask_image(result))
-    covered = result.poses.masks.any(axis=0)
+    covered = result.poses.masks.stack().any(axis=0)
     assert (masks[..., 3][covered] == 255).all() and (masks[..., 3][~covered] == 0).all()
     codes = blob_rgba(recorded, "stages/codes")
     np.testing.assert_array_equal(codes[..., :3], code_image(result, 17))
@@ -308,7 +311,7 @@ def test_the_3d_view_is_gravity_aligned_with_z_the_height(recorded: Path) -> Non
     rot = Rotation.from_quat(quats).as_matrix()  # xyzw, Rerun's and scipy's order
     np.testing.assert_allclose(np.abs(rot[:, 2, 2]), np.cos(np.radians(2.0)), atol=1e-6)
     picks = first_row(recorded, "world/picks", "Arrows3D:labels")
-    assert picks == ["pick 0 (#3)"]
+    assert picks == [f"pick 0 #3 h={heights[2]:.2f}m"]  # the label the MCAP sink uses too
 
 
 def test_gravity_series_and_the_error_against_truth(recorded: Path) -> None:
@@ -367,11 +370,15 @@ def test_close_writes_a_footer_and_the_blueprint(recorded: Path) -> None:
 
 def test_close_is_idempotent_and_the_global_recording_is_untouched(tmp_path: Path) -> None:
     sink = RerunSink(tmp_path / "a.rrd")
-    sink.write(camera_frame(0, truth=False), frame_result(), None, {})
+    sink.write(
+        FrameRecord(
+            camera_frame(0, truth=False), GravityEstimate.unknown("not given"), frame_result(), {}
+        )
+    )
     sink.close()
     sink.close()
     with pytest.raises(RuntimeError):
-        sink.write(camera_frame(1), None, None, {})
+        sink.write(FrameRecord(camera_frame(1), GravityEstimate.unknown("not given"), None, {}))
     assert rr.get_global_data_recording() is None
     lines = texts(tmp_path / "a.rrd")
     assert any("no usable gravity" in txt for _, _, txt in lines)
@@ -419,8 +426,17 @@ def empty_result() -> FrameResult:
 def test_an_empty_frame_clears_the_overlays_and_says_why(tmp_path: Path) -> None:
     path = tmp_path / "e.rrd"
     with RerunSink(path) as sink:
-        sink.write(camera_frame(0), frame_result(gravity_estimate()), gravity_estimate(), {})
-        sink.write(camera_frame(1, truth=False), empty_result(), None, {})
+        sink.write(
+            FrameRecord(camera_frame(0), gravity_estimate(), frame_result(gravity_estimate()), {})
+        )
+        sink.write(
+            FrameRecord(
+                camera_frame(1, truth=False),
+                GravityEstimate.unknown("not given"),
+                empty_result(),
+                {},
+            )
+        )
     assert column(path, "camera/image/boxes", "Boxes2D:half_sizes")[-1] == []
     assert column(path, "world/bricks", "Boxes3D:centers")[-1] == []
     assert column(path, "gravity/valid", "Scalars:scalars")[-1] == [0.0]
@@ -433,12 +449,13 @@ def test_masks_paint_fates_with_the_pick_on_top() -> None:
     result = frame_result()
     reasons = result.selection.reasons
     labels = fate_label_image(result, reasons, W, H)
-    both = result.poses.masks[0] & result.poses.masks[PICK]
-    only_first = result.poses.masks[0] & ~result.poses.masks[1:].any(axis=0)
+    stack = result.poses.masks.stack()
+    both = stack[0] & stack[PICK]
+    only_first = stack[0] & ~stack[1:].any(axis=0)
     assert both.any() and only_first.any()
     assert (labels[both] == FATE_CLASS[""]).all()
     assert (labels[only_first] == FATE_CLASS["occluded"]).all()
-    assert (labels[~result.poses.masks.any(axis=0)] == 0).all()
+    assert (labels[~stack.any(axis=0)] == 0).all()
 
 
 def test_code_mosaic_places_tiles_by_index() -> None:
@@ -514,7 +531,9 @@ def test_a_real_server_listens_on_loopback_only(tmp_path: Path) -> None:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     with RerunSink(tmp_path / "s.rrd", serve=True, port=port) as sink:
-        sink.write(camera_frame(0), frame_result(gravity_estimate()), gravity_estimate(), {})
+        sink.write(
+            FrameRecord(camera_frame(0), gravity_estimate(), frame_result(gravity_estimate()), {})
+        )
         assert sink.url is not None and "127.0.0.1" in sink.url
         assert sink.url == viewer_url("127.0.0.1", port)  # what the CLI prints for a process
         assert listening(port) == {"0100007F"}  # 127.0.0.1, and not 00000000 (0.0.0.0)

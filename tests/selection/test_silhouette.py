@@ -61,10 +61,13 @@ def test_visibility_ratio_is_a_clipped_fraction() -> None:
     assert np.isnan(r[3])
 
 
-def contradicted(*args, **kwargs) -> np.ndarray:
+def contradicted(model, poses, masks, k, *, windows=None, **kwargs) -> np.ndarray:
+    """Whole-image masks, or their crops in ``windows``, as the pose stage stores them."""
+    from jenga_stream.pose.masks import RoiMasks
     from jenga_stream.selection.silhouette import mask_disagreement
 
-    return mask_disagreement(*args, **kwargs)[0]
+    roi_masks = RoiMasks.from_full(masks, windows)
+    return mask_disagreement(model, poses, roi_masks, k, **kwargs)[0]
 
 
 def _silhouette(model, pose: np.ndarray) -> np.ndarray:
@@ -92,7 +95,7 @@ def test_a_pose_in_front_of_a_brick_that_is_seen_is_contradicted(brick) -> None:
     overlap = int((_silhouette(brick, wrong) & masks[0]).sum())
     assert overlap > 1000
     assert counts_w.tolist() == [0, 0, overlap]
-    # the RoI windows give the same counts as whole-image masks
+    # masks kept as crops of tight windows give the same counts as whole-image masks
     boxes = []
     for m in masks:
         ys, xs = np.nonzero(m)
@@ -123,6 +126,7 @@ def test_contradiction_counts_only_the_part_in_the_image(brick) -> None:
 def test_the_part_of_a_mask_outside_the_silhouette_is_unexplained(brick) -> None:
     """A pose shifted sideways off its exact mask: the mask pixels its silhouette no
     longer covers are unexplained (the true pose explains all of them)."""
+    from jenga_stream.pose.masks import RoiMasks
     from jenga_stream.selection.silhouette import mask_disagreement
 
     true = make_transform(rot_z(0.2), [0.05, 0.0, 1.0])
@@ -130,6 +134,6 @@ def test_the_part_of_a_mask_outside_the_silhouette_is_unexplained(brick) -> None
     shifted = make_transform(rot_z(0.2), [0.09, 0.0, 1.0])
     off = int((mask[0] & ~_silhouette(brick, shifted)).sum())
     for pose, expected in ((true, 0), (shifted, off)):
-        _, unexplained = mask_disagreement(brick, pose[None], mask, K)
+        _, unexplained = mask_disagreement(brick, pose[None], RoiMasks.from_full(mask), K)
         assert unexplained.tolist() == [expected]
     assert expected > 0.2 * mask.sum()

@@ -9,6 +9,8 @@ import os
 from pathlib import Path
 from typing import Any
 
+from jenga_stream.streaming.record import FrameRecord
+
 
 class ProbeSink:
     def __init__(self, path: Path, fail_at: int | None = None, fail_close: bool = False) -> None:
@@ -21,10 +23,15 @@ class ProbeSink:
         self.fh.write(json.dumps(record) + "\n")
         self.fh.flush()
 
-    def write(self, frame: Any, result: Any, gravity: Any, timings: Any) -> None:
+    def write(self, record: Any) -> None:
+        """A FrameRecord, or any plain value standing for a frame (``frame`` in the line)."""
+        full = isinstance(record, FrameRecord)
+        frame = record.index if full else record
+        result = record.result if full else None
+        timings = record.timings_ms if full else {}
         if self.fail_at is not None and frame == self.fail_at:
             raise OSError("disk full")
-        masks = None if result is None else result.poses.masks
+        masks = None if result is None else result.poses.masks.stack()
         self._line(
             {
                 "call": "write",

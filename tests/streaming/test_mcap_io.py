@@ -19,9 +19,11 @@ from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
 from mcap_ros2.writer import Writer
 
 from jenga_stream.geometry import invert, make_transform, rotation_from_rpy
+from jenga_stream.gravity import GravityEstimate
 from jenga_stream.streaming import topics as tp
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
 from jenga_stream.streaming.mcap_source import McapSource, time_range
+from jenga_stream.streaming.record import FrameRecord
 from jenga_stream.streaming.topics import ChannelInfo, TopicMap
 from recorders import ros2_msgs as rm
 from recorders.input_recorder import Format, InputRecorder
@@ -506,7 +508,7 @@ def test_recorded_jpeg_passes_through_to_the_sinks(tmp_path: Path) -> None:
     assert all(f.jpeg is None for f in raw)
     with McapSink(tmp_path / "out.mcap") as sink:
         for f in got:
-            sink.write(f, None, None, {})
+            sink.write(FrameRecord(f, GravityEstimate.unknown("not given"), None, {}))
     with open(tmp_path / "out.mcap", "rb") as fh:
         logged = [
             m.data

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import time
-from collections.abc import Collection, Iterator, Mapping
+from collections.abc import Collection, Iterator
 from types import SimpleNamespace
 from typing import Any
 
@@ -15,8 +15,10 @@ import pytest
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.streaming import run_summary
 from jenga_stream.streaming.frames import CameraFrame, ImuSamples
+from jenga_stream.streaming.record import FrameRecord
 from jenga_stream.streaming.run_summary import RunSummary, StageTimes
 from jenga_stream.streaming.runner import Runner
+from jenga_stream.streaming.sink import FrameList
 
 T0 = 1_700_000_000_000_000_000
 FRAME_NS = 100_000_000
@@ -67,15 +69,16 @@ class RecordingSink:
         self.log, self.name = log, name
         self.closes = 0
 
-    def write(
-        self,
-        frame: CameraFrame,
-        result: Any,
-        gravity: GravityEstimate | None,
-        timings_ms: Mapping[str, float],
-    ) -> None:
+    def write(self, record: FrameRecord) -> None:
+        result = record.result
         self.log.append(
-            (self.name, "write", frame.index, None if result is None else result.index, gravity)
+            (
+                self.name,
+                "write",
+                record.index,
+                None if result is None else result.index,
+                record.gravity,
+            )  # type: ignore[attr-defined]
         )
 
     def diagnostic(self, t_ns: int, level: str, text: str) -> None:
@@ -115,6 +118,9 @@ class Source:
                     raise KeyboardInterrupt
                 os.kill(os.getpid(), signal.SIGTERM)
             yield frame(i)
+
+    def take_diagnostics(self) -> list[tuple[int, str, str]]:
+        return []
 
     def close(self) -> None:
         self.closed += 1
@@ -217,7 +223,7 @@ def test_a_frame_the_pipeline_refuses_is_skipped_and_said(sink_thread: bool) -> 
 
 def test_frame_notes_become_warnings(sink_thread: bool) -> None:
     log: list[tuple[Any, ...]] = []
-    source = [frame(0, notes=("camera_info missing: last K used",)), frame(1)]
+    source = FrameList([frame(0, notes=("camera_info missing: last K used",)), frame(1)])
     _, summary = run(source, FakePipeline(), [RecordingSink(log)], sink_thread=sink_thread)
     assert [e for e in log if e[1] == "diagnostic"] == [
         ("sink", "diagnostic", T0, "warning", "frame 0: camera_info missing: last K used")
@@ -377,12 +383,12 @@ class SignalInWriteSink(RecordingSink):
         super().__init__(log, name)
         self.sig, self.times = sig, times
 
-    def write(self, frame: CameraFrame, *args: Any) -> None:
-        if frame.index == 1:
+    def write(self, record: FrameRecord) -> None:
+        if record.index == 1:
             for _ in range(self.times):
                 os.kill(os.getpid(), self.sig)
             time.sleep(0.01)  # the handler has run by now
-        super().write(frame, *args)  # reached only if the signal did not raise in here
+        super().write(record)  # reached only if the signal did not raise in here
 
 
 @pytest.fixture
@@ -448,7 +454,7 @@ def test_tracking_and_the_score_against_truth_reach_the_summary() -> None:
     def run_with(graspable: bool) -> RunSummary:
         truth = FrameTruth(pipe.cam_from_obj, np.full(n, graspable), np.ones(n), np.eye(3)[1])
         frames = [replace(frame(i), truth=truth) for i in range(12)]
-        return Runner(frames, pipe, [], progress=False).run()
+        return Runner(FrameList(frames), pipe, [], progress=False).run()
 
     summary = run_with(True)
     assert summary.tracking is not None and summary.tracking["frames"] == 12

@@ -1,5 +1,6 @@
-"""The sinks in a child process: order kept, the masks arrive whole, a sink's error
-raised in the caller, every sink closed."""
+"""The sinks in a child process: order kept, the records arrive whole (masks as RoI
+crops, no full-image stack crosses), a sink's error raised in the caller, every sink
+closed."""
 
 import os
 import subprocess
@@ -12,16 +13,26 @@ from sink_probe import ProbeSink, digest, read
 
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.streaming.fake_pipeline import FakePipeline
-from jenga_stream.streaming.sink_process import SinkFailure, SinkProcess, SinkSpec, pack, unpack
+from jenga_stream.streaming.frames import CameraFrame, ImuSamples
+from jenga_stream.streaming.record import FrameRecord
+from jenga_stream.streaming.sink_process import SinkFailure, SinkProcess, SinkSpec
 from jenga_stream.streaming.sink_thread import SinkCloseError
 
 K = np.array([[615.0, 0, 320.0], [0, 615.0, 240.0], [0, 0, 1]])
 
 
+UP = GravityEstimate.from_up(np.array([0.0, -1.0, 0.0]))
+
+
 def _results(n: int) -> list:
     pipe = FakePipeline()
     rgb = np.zeros((480, 640, 3), np.uint8)
-    return [pipe(rgb, K, GravityEstimate.from_up(np.array([0.0, -1.0, 0.0]))) for _ in range(n)]
+    return [pipe(rgb, K, UP) for _ in range(n)]
+
+
+def _record(i: int, result: object, timings: dict[str, float] | None = None) -> FrameRecord:
+    frame = CameraFrame(i, i, np.zeros((480, 640, 3), np.uint8), K, np.eye(4), ImuSamples.empty())
+    return FrameRecord(frame, UP, result, timings or {})  # type: ignore[arg-type]
 
 
 def test_the_sinks_and_the_results_load_without_torch() -> None:
@@ -42,15 +53,20 @@ def test_the_cli_offers_exactly_the_sink_process_priorities() -> None:
     assert SINK_PRIORITIES == PRIORITIES
 
 
-def test_packing_keeps_the_masks_and_sends_only_their_windows() -> None:
+def test_the_record_crosses_with_its_mask_crops_and_no_full_image_stack() -> None:
+    import pickle
+
     (result,) = _results(1)
-    lean, packed = pack(result)
-    assert lean is not None and packed is not None
-    assert lean.poses.masks.size == 0
-    assert sum(c.size for c in packed.crops) < result.poses.masks.size / 10
-    back = unpack(lean, packed)
-    assert back is not None and np.array_equal(back.poses.masks, result.poses.masks)
-    assert pack(None) == (None, None) and unpack(None, None) is None
+    record = _record(0, result, {"total": 1.0})
+    blob = pickle.dumps(("write", (record,)), protocol=5)
+    _, (back,) = pickle.loads(blob)
+    masks = back.result.poses.masks
+    assert np.array_equal(masks.stack(), result.poses.masks.stack())
+    assert back.timings_ms == {"total": 1.0} and back.index == 0
+    # what crosses is the image plus crops: far less than an (N, H, W) stack would add
+    stack_bytes = np.prod(result.poses.masks.shape)
+    assert len(blob) < 640 * 480 * 3 + stack_bytes / 4
+    assert sum(c.size for c in masks.crops) < stack_bytes / 10
 
 
 def test_writes_and_diagnostics_arrive_in_order_in_another_process(tmp_path: Path) -> None:
@@ -58,9 +74,7 @@ def test_writes_and_diagnostics_arrive_in_order_in_another_process(tmp_path: Pat
     a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
     sinks = SinkProcess([SinkSpec(ProbeSink, (a,)), SinkSpec(ProbeSink, (b,))], depth=2)
     for i, r in enumerate(results):
-        timings = {"total": float(i)}
-        sinks.write(i, r if i != 2 else None, None, timings)  # type: ignore[arg-type]
-        timings["sinks"] = 1.0  # the runner adds this after the write: not seen by sinks
+        sinks.write(_record(i, r if i != 2 else None, {"total": float(i)}))
         if i == 3:
             sinks.diagnostic(33, "info", "note")
     sinks.close()
@@ -79,18 +93,18 @@ def test_writes_and_diagnostics_arrive_in_order_in_another_process(tmp_path: Pat
             if w["frame"] == 2:
                 assert w["masks"] is None and w["picks"] is None
             else:
-                assert w["masks"] == [list(r.poses.masks.shape), digest(r.poses.masks)]
+                assert w["masks"] == [list(r.poses.masks.shape), digest(r.poses.masks.stack())]
                 assert w["picks"] == r.selection.picks.tolist()
-    assert sinks.cpu_s >= 0.0
+    assert sinks.cpu_s is not None and sinks.cpu_s >= 0.0
     with pytest.raises(RuntimeError, match="closed"):
-        sinks.write(99, None, None, {})  # type: ignore[arg-type]
+        sinks.write(99)  # type: ignore[arg-type]
 
 
 def test_the_nice_priority_lowers_the_child_and_a_bad_one_is_refused(tmp_path: Path) -> None:
     (result,) = _results(1)
     path = tmp_path / "a.jsonl"
     sinks = SinkProcess([SinkSpec(ProbeSink, (path,))], priority="nice")
-    sinks.write(0, result, None, {})  # type: ignore[arg-type]
+    sinks.write(_record(0, result))
     sinks.close()
     (write,) = [g for g in read(path) if g["call"] == "write"]
     assert write["nice"] == min(os.nice(0) + 10, 19)
@@ -107,7 +121,7 @@ def test_a_failing_sink_is_reported_and_every_sink_still_closes(tmp_path: Path) 
     )
     with pytest.raises(SinkFailure, match="ProbeSink: OSError: disk full"):
         for i in range(200):
-            sinks.write(i, None, None, {})  # type: ignore[arg-type]
+            sinks.write(i)  # type: ignore[arg-type]
         sinks.close()
     sinks.close()  # nothing more to raise: the failure was reported once
     # nothing after the failing frame reached either sink; both were closed
@@ -119,7 +133,7 @@ def test_a_sink_that_cannot_start_or_close_is_named(tmp_path: Path) -> None:
     with pytest.raises(SinkFailure, match="ProbeSink could not start: IsADirectoryError"):
         SinkProcess([SinkSpec(ProbeSink, (tmp_path,))])  # a directory: cannot open
     closing = SinkProcess([SinkSpec(ProbeSink, (tmp_path / "c.jsonl",), {"fail_close": True})])
-    closing.write(0, None, None, {})  # type: ignore[arg-type]
+    closing.write(0)  # type: ignore[arg-type]
     with pytest.raises(SinkCloseError, match="ProbeSink: cannot finalise"):
         closing.close()
 
@@ -138,7 +152,7 @@ sys.path.insert(0, {str(Path(__file__).parent)!r})
 from sink_probe import ProbeSink
 from jenga_stream.streaming.sink_process import SinkProcess, SinkSpec
 s = SinkProcess([SinkSpec(ProbeSink, ({str(tmp_path / "o.jsonl")!r},))])
-s.write(1, None, None, {{}})
+s.write(1)
 print(s._process.pid, flush=True)
 time.sleep(60)
 """

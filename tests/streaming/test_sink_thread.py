@@ -16,12 +16,12 @@ class Recorder:
         self.fail_at, self.fail_close = fail_at, fail_close
         self.threads: set[str] = set()
 
-    def write(self, frame: Any, result: Any, gravity: Any, timings: Any) -> None:
+    def write(self, record: Any) -> None:
         self.threads.add(threading.current_thread().name)
         time.sleep(0.002)  # slower than the caller: the queue fills and write() waits
-        if self.fail_at is not None and frame == self.fail_at:
+        if self.fail_at is not None and record == self.fail_at:
             raise OSError("disk full")
-        self.calls.append(("write", frame, dict(timings)))
+        self.calls.append(("write", record))
 
     def diagnostic(self, t_ns: int, level: str, text: str) -> None:
         self.calls.append(("diagnostic", t_ns, text))
@@ -37,10 +37,8 @@ def test_every_write_and_diagnostic_arrives_in_order_off_the_caller_s_thread() -
     sinks = SinkThread([a, b], depth=2)
     expected = []
     for i in range(20):
-        timings = {"total": float(i)}
-        sinks.write(i, None, None, timings)  # type: ignore[arg-type]
-        timings["sinks"] = 1.0  # the runner adds this after the write: not seen by sinks
-        expected.append(("write", i, {"total": float(i)}))
+        sinks.write(i)  # type: ignore[arg-type]
+        expected.append(("write", i))
         if i % 5 == 0:
             sinks.diagnostic(i, "info", f"note {i}")
             expected.append(("diagnostic", i, f"note {i}"))
@@ -49,7 +47,7 @@ def test_every_write_and_diagnostic_arrives_in_order_off_the_caller_s_thread() -
     assert a.closed and b.closed
     assert a.threads == {"sinks"}
     with pytest.raises(RuntimeError, match="closed"):
-        sinks.write(99, None, None, {})  # type: ignore[arg-type]
+        sinks.write(99)  # type: ignore[arg-type]
 
 
 def test_a_failing_sink_is_reported_to_the_caller_and_every_sink_still_closes() -> None:
@@ -57,7 +55,7 @@ def test_a_failing_sink_is_reported_to_the_caller_and_every_sink_still_closes() 
     sinks = SinkThread([bad, good], depth=1)
     with pytest.raises(OSError, match="disk full"):
         for i in range(50):
-            sinks.write(i, None, None, {})  # type: ignore[arg-type]
+            sinks.write(i)  # type: ignore[arg-type]
     sinks.close()
     assert bad.closed and good.closed
     # nothing after the failure is passed on; what came before is all there
@@ -67,8 +65,8 @@ def test_a_failing_sink_is_reported_to_the_caller_and_every_sink_still_closes() 
 def test_close_reports_every_sink_that_fails_to_finalise() -> None:
     a, b, c = Recorder(fail_close=True), Recorder(), Recorder(fail_close=True)
     sinks = SinkThread([a, b, c])
-    sinks.write(0, None, None, {})  # type: ignore[arg-type]
+    sinks.write(0)  # type: ignore[arg-type]
     with pytest.raises(RuntimeError, match="Recorder: cannot finalise; Recorder: cannot"):
         sinks.close()
     assert a.closed and b.closed and c.closed
-    assert b.calls == [("write", 0, {})]
+    assert b.calls == [("write", 0)]
