@@ -40,10 +40,10 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 BOUND_S = 1.0  # the "about one second" (the MCAP sink flushes every 0.5 s)
 PRELOAD = [
     "jenga_stream.cli",
-    "jenga_stream.cli_stream",
+    "jenga_stream.cli.stream",
     "jenga_stream.recover",
     "jenga_stream.streaming.fake_pipeline",
-    "jenga_stream.streaming.mcap_source",
+    "jenga_stream.streaming.mcap.source",
     "jenga_stream.streaming.runner",
     "recorders.mcap_sink",
     "recorders.rerun_sink",
@@ -106,7 +106,8 @@ def _child(src: str, mcap: str, rrd: str | None, log: str, err: str, real: bool)
     # as if started from a terminal: a harness run in the background (nohup ... &) hands
     # its children SIGINT ignored, and the CLI rightly keeps an ignored SIGINT ignored
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    from jenga_stream import cli, cli_stream
+    from jenga_stream import cli
+    from jenga_stream.cli import stream as cli_stream
     from jenga_stream.streaming.fake_pipeline import FakePipeline
     from recorders.mcap_sink import McapSink
     from recorders.rerun_sink import RerunSink

@@ -25,7 +25,7 @@ import numpy as np
 from jenga_stream.gravity import GravityFilter
 from jenga_stream.pipeline import Pipeline
 from jenga_stream.runtime.cpu import probe
-from jenga_stream.streaming.mcap_source import McapSource
+from jenga_stream.streaming.mcap import McapSource
 from jenga_stream.streaming.record import FrameRecord
 from recorders.mcap_sink import McapSink
 from recorders.rerun_sink import RerunSink

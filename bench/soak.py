@@ -137,7 +137,7 @@ def soak(
     max_frames: int | None = None,
     sinks_wanted: tuple[str, ...] = ("mcap", "rerun"),
 ) -> int:
-    from jenga_stream.streaming.mcap_source import McapSource
+    from jenga_stream.streaming.mcap import McapSource
     from jenga_stream.streaming.runner import Runner
     from recorders.mcap_sink import McapSink
     from recorders.rerun_sink import RerunSink

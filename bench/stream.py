@@ -31,7 +31,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 
 from jenga_stream.pipeline import Pipeline
-from jenga_stream.streaming.mcap_source import McapSource
+from jenga_stream.streaming.mcap import McapSource
 from jenga_stream.streaming.runner import Runner
 from jenga_stream.streaming.sink import Sink
 from jenga_stream.streaming.sink_process import SinkProcess, SinkSpec

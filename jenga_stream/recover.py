@@ -2,7 +2,7 @@
 
 MCAP (the annotated output, an input recording, any MCAP): every complete message, with
 its schemas, channels, metadata and attachments, is read with the tolerant record reader
-(:mod:`jenga_stream.streaming.mcap_records`: a torn tail, corrupt chunks and garbage are
+(:mod:`jenga_stream.streaming.mcap.records`: a torn tail, corrupt chunks and garbage are
 skipped) and written again as a valid file — chunked, zstd, with message and chunk
 indexes, statistics and a summary — through a temporary file renamed into place, then
 read back to check it. Messages keep their log time, publish time and sequence; channels
@@ -28,7 +28,7 @@ from mcap.reader import make_reader
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.writer import CompressionType, Writer
 
-from jenga_stream.streaming.mcap_records import MAGIC, Limits, Scanner, ScanReport
+from jenga_stream.streaming.mcap.records import MAGIC, Limits, Scanner, ScanReport
 
 RRD_MAGIC = b"RRF"  # "RRF2" and later revisions
 LIBRARY = "jenga-stream recover"

@@ -2,8 +2,9 @@
 
 - :mod:`recorders.rerun_sink` — every stage to Rerun (.rrd and/or a viewer on 127.0.0.1).
 - :mod:`recorders.mcap_sink` — the annotated output MCAP in Foxglove schemas.
-- :mod:`recorders.renderings` — fate masks and code mosaic as PNGs, encoded once for both.
-- :mod:`recorders.style` — fate colours, code colours, the code mosaic layout.
+- :mod:`recorders.renderings` — fate masks and code mosaic as palette PNGs.
+- :mod:`recorders.style` — fate colours and labels, log levels, code colours, the mosaic.
+- :mod:`recorders.world` — the 3D world frame both sinks draw in.
 - :mod:`recorders.ros2_msgs` — ROS 2 message definitions (realsense-ros layout) for cdr.
 - :mod:`recorders.input_recorder` — a source's input side to MCAP (ROS 2 or Foxglove form).
 """

@@ -6,15 +6,14 @@
 - every candidate's code image in one mosaic (:func:`recorders.style.code_mosaic`), in the
   code colours, as a palette PNG.
 
-Both PNGs are one byte a pixel (cheap to encode, a few kB each) and are encoded once per
-result however many sinks ask (:func:`pngs`): a frame's raw masks and codes are ~0.5 MB,
-which the Rerun SDK would otherwise hold for a whole batch.
+Both PNGs are one byte a pixel (cheap to encode, a few kB each; :func:`pngs`): a frame's
+raw masks and codes are ~0.5 MB, which the Rerun SDK would otherwise hold for a whole
+batch.
 """
 
 from __future__ import annotations
 
 import struct
-import threading
 import zlib
 from dataclasses import dataclass
 from functools import cache
@@ -149,20 +148,9 @@ class Pngs:
     codes: bytes  # the code mosaic, code colours
 
 
-_lock = threading.Lock()
-_last: tuple[FrameResult, int, Pngs] | None = None  # a strong reference: `is` stays valid
-
-
 def pngs(result: FrameResult, bits: int) -> Pngs:
-    """The masks and code PNGs of ``result``, encoded on the first call for it and
-    reused by the next sinks that write the same frame."""
-    global _last
-    with _lock:
-        if _last is not None and _last[0] is result and _last[1] == bits:
-            return _last[2]
-        out = Pngs(
-            palette_png(mask_labels(result), _MASK_PALETTE, transparent=0),
-            palette_png(code_index_mosaic(result, bits), _code_palette(bits)),
-        )
-        _last = (result, bits, out)
-        return out
+    """The masks and code PNGs of ``result`` (each sink renders its own: about 1 ms)."""
+    return Pngs(
+        palette_png(mask_labels(result), _MASK_PALETTE, transparent=0),
+        palette_png(code_index_mosaic(result, bits), _code_palette(bits)),
+    )

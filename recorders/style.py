@@ -1,5 +1,6 @@
-"""How results are drawn, shared by the Rerun and MCAP sinks: a candidate's fate (RGB 0-255),
-the false colours of code images and the mosaic that tiles them."""
+"""How results are drawn, shared by the Rerun and MCAP sinks: a candidate's fate (RGB 0-255)
+and label, a pick's label, the diagnostics' levels, the false colours of code images and
+the mosaic that tiles them."""
 
 from __future__ import annotations
 

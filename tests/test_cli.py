@@ -93,7 +93,8 @@ def test_mesh_object_through_the_cli(tmp_path: Path) -> None:
     [([], True, False), (["--no-soft-refine", "--depth-correction"], False, True)],
 )
 def test_pose_refinement_flags_reach_the_pose_stage(flags, soft, area) -> None:
-    from jenga_stream.cli import _pose_estimator, build_parser
+    from jenga_stream.cli import build_parser
+    from jenga_stream.cli.evaluation import _pose_estimator
     from jenga_stream.runtime.choice import choose
 
     args = build_parser().parse_args(["predict", "--data", "d", "--out", "p.csv", *flags])

@@ -31,14 +31,9 @@ from jenga_stream.pose.depth import AreaDepthConfig, depth_scales
 from jenga_stream.pose.masks import RoiMasks, Window
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.poses import Poses
+from jenga_stream.pose.refine import refine_poses
 from jenga_stream.pose.samples import crop
-from jenga_stream.pose.soft import (
-    CodeLevels,
-    SoftRefineConfig,
-    refine_poses,
-    soft_points,
-    subsample,
-)
+from jenga_stream.pose.soft import CodeLevels, SoftRefineConfig, soft_points, subsample
 from jenga_stream.runtime.choice import Runtime, choose
 from jenga_stream.runtime.engines import GRAPH_BACKENDS, Engine, TorchEngine, graph_engine
 from jenga_stream.weights_io import file_id, load_weights
@@ -92,7 +87,7 @@ class PoseEstimator:
         self.refine_iterations = refine_iterations
         self.refine_on_all = refine_on_all
         self.level_centres = level_centres(self.centres)
-        # the PnP pose refined on soft-decoded points (pose/soft.py)
+        # the PnP pose refined on soft-decoded points (pose/soft.py, pose/refine.py)
         self.soft_refine = soft_refine or SoftRefineConfig()
         self.code_levels = CodeLevels.of(self.centres)
         # RoIs are decoded in a few threads: OpenCV's PnP and warpAffine release the GIL,
@@ -286,7 +281,7 @@ class PoseEstimator:
         cam_from_obj: np.ndarray,
         ok: NDArray[np.bool_],
     ) -> np.ndarray:
-        """The RANSAC poses refined on the soft points (pose/soft.py)."""
+        """The RANSAC poses refined on the soft points (pose/refine.py)."""
         k = np.asarray(camera_matrix, np.float64)
 
         def refine(a: int, b: int) -> np.ndarray:

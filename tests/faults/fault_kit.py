@@ -32,8 +32,8 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
 from mcap_ros2.writer import Writer
 from rerun.chunk import RrdReader
 
-from jenga_stream import cli_stream
 from jenga_stream.cli import main
+from jenga_stream.cli import stream as cli_stream
 from jenga_stream.streaming import topics as tp
 from jenga_stream.streaming.fake_pipeline import FakePipeline
 from recorders import ros2_msgs as rm

@@ -25,10 +25,10 @@ from mcap.stream_reader import StreamReader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
 
 from jenga_stream.streaming import images
-from jenga_stream.streaming import mcap_source as ms
 from jenga_stream.streaming import topics as tp
 from jenga_stream.streaming.frames import CameraFrame, ImuSamples
-from jenga_stream.streaming.mcap_records import Limits
+from jenga_stream.streaming.mcap import source as ms
+from jenga_stream.streaming.mcap.records import Limits
 from recorders import ros2_msgs as rm
 from recorders.input_recorder import InputRecorder
 

@@ -25,7 +25,7 @@ from jenga_stream.cli import main
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.streaming.fake_pipeline import FakePipeline
 from jenga_stream.streaming.frames import CameraFrame, ImuSamples
-from jenga_stream.streaming.mcap_source import McapSource
+from jenga_stream.streaming.mcap import McapSource
 from jenga_stream.streaming.record import FrameRecord
 from recorders.mcap_sink import McapSink
 

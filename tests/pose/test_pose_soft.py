@@ -12,8 +12,9 @@ from jenga_stream.geometry import axis_angle, invert, look_at, make_transform, r
 from jenga_stream.pose.decoding import level_centres, read_codes
 from jenga_stream.pose.encoding import SurfaceCode
 from jenga_stream.pose.infer import PoseEstimator
+from jenga_stream.pose.refine import refine_poses
 from jenga_stream.pose.samples import by_image, read_instances
-from jenga_stream.pose.soft import CodeLevels, SoftRefineConfig, refine_poses, soft_points
+from jenga_stream.pose.soft import CodeLevels, SoftRefineConfig, soft_points
 
 K = np.array([[615.0, 0, 320], [0, 615.0, 240], [0, 0, 1]])
 BITS = 10  # small enough to build in a moment; the stage does not depend on the length

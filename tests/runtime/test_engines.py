@@ -95,7 +95,7 @@ def test_a_corrupt_cached_graph_is_exported_again(onnx_cache: Path) -> None:
 @pytest.mark.parametrize("backend", GRAPH_BACKENDS)
 def test_the_pipeline_gives_the_same_picks_on_a_recording(backend) -> None:
     from jenga_stream.pipeline import Pipeline
-    from jenga_stream.streaming.mcap_source import McapSource
+    from jenga_stream.streaming.mcap import McapSource
     from jenga_stream.streaming.runner import Runner
 
     def picks(rt) -> list[list[np.ndarray]]:

@@ -22,7 +22,7 @@ from jenga_stream.geometry import invert, make_transform, rotation_from_rpy
 from jenga_stream.gravity import GravityEstimate
 from jenga_stream.streaming import topics as tp
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
-from jenga_stream.streaming.mcap_source import McapSource, time_range
+from jenga_stream.streaming.mcap import McapSource, time_range
 from jenga_stream.streaming.record import FrameRecord
 from jenga_stream.streaming.topics import ChannelInfo, TopicMap
 from recorders import ros2_msgs as rm

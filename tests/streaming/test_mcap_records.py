@@ -12,7 +12,7 @@ import pytest
 from mcap.records import Message
 from mcap.writer import CompressionType, Writer
 
-from jenga_stream.streaming.mcap_records import Limits, Scanner
+from jenga_stream.streaming.mcap.records import Limits, Scanner
 
 
 def _file(

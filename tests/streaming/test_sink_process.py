@@ -47,7 +47,7 @@ def test_the_sinks_and_the_results_load_without_torch() -> None:
 
 
 def test_the_cli_offers_exactly_the_sink_process_priorities() -> None:
-    from jenga_stream.cli_stream import SINK_PRIORITIES
+    from jenga_stream.cli.stream import SINK_PRIORITIES
     from jenga_stream.streaming.sink_process import PRIORITIES
 
     assert SINK_PRIORITIES == PRIORITIES

@@ -17,7 +17,7 @@ from jenga_stream.pose.infer import WEIGHTS as POSE_WEIGHTS
 from jenga_stream.runtime.choice import choose
 from jenga_stream.scene import as_matrix
 from jenga_stream.streaming import topics as tp
-from jenga_stream.streaming.mcap_source import McapSource
+from jenga_stream.streaming.mcap import McapSource
 from jenga_stream.streaming.synthetic import EPOCH_NS, LiveConfig, LiveLikeSource
 from recorders import ros2_msgs as rm
 
@@ -265,7 +265,7 @@ def test_live_with_the_networks(tmp_path: Path, capsys) -> None:
 def test_no_track_turns_the_tracker_off(
     tmp_path: Path, capsys, monkeypatch, recordings: dict[str, Path]
 ) -> None:
-    from jenga_stream import cli_stream
+    from jenga_stream.cli import stream as cli_stream
     from jenga_stream.streaming.fake_pipeline import FakePipeline
 
     monkeypatch.setattr(cli_stream, "_pipeline", lambda args: FakePipeline())
@@ -291,7 +291,7 @@ def test_no_track_turns_the_tracker_off(
 def test_the_sink_process_writes_the_same_picks_as_the_worker_thread(
     tmp_path: Path, capsys, monkeypatch, recordings: dict[str, Path]
 ) -> None:
-    from jenga_stream import cli_stream
+    from jenga_stream.cli import stream as cli_stream
     from jenga_stream.streaming.fake_pipeline import FakePipeline
 
     monkeypatch.setattr(cli_stream, "_pipeline", lambda args: FakePipeline())
@@ -321,7 +321,7 @@ def test_the_sink_process_writes_the_same_picks_as_the_worker_thread(
 def test_a_sink_that_cannot_start_in_the_sink_process_is_one_error_line(
     tmp_path: Path, capsys, monkeypatch, recordings: dict[str, Path]
 ) -> None:
-    from jenga_stream import cli_stream
+    from jenga_stream.cli import stream as cli_stream
     from jenga_stream.streaming.fake_pipeline import FakePipeline
 
     monkeypatch.setattr(cli_stream, "_pipeline", lambda args: FakePipeline())

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from jenga_stream.cli_runtime import add_runtime_options, runtime_from
+from jenga_stream.cli.runtime import add_runtime_options, runtime_from
 
 
 class StreamError(Exception):
@@ -236,7 +236,7 @@ def _meta(pipeline: Any, source: str) -> dict[str, str]:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from jenga_stream.streaming.mcap_source import McapSource, time_range
+    from jenga_stream.streaming.mcap import McapSource, time_range
 
     _check_outputs(args, [args.input])
     try:

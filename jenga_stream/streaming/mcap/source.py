@@ -16,7 +16,7 @@ quaternions xyzw), else identity with a note on every frame. K comes only from t
 camera_info / CameraCalibration topic: a frame before the first one is skipped, not guessed.
 
 Faults never end the stream (docs/streaming.md has the table). The file is read record
-by record (:mod:`.mcap_records`): a truncated file up to its last complete record, corrupt
+by record (:mod:`.records`): a truncated file up to its last complete record, corrupt
 chunks and records skipped; messages over ``limits.max_message_bytes`` and images over
 ``max_pixels`` are refused before they are decoded; messages that do not decode, and
 channels whose schema is missing or unknown, are skipped. Stamps: a stamp that leaps
@@ -30,135 +30,47 @@ over (the runner sends them to the sinks).
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import json
 from collections import Counter, deque
 from collections.abc import Callable, Generator, Iterable, Iterator, Mapping, Sequence
 from contextlib import closing
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Generic, TypeVar
+from typing import IO, Any
 
 import numpy as np
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Schema
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoders
 from mcap_ros2.decoder import DecoderFactory as Ros2Decoders
-from numpy.typing import NDArray
-from scipy.spatial.transform import Rotation
 
-from jenga_stream.geometry import invert
 from jenga_stream.streaming import images
 from jenga_stream.streaming import topics as tp
-from jenga_stream.streaming.frames import F64, CameraFrame, FrameTruth, ImuSamples
-from jenga_stream.streaming.mcap_records import MAGIC, Limits, Scanner, ScanReport
+from jenga_stream.streaming.frames import F64, CameraFrame, FrameTruth
+from jenga_stream.streaming.mcap.clock import (
+    JUMP_NS,
+    REORDER_WINDOW_NS,
+    RESET_NS,
+    ReorderBuffer,
+    StampGuard,
+)
+from jenga_stream.streaming.mcap.imu_merge import GYRO_MAX_AGE_NS, ImuCollector
+from jenga_stream.streaming.mcap.messages import (
+    UnknownSchema,
+    camera_matrix_of,
+    decode_image,
+    frame_truth,
+    header_frame_id,
+    header_stamp_ns,
+    imu_value,
+    scaled_k,
+)
+from jenga_stream.streaming.mcap.records import MAGIC, Limits, Scanner, ScanReport
+from jenga_stream.streaming.mcap.tf import tf_edges, tf_lookup
 
-REORDER_WINDOW_NS = 500_000_000
-GYRO_MAX_AGE_NS = 50_000_000
-JUMP_NS = 1_000_000_000  # a stamp this far ahead of its log time (vs its topic) is suspect
-RESET_NS = 5_000_000_000  # ... or this far behind it
-CONFIRM = 3  # messages of a topic that must agree before a clock jump is believed
 FRAME_GAP_NS = 1_000_000_000  # frames further apart than this get a note
 DIAGNOSTICS_PER_REASON = 10  # then one every 100 (the counts are complete in ``stats``)
-T = TypeVar("T")
 RawMessage = tuple[Schema | None, Channel, Message]
-
-
-class ReorderBuffer(Generic[T]):
-    """Items in, stamp order out: an item is held until a stamp ``window_ns`` after it has
-    been pushed (or :meth:`drain`). Equal stamps go out by ``priority``, then arrival."""
-
-    def __init__(self, window_ns: int) -> None:
-        self.window_ns = int(window_ns)
-        self._heap: list[tuple[int, int, int, T]] = []
-        self._seq = itertools.count()
-        self._newest: int | None = None
-        self.released: int | None = None  # stamp of the last item out
-
-    def push(self, stamp: int, priority: int, item: T) -> bool:
-        """False (item dropped) when it is older than what already went out."""
-        if self.released is not None and stamp < self.released:
-            return False
-        heapq.heappush(self._heap, (stamp, priority, next(self._seq), item))
-        self._newest = stamp if self._newest is None else max(self._newest, stamp)
-        return True
-
-    def ready(self) -> Iterator[tuple[int, T]]:
-        while self._heap and self._newest is not None:
-            if self._heap[0][0] > self._newest - self.window_ns:
-                return
-            yield self._pop()
-
-    def drain(self) -> Iterator[tuple[int, T]]:
-        while self._heap:
-            yield self._pop()
-
-    def restart(self) -> Iterator[tuple[int, T]]:
-        """Everything held, then a fresh start: the clock went back, older stamps are
-        welcome again."""
-        yield from self.drain()
-        self._newest = self.released = None
-
-    def _pop(self) -> tuple[int, T]:
-        stamp, _, _, item = heapq.heappop(self._heap)
-        self.released = stamp
-        return stamp, item
-
-
-@dataclass
-class _Clock:
-    ref: int | None = None  # stamp - log_time of the accepted messages (their max)
-    held: list[tuple[int, Any]] = field(default_factory=list)  # (stamp, item) in doubt
-    held_offset: int = 0
-    held_kind: str = ""
-
-
-class StampGuard(Generic[T]):
-    """Per topic: a stamp whose offset to its log time leaps more than ``jump_ns`` ahead
-    (or ``reset_ns`` behind) the topic's usual offset is held; ``confirm`` messages in a
-    row with the new offset make it a clock jump ("jump") or reset ("reset"), accepted;
-    a message back at the usual offset makes the held ones outliers, dropped. Delivery
-    delays (a later log time) lower the offset and are left to the reorder buffer."""
-
-    def __init__(
-        self, jump_ns: int = JUMP_NS, reset_ns: int = RESET_NS, confirm: int = CONFIRM
-    ) -> None:
-        self.jump_ns, self.reset_ns, self.confirm = int(jump_ns), int(reset_ns), int(confirm)
-        self._clocks: dict[str, _Clock] = {}
-
-    def push(
-        self, topic: str, stamp: int, log_time: int, item: T
-    ) -> tuple[list[tuple[int, T]], list[tuple[int, T]], str]:
-        """(accepted, dropped as outliers, "" / "jump" / "reset")."""
-        c = self._clocks.setdefault(topic, _Clock())
-        offset = stamp - log_time
-        if c.ref is None:
-            c.ref = offset
-            return [(stamp, item)], [], ""
-        dev = offset - c.ref
-        kind = "jump" if dev > self.jump_ns else "reset" if dev < -self.reset_ns else ""
-        if not kind:
-            dropped, c.held = c.held, []
-            c.ref = max(c.ref, offset)
-            return [(stamp, item)], dropped, ""
-        dropped = []
-        if not c.held or c.held_kind != kind or abs(offset - c.held_offset) > self.jump_ns:
-            dropped, c.held = c.held, []
-            c.held_offset, c.held_kind = offset, kind
-        c.held.append((stamp, item))
-        if len(c.held) < self.confirm:
-            return [], dropped, ""
-        accepted, c.held = c.held, []
-        c.ref = offset
-        return accepted, dropped, kind
-
-    def flush(self) -> Iterator[tuple[str, int, T]]:
-        """What is still held at the end of the stream (nothing came to contradict it)."""
-        for topic, c in self._clocks.items():
-            for stamp, item in c.held:
-                yield topic, stamp, item
-            c.held = []
 
 
 @dataclass(frozen=True)
@@ -170,170 +82,6 @@ class _Event:
 
 # at equal stamps: what a frame needs (K, IMU, truth) before the image; gyro before accel
 _PRIORITY = {"info": 0, "truth": 0, "gyro": 0, "imu": 0, "accel": 1, "image": 2}
-
-
-class UnknownSchema(ValueError):
-    """A channel whose schema is missing or has no decoder."""
-
-
-def _get(msg: Any, *names: str) -> Any:
-    for n in names:
-        v = msg.get(n) if isinstance(msg, dict) else getattr(msg, n, None)
-        if v is not None:
-            return v
-    return None
-
-
-def _stamp_ns(msg: Any) -> int:
-    """Header stamp (ROS), ``timestamp`` (Foxglove, sec/nsec or seconds/nanos), or our JSON's
-    ``timestamp_ns``/``t_ns``; 0 when the message has none."""
-    if isinstance(msg, dict):
-        v = _get(msg, "timestamp_ns", "t_ns") or 0
-        return int(v) if isinstance(v, int) and v > 0 else 0
-    h = getattr(msg, "header", None)
-    ts = getattr(h, "stamp", None) if h is not None else getattr(msg, "timestamp", None)
-    if ts is None:
-        return 0
-    sec = _get(ts, "sec", "seconds") or 0
-    nsec = _get(ts, "nanosec", "nsec", "nanos") or 0
-    return max(int(sec) * 1_000_000_000 + int(nsec), 0)
-
-
-def _vec(v: Any, covariance: Any = None) -> F64:
-    """geometry_msgs/Vector3 or a JSON list -> (3,); NaN when unknown (REP 145: cov[0] = -1)."""
-    if covariance is not None and len(covariance) and covariance[0] == -1:
-        return np.full(3, np.nan)
-    if v is None:
-        return np.full(3, np.nan)
-    xs = v if isinstance(v, list) else [v.x, v.y, v.z]
-    if len(xs) != 3:
-        raise ValueError(f"a 3-vector has {len(xs)} values")
-    return np.array([np.nan if x is None else float(x) for x in xs], dtype=np.float64)
-
-
-def _imu_value(msg: Any) -> tuple[F64, F64]:
-    if isinstance(msg, dict):
-        return _vec(msg.get("linear_acceleration")), _vec(msg.get("angular_velocity"))
-    acc = _vec(msg.linear_acceleration, msg.linear_acceleration_covariance)
-    gyro = _vec(msg.angular_velocity, msg.angular_velocity_covariance)
-    return acc, gyro
-
-
-def _truth(d: Mapping[str, Any]) -> FrameTruth:
-    n = len(d["cam_from_obj"])
-    return FrameTruth(
-        cam_from_obj=np.asarray(d["cam_from_obj"], dtype=np.float64).reshape(n, 4, 4),
-        graspable=np.asarray(d["graspable"], dtype=bool).reshape(n),
-        visib_fract=np.asarray(d["visib_fract"], dtype=np.float64).reshape(n),
-        up_cam=np.asarray(d["up_cam"], dtype=np.float64).reshape(3),
-    )
-
-
-def _rgb(
-    role_kind: str | None, msg: Any, max_pixels: int = images.MAX_PIXELS
-) -> tuple[NDArray[np.uint8] | None, str]:
-    """Decoded image -> (H, W, 3) RGB, or (None, skip reason); sizes capped first."""
-    if role_kind == "image_compressed":
-        return images.decode_compressed(msg.data, str(msg.format), max_pixels=max_pixels)
-    return images.decode_raw(
-        msg.data,
-        str(msg.encoding),
-        int(msg.width),
-        int(msg.height),
-        int(msg.step),
-        big_endian=bool(getattr(msg, "is_bigendian", 0)),
-        max_pixels=max_pixels,
-    )
-
-
-def _frame_id(msg: Any) -> str:
-    h = getattr(msg, "header", None)
-    return str(_get(h if h is not None else msg, "frame_id") or "")
-
-
-def _tf_edges(msgs: Sequence[Any]) -> dict[tuple[str, str], F64]:
-    """TFMessages -> {(parent, child): parent_from_child}; rotations are xyzw."""
-    edges: dict[tuple[str, str], F64] = {}
-    for msg in msgs:
-        for t in msg.transforms:
-            q = t.transform.rotation
-            quat = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
-            if not np.isfinite(quat).all() or np.linalg.norm(quat) < 1e-9:
-                continue
-            m = np.eye(4)
-            m[:3, :3] = Rotation.from_quat(quat).as_matrix()  # scipy: scalar last
-            tr = t.transform.translation
-            m[:3, 3] = [tr.x, tr.y, tr.z]
-            edges[(str(t.header.frame_id), str(t.child_frame_id))] = m
-    return edges
-
-
-def tf_lookup(edges: Mapping[tuple[str, str], F64], target: str, source: str) -> F64 | None:
-    """``target_from_source`` through a TF tree (breadth first over both directions)."""
-    neighbours: dict[str, list[tuple[str, F64]]] = {}
-    for (parent, child), m in edges.items():
-        neighbours.setdefault(parent, []).append((child, m))
-        neighbours.setdefault(child, []).append((parent, invert(m)))
-    found: dict[str, F64] = {target: np.eye(4)}  # frame -> target_from_frame
-    queue = deque([target])
-    while queue:
-        frame = queue.popleft()
-        if frame == source:
-            return found[frame]
-        for nxt, frame_from_nxt in neighbours.get(frame, []):
-            if nxt not in found:
-                found[nxt] = found[frame] @ frame_from_nxt
-                queue.append(nxt)
-    return None
-
-
-def _camera_matrix(msg: Any) -> tuple[F64, tuple[int, int]] | None:
-    """(K, (width, height)) of a CameraInfo / CameraCalibration, None when unusable."""
-    k = np.asarray(_get(msg, "k", "K"), dtype=np.float64).reshape(-1)
-    size = (int(_get(msg, "width") or 0), int(_get(msg, "height") or 0))
-    if k.size != 9 or not np.isfinite(k).all() or k[0] <= 0 or k[4] <= 0:
-        return None
-    w, h = size
-    if (w and not 0 < k[2] < w) or (h and not 0 < k[5] < h):
-        return None  # the principal point outside the image it describes
-    return k.reshape(3, 3), size
-
-
-class _ImuCollector:
-    """IMU samples waiting for their frame. United samples go in as they are; split topics
-    are merged at the accel's times with the latest gyro no older than ``gyro_max_age_ns``
-    (NaN otherwise); gyro alone (no accel topic) goes in at the gyro's times, acc NaN."""
-
-    def __init__(self, *, split: bool, gyro_max_age_ns: int) -> None:
-        self.split, self.gyro_max_age_ns = split, gyro_max_age_ns
-        self._gyro: tuple[int, F64] | None = None
-        self.clear()
-
-    def clear(self) -> None:
-        self._t: list[int] = []
-        self._acc: list[F64] = []
-        self._gyr: list[F64] = []
-
-    def add(self, role: str, stamp: int, acc: F64, gyro: F64) -> None:
-        if role == "gyro":
-            if self.split:
-                self._gyro = (stamp, gyro)
-                return
-            acc = np.full(3, np.nan)  # a gyro topic's acc fields are not a measurement
-        if role == "accel":
-            last = self._gyro
-            fresh = last is not None and 0 <= stamp - last[0] <= self.gyro_max_age_ns
-            gyro = last[1] if fresh and last is not None else np.full(3, np.nan)
-        self._t.append(stamp)
-        self._acc.append(acc)
-        self._gyr.append(gyro)
-
-    def take(self) -> ImuSamples:
-        if not self._t:
-            return ImuSamples.empty()
-        out = ImuSamples(np.array(self._t, np.int64), np.array(self._acc), np.array(self._gyr))
-        self.clear()
-        return out
 
 
 #: counter names that mean the file itself is damaged (not just a message or a frame)
@@ -578,7 +326,7 @@ class McapSource:
                 if seen == set(wanted) and message.log_time - first_log > 1_000_000_000:
                     break
         try:
-            self._tf = _tf_edges(tfs)
+            self._tf = tf_edges(tfs)
         except Exception:
             self.stats[f"undecodable:{tp.TF_STATIC}"] += 1
 
@@ -621,7 +369,7 @@ class McapSource:
                     continue
                 if event is None:
                     continue
-                stamp = _stamp_ns(msg)
+                stamp = header_stamp_ns(msg)
                 if stamp == 0:  # no stamp at all: arrival time is the best there is
                     stamp = message.log_time
                     self.stats[f"stamp_from_log_time:{topic}"] += 1
@@ -668,11 +416,11 @@ class McapSource:
 
     def _event(self, role: str, topic: str, msg: Any) -> _Event | None:
         if role == "info":
-            km = _camera_matrix(msg)
+            km = camera_matrix_of(msg)
             if km is None:
                 self._count(
                     "invalid_camera_info",
-                    _stamp_ns(msg) or self._last_t,
+                    header_stamp_ns(msg) or self._last_t,
                     f"{topic}: unusable camera matrix ignored (the last good one stays)",
                 )
                 return None
@@ -681,9 +429,9 @@ class McapSource:
             frame_id = "" if isinstance(msg, dict) else str(msg.header.frame_id)
             if frame_id and role != "gyro":
                 self._imu_frame = frame_id
-            return _Event(role, topic, _imu_value(msg))
+            return _Event(role, topic, imu_value(msg))
         if role == "truth":
-            return _Event(role, topic, _truth(msg))
+            return _Event(role, topic, frame_truth(msg))
         if role == "image":
             return _Event(role, topic, msg)
         return None
@@ -738,7 +486,7 @@ class McapSource:
     def _frames(self, events: Iterable[tuple[int, _Event]]) -> Iterator[CameraFrame]:
         k: F64 | None = None
         info_size = (0, 0)
-        imu = _ImuCollector(
+        imu = ImuCollector(
             split=self.topics.accel is not None, gyro_max_age_ns=self.gyro_max_age_ns
         )
         truths: dict[int, FrameTruth] = {}
@@ -774,7 +522,7 @@ class McapSource:
                         "skipped_no_camera_info", stamp, f"{frame} skipped: no camera_info yet"
                     )
                     continue
-                rgb, reason = _rgb(self._kinds.get(ev.topic), ev.value, self.max_pixels)
+                rgb, reason = decode_image(self._kinds.get(ev.topic), ev.value, self.max_pixels)
                 if rgb is None:
                     why = reason.removeprefix("skipped_").replace("_", " ")
                     self._count(reason, stamp, f"{frame} skipped: {why}")
@@ -782,7 +530,7 @@ class McapSource:
                 cam_k: F64 = k
                 notes: tuple[str, ...] = ()
                 if info_size[0] and info_size[1] and info_size != (rgb.shape[1], rgb.shape[0]):
-                    scaled = _scaled_k(k, info_size, (rgb.shape[1], rgb.shape[0]))
+                    scaled = scaled_k(k, info_size, (rgb.shape[1], rgb.shape[0]))
                     if scaled is None:
                         self._count(
                             "skipped_camera_info_mismatch",
@@ -798,7 +546,7 @@ class McapSource:
                         f"{rgb.shape[1]}x{rgb.shape[0]}: K scaled to the image",
                     )
                 if calib is None:  # static: resolved once the first frame's frame_id is known
-                    calib = self._cam_from_imu(_frame_id(ev.value))
+                    calib = self._cam_from_imu(header_frame_id(ev.value))
                 cam_from_imu, calib_notes = calib
                 notes = (*calib_notes, *notes)
                 if previous is not None and stamp < previous:
@@ -832,18 +580,6 @@ class McapSource:
                     notes=notes,
                     jpeg=jpeg,
                 )
-
-
-def _scaled_k(k: F64, info: tuple[int, int], image: tuple[int, int]) -> F64 | None:
-    """K of a camera_info of size ``info`` for an image of size ``image`` (binned or
-    resized, same aspect ratio); None when the aspect ratios differ by more than 1 %."""
-    sx, sy = image[0] / info[0], image[1] / info[1]
-    if abs(sx / sy - 1.0) > 0.01:
-        return None
-    out = k.copy()
-    out[0, :] *= sx
-    out[1, :] *= sy
-    return out
 
 
 def time_range(

@@ -23,7 +23,7 @@ def add_recover_command(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    from jenga_stream.cli_stream import StreamError
+    from jenga_stream.cli.stream import StreamError
     from jenga_stream.recover import RecoverError, recover
 
     try:
