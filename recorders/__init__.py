@@ -1,6 +1,7 @@
 """Sinks and recorders: where frames and pipeline results go.
 
-- :mod:`recorders.rerun_sink` — every stage to Rerun (.rrd and/or a viewer on 127.0.0.1).
+- :mod:`recorders.rerun_sink` — every stage to Rerun (.rrd and/or a viewer on 127.0.0.1);
+  :mod:`recorders.rerun_viewer` — where the recording goes and the viewer's layout.
 - :mod:`recorders.mcap_sink` — the annotated output MCAP in Foxglove schemas.
 - :mod:`recorders.renderings` — fate masks and code mosaic as palette PNGs.
 - :mod:`recorders.style` — fate colours and labels, log levels, code colours, the mosaic.

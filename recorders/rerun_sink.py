@@ -46,7 +46,6 @@ Viewing live: ``RerunSink(serve=True)`` then ``rerun rerun+http://127.0.0.1:9876
 from __future__ import annotations
 
 import contextlib
-import ipaddress
 import math
 import time
 from collections import Counter
@@ -58,7 +57,6 @@ from typing import Any
 import cv2
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 from numpy.typing import NDArray
 
 from jenga_stream.geometry import quats_xyzw
@@ -68,6 +66,7 @@ from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
 from jenga_stream.streaming.record import FrameRecord
 from recorders.renderings import FATE_CLASS, MASK_PALETTE, OTHER_CLASS, fate_classes, pngs
+from recorders.rerun_viewer import CODES, IMAGE, LOG, WORLD, blueprint, make_sinks
 from recorders.style import (
     FATE_COLOURS,
     FATE_LABELS,
@@ -82,32 +81,19 @@ from recorders.world import CAMERA_UP, WorldFrame, centred_box, drawn, world_fra
 
 F64 = NDArray[np.float64]
 
-IMAGE = "camera/image"
 BOXES = "camera/image/boxes"
 MASKS = "camera/image/masks"
-CODES = "stages/codes"
 CODE_TILES = "stages/codes/tiles"
-WORLD = "world"
 CAMERA = "world/camera"
 FRUSTUM = "world/camera/image"
 BRICKS = "world/bricks"
 PICKS = "world/picks"
 TRUTH = "world/truth"
-LOG = "log"
 #: the recording property holding the run's metadata (as the MCAP's "jenga-stream" record)
 PROPERTY = "jenga_stream"
 #: Per-frame outputs of the pipeline: cleared on a skipped frame so that nothing stale
 #: is drawn over the new image.
 STAGE_ENTITIES = (BOXES, MASKS, CODES, BRICKS, PICKS, TRUTH)
-
-DEFAULT_GRPC_PORT = 9876  # what `rerun` connects to without arguments
-
-
-def viewer_url(bind: str, port: int | None) -> str:
-    """The address ``RerunSink(serve=True, bind=, port=)`` serves (its ``url``; the same
-    string the SDK's server sink reports), for a caller that does not hold the sink."""
-    return f"rerun+http://{bind}:{DEFAULT_GRPC_PORT if port is None else port}/proxy"
-
 
 PICK_ARROW_M = 0.10
 MASK_OPACITY = 0.6  # the fate-coloured masks over the camera image
@@ -548,61 +534,6 @@ class RerunSink:
                     f"imu/{name}/{axis}", rr.SeriesLines(colors=colour, names=axis), static=True
                 )
         self.rec.log("gravity/valid", rr.SeriesPoints(marker_sizes=2.0), static=True)
-
-
-def make_sinks(
-    rrd: Path | None, *, serve: bool, bind: str, port: int | None
-) -> list[rr.FileSink | rr.GrpcServerSink]:
-    """The sinks, all at once (``set_sinks`` replaces whatever was there).
-
-    ``bind`` must be an IP literal and is the only address bound (Rerun's own default
-    is 0.0.0.0, i.e. every interface)."""
-    sinks: list[rr.FileSink | rr.GrpcServerSink] = []
-    if rrd is not None:
-        Path(rrd).parent.mkdir(parents=True, exist_ok=True)
-        sinks.append(rr.FileSink(str(rrd), write_footer=True))
-    if serve:
-        try:
-            ip = str(ipaddress.ip_address(bind))
-        except ValueError as err:
-            raise ValueError(f"bind must be an IP address such as 127.0.0.1, got {bind!r}") from err
-        sinks.append(
-            rr.GrpcServerSink(bind_ip=ip, port=DEFAULT_GRPC_PORT if port is None else port)
-        )
-    if not sinks:
-        raise ValueError("RerunSink needs an .rrd path, serve=True, or both")
-    return sinks
-
-
-def blueprint() -> rrb.Blueprint:
-    """Top: camera with overlays | 3D | codes over the text log. Bottom: time series."""
-    top = rrb.Horizontal(
-        rrb.Spatial2DView(name="Camera: detections by fate", origin=IMAGE),
-        rrb.Spatial3DView(name="3D (gravity up)", origin=WORLD),
-        rrb.Vertical(
-            rrb.Spatial2DView(name="Code images", origin=CODES),
-            rrb.TextLogView(name="Log", origin=LOG),
-        ),
-        column_shares=[2, 2, 1],
-    )
-    plots = rrb.Grid(
-        rrb.TimeSeriesView(name="Camera tilt (deg)", origin="gravity", contents="$origin/tilt_deg"),
-        rrb.TimeSeriesView(
-            name="Gravity quality (deg, valid 0/1)",
-            origin="gravity",
-            contents=["$origin/sigma_deg", "$origin/error_deg", "$origin/valid"],
-        ),
-        rrb.TimeSeriesView(name="Timing (ms)", origin="timing"),
-        rrb.TimeSeriesView(name="IMU acc (m/s²)", origin="imu/acc"),
-        rrb.TimeSeriesView(name="IMU gyro (rad/s)", origin="imu/gyro"),
-        rrb.TimeSeriesView(name="Counts", origin="counts"),
-        grid_columns=3,
-    )
-    return rrb.Blueprint(
-        rrb.Vertical(top, plots, row_shares=[3, 2]),
-        rrb.TimePanel(timeline="sensor_time"),
-        collapse_panels=False,
-    )
 
 
 def angle_deg(a: np.ndarray, b: np.ndarray) -> float:

@@ -176,7 +176,7 @@ def _sinks(args: argparse.Namespace, pipeline: Any, meta: dict[str, str]) -> lis
                     s.close()
                 raise StreamError(str(exc)) from None
     if args.serve:
-        from recorders.rerun_sink import viewer_url
+        from recorders.rerun_viewer import viewer_url
 
         print(f"Rerun viewer: rerun {viewer_url(args.bind, args.port)}", file=sys.stderr)
     return sinks

@@ -28,7 +28,8 @@ from jenga_stream.streaming.frames import CameraFrame, FrameTruth, ImuSamples
 from jenga_stream.streaming.record import FrameRecord
 from recorders import rerun_sink, style
 from recorders.renderings import FATE_CLASS, code_image, fate_label_image, mask_image
-from recorders.rerun_sink import RerunSink, make_sinks, viewer_url
+from recorders.rerun_sink import RerunSink
+from recorders.rerun_viewer import DEFAULT_GRPC_PORT, make_sinks, viewer_url
 from recorders.style import FATE_COLOURS, code_colours, code_mosaic, code_palette, colour_codes
 
 W, H = 160, 120
@@ -500,7 +501,7 @@ def test_serving_binds_loopback_unless_told_otherwise(monkeypatch: pytest.Monkey
     )
     make_sinks(None, serve=True, bind="::1", port=9999)
     assert FakeServerSink.calls == [
-        {"bind_ip": "127.0.0.1", "port": rerun_sink.DEFAULT_GRPC_PORT},
+        {"bind_ip": "127.0.0.1", "port": DEFAULT_GRPC_PORT},
         {"bind_ip": "::1", "port": 9999},
     ]
     with pytest.raises(ValueError, match="IP address"):
