@@ -6,7 +6,8 @@ The pipeline runs once over the recording; then, per frame, p50 / p90 of:
 - the hand-off to the sink process: pickling the message that crosses to the child
   (what the pipeline's process pays), and its size;
 - the child's side: unpickling it back into the record the sinks read;
-- each sink's own ``write`` (Rerun to an .rrd, the annotated MCAP), in this process.
+- each sink's own ``write`` (Rerun to an .rrd, the annotated MCAP), in this process, and
+  both for one record, one after the other, as the sink process runs them.
 """
 
 from __future__ import annotations
@@ -73,23 +74,24 @@ def main() -> None:
     print(f"message to the sink process, KiB     {p50_p90(size)}")
     print(f"unpickling in the sink process, ms    {p50_p90(receive)}")
     with tempfile.TemporaryDirectory() as tmp:
-        for name, sink in (
-            (
-                "Rerun sink write, ms",
-                RerunSink(Path(tmp) / "a.rrd", object_extents=extents, code_bits=bits),
-            ),
-            (
-                "MCAP sink write, ms",
-                McapSink(Path(tmp) / "a.mcap", object_extents=extents, code_bits=bits),
-            ),
-        ):
-            ms = []
-            for record in items:
-                t0 = time.perf_counter()
-                sink.write(record)
-                ms.append(1000 * (time.perf_counter() - t0))
-            sink.close()
-            print(f"{name:<36} {p50_p90(ms[1:])}")
+        rerun = RerunSink(Path(tmp) / "a.rrd", object_extents=extents, code_bits=bits)
+        mcap = McapSink(Path(tmp) / "a.mcap", object_extents=extents, code_bits=bits)
+        each: dict[str, list[float]] = {"Rerun sink write, ms": [], "MCAP sink write, ms": []}
+        both = []
+        for record in items:  # as the sink process writes: each record to one sink, then the other
+            t0 = time.perf_counter()
+            rerun.write(record)
+            t1 = time.perf_counter()
+            mcap.write(record)
+            t2 = time.perf_counter()
+            each["Rerun sink write, ms"].append(1000 * (t1 - t0))
+            each["MCAP sink write, ms"].append(1000 * (t2 - t1))
+            both.append(1000 * (t2 - t0))
+        rerun.close()
+        mcap.close()
+        for name, ms in each.items():
+            print(f"{name:<36} {p50_p90(ms[1:])}")  # the first frame sets up the channels
+        print(f"{'both sinks, one record, ms':<36} {p50_p90(both[1:])}")
 
 
 if __name__ == "__main__":

@@ -339,8 +339,9 @@ class RerunSink:
         classes = fate_classes(reasons)
         rank = {int(i): r for r, i in enumerate(result.selection.picks)}
         self._log_boxes(result, reasons, classes, rank)
-        self._log_masks(result)
-        self._log_codes(result, classes)
+        images = pngs(result, self._code_bits)  # both PNGs, encoded once
+        self._log_masks(images.masks)
+        self._log_codes(result, classes, images.codes)
         self._log_world(frame, result, gravity, classes, rank)
         self._scalar("counts/detections", float(len(result)))
         self._scalar("counts/picks", float(len(rank)))
@@ -369,27 +370,26 @@ class RerunSink:
             ),
         )
 
-    def _log_masks(self, result: FrameResult) -> None:
-        # a palette PNG with a transparent background (shared with the MCAP sink): a raw
+    def _log_masks(self, png: bytes) -> None:
+        # a palette PNG with a transparent background (as the MCAP sink logs it): a raw
         # label image would be ~300 kB a frame held in the SDK's batch
         self.rec.log(
             MASKS,
             rr.EncodedImage(
-                contents=pngs(result, self._code_bits).masks,
+                contents=png,
                 media_type="image/png",
                 opacity=MASK_OPACITY,
                 draw_order=0.0,  # over the camera image (images draw at -10 by default)
             ),
         )
 
-    def _log_codes(self, result: FrameResult, classes: NDArray[np.uint8]) -> None:
+    def _log_codes(self, result: FrameResult, classes: NDArray[np.uint8], png: bytes) -> None:
         codes = result.poses.codes
         if len(codes) == 0:
             self.rec.log(CODES, rr.Clear(recursive=True))
             return
         origins = mosaic_origins(len(codes), codes.shape[1])  # the tiles' places in the PNG
         n = codes.shape[1]
-        png = pngs(result, self._code_bits).codes  # the same tiles, encoded once for all sinks
         self.rec.log(CODES, rr.EncodedImage(contents=png, media_type="image/png"))
         self.rec.log(
             CODE_TILES,
