@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 from pathlib import Path
 
 from jenga_stream.cli.errors import UserError
@@ -27,6 +26,20 @@ def _add_generate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=1, help="rendering processes")
     p.add_argument(
         "--views-per-scene", type=int, default=None, help="images per stack (default 10)"
+    )
+    p.add_argument(
+        "--preset",
+        default="default",
+        help="a named description of the scenes: default, or paper (as hard as the paper's; "
+        "docs/dataset.md)",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="YAML or JSON overrides of any generator setting, on top of the preset "
+        "(docs/dataset.md, 'Describing a cell')",
     )
     p.add_argument(
         "--object-size-mm",
@@ -56,6 +69,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
     from jenga_stream.dataset.preview import write_contact_sheet
     from jenga_stream.objects import cuboid_model, load_mesh_model
     from jenga_stream.synth.config import GeneratorConfig
+    from jenga_stream.synth.overrides import apply_overrides, load_overrides, merge
+    from jenga_stream.synth.presets import preset
 
     if args.object_size_mm is not None and args.object_mesh is not None:
         raise UserError("give --object-size-mm or --object-mesh, not both")
@@ -67,13 +82,21 @@ def _cmd_generate(args: argparse.Namespace) -> int:
         model = cuboid_model(tuple(s / 1000.0 for s in args.object_size_mm), name="cuboid")
     else:
         model = cuboid_model()
-    config = GeneratorConfig()
-    if args.views_per_scene is not None:
-        if args.views_per_scene < 1:
-            raise UserError("--views-per-scene must be at least 1")
-        config = replace(
-            config, camera=replace(config.camera, views_per_scene=args.views_per_scene)
-        )
+    if args.views_per_scene is not None and args.views_per_scene < 1:
+        raise UserError("--views-per-scene must be at least 1")
+    overrides = {}
+    try:
+        if args.config is not None:  # its errors name the file
+            overrides = load_overrides(args.config)
+        if args.views_per_scene is not None:
+            overrides = merge(overrides, {"camera": {"views_per_scene": args.views_per_scene}})
+        base = preset(args.preset)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    try:  # a ConfigError names the key
+        config = apply_overrides(GeneratorConfig(), merge(base, overrides))
+    except ValueError as exc:
+        raise UserError(f"{args.config or '--preset ' + args.preset}: {exc}") from None
     try:
         job = GenerateJob(
             out=args.out,
@@ -84,6 +107,8 @@ def _cmd_generate(args: argparse.Namespace) -> int:
             workers=args.workers,
             config=config,
             object_source=dict(model.source),
+            preset=args.preset,
+            overrides=overrides,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None

@@ -42,6 +42,10 @@ class GenerateJob:
     workers: int = 1
     config: GeneratorConfig = field(default_factory=GeneratorConfig)
     object_source: dict[str, Any] = field(default_factory=lambda: dict(cuboid_model().source))
+    #: how ``config`` was described: a preset's name and the overrides given on top of it
+    #: (synth/presets.py, synth/overrides.py); recorded with the split
+    preset: str = "default"
+    overrides: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.split not in SPLIT_CODES:
@@ -70,6 +74,8 @@ class GenerateJob:
             "seed": self.seed,
             "images": self.images,
             "object": self.object_source,
+            "preset": self.preset,
+            "overrides": self.overrides,
             "config": asdict(self.config),
         }
 
@@ -149,7 +155,7 @@ def _check_output(job: GenerateJob) -> None:
     split_dir = job.out / job.split
     path = split_dir / CONFIG_FILE
     if path.is_file():
-        old = json.loads(path.read_text())
+        old = _as_recorded_now(json.loads(path.read_text()))
         new = json.loads(json.dumps(job.record()))
         if old != new:
             changed = sorted(k for k in new if old.get(k) != new[k])
@@ -159,6 +165,16 @@ def _check_output(job: GenerateJob) -> None:
             )
     split_dir.mkdir(parents=True, exist_ok=True)
     dump_json(path, job.record())
+
+
+def _as_recorded_now(old: dict[str, Any]) -> dict[str, Any]:
+    """A split's record with the fields it predates at their defaults: a split written
+    before a config field existed was made with that field's default."""
+    from jenga_stream.synth.overrides import merge
+
+    out = {"preset": "default", "overrides": {}, **old}
+    out["config"] = merge(json.loads(json.dumps(asdict(GeneratorConfig()))), old.get("config", {}))
+    return out
 
 
 def _pending(job: GenerateJob) -> tuple[list[tuple[int, int]], int]:

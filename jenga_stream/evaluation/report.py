@@ -22,6 +22,7 @@ PAPER: dict[str, tuple[float, float, float]] = {
 }
 TABLE_I = (
     ("All poses", "all_poses"),
+    ("All accepted poses", "all_poses_accepted"),
     ("Ours top-1", "ours_top1"),
     ("Ours top-2", "ours_top2"),
     ("Ours top-3", "ours_top3"),
@@ -30,6 +31,8 @@ TABLE_I = (
 TABLE_II = (
     ("Random choice", "random"),
     ("Detector confidence", "confidence"),
+    ("Random, accepted poses", "random_accepted"),
+    ("Confidence, accepted", "confidence_accepted"),
     ("Inertial only", "inertial_only"),
     ("Vision only", "vision_only"),
     ("Ours top-1", "ours_top1"),

@@ -8,7 +8,7 @@ takes its rows. ``oracle_pose_top1`` runs the "ours" selection on GT poses.
 from __future__ import annotations
 
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -56,8 +56,8 @@ class Evaluation:
         for name, strategy in strategies.items():
             if name in self.unavailable:
                 continue
-            try:
-                chosen[name] = strategy(c, ctx)
+            try:  # each its own draws: a method's picks do not depend on the others run
+                chosen[name] = strategy(c, replace(ctx, rng=np.random.default_rng(ctx.seed)))
             except Unavailable as exc:
                 self.unavailable[name] = str(exc)
                 self.accumulators.pop(name, None)
@@ -80,8 +80,8 @@ class Evaluation:
             self.accumulators.setdefault(name, MethodAccumulator()).update(match, truth.scene_id)
 
     def update(self, truth: ImageTruth, candidates: Candidates) -> None:
-        rng = np.random.default_rng([self.seed, truth.scene_id, truth.im_id])
-        ctx = Context(truth=truth, rng=rng, diameter=self.model.diameter, box=self.box)
+        seed = (self.seed, truth.scene_id, truth.im_id)
+        ctx = Context(truth, np.random.default_rng(seed), self.model.diameter, self.box, seed)
         self._score(self._select(self.strategies, candidates, ctx), candidates, truth)
         if self.oracle_pose:
             gt = gt_candidates(truth)
@@ -126,12 +126,16 @@ def protocol(seed: int, n_points: int, bootstrap: int) -> dict[str, Any]:
         f"{SelectionConfig().min_inliers} (every row when the file has no n_inliers column) "
         f"contradicted_px / amodal_px <= {SelectionConfig().max_contradicted} and "
         f"unexplained_px / visible_px <= {SelectionConfig().max_unexplained} (1: off; not "
-        "applied when the file lacks the columns); all methods choose among them",
+        "applied when the file lacks the columns); inertial_only, vision_only, ours, the "
+        "oracle selection and the *_accepted rows choose among them",
+        "all_detections": "all_poses, random and confidence choose among every row (every "
+        "detection with a pose), as the paper defines them",
         "ours": "the pipeline's selection (jenga_stream.selection.select), default config "
         f"{asdict(SelectionConfig())}, top-k",
         "vision_only": "highest visib_ratio among those >= eps_vis",
         "inertial_only": "highest height (height_mm column, else up_cam . t from scene_imu.json)",
-        "random": "one candidate drawn uniformly, rng seeded by (seed, scene_id, im_id)",
+        "random": "one candidate drawn uniformly, rng seeded by (seed, scene_id, im_id) for "
+        "each method afresh",
         "oracle_pose_top1": "ours_top1 on GT poses of visible bricks, visib_ratio = visib_fract",
         "oracle_selection": "candidates whose brick (gt_id, else nearest GT origin within 0.25 d) "
         "is graspable",

@@ -11,15 +11,20 @@ pipeline used) or else the dataset's accelerometer reading (``scene_imu.json``).
 ``ours_top{k}`` is :func:`jenga_stream.selection.select.select` with the
 pipeline's default :class:`SelectionConfig` — the same code the pipeline runs.
 
-The pose hypotheses every strategy chooses from (the paper's Pi) are the poses
-the pipeline accepts: at least ``SelectionConfig.min_inliers`` PnP inliers
-(``n_inliers`` column; a file without it: every row), at most
-``SelectionConfig.max_contradicted`` of the silhouette on a farther brick's mask
-(``contradicted_px / amodal_px``) and at most ``SelectionConfig.max_unexplained``
-of the mask outside the silhouette (``unexplained_px / visible_px``); a file
-without those columns: no such check. ``ours``
-applies its own config's rules inside ``select``; the baselines and the oracle
-selection get the same set through :func:`on_accepted_poses`.
+What each method chooses from:
+
+- ``all_poses``, ``random`` and ``confidence`` are the paper's: every detection with a
+  pose (every row of the predictions file), as the paper defines them ("random
+  selection from all detections", "top confidence detection").
+- ``inertial_only``, ``vision_only``, the oracle selection and the ``*_accepted``
+  variants of the three above choose from the poses the pipeline accepts (the pose
+  hypotheses ``ours`` works on): at least ``SelectionConfig.min_inliers`` PnP inliers
+  (``n_inliers`` column; a file without it: every row), at most
+  ``SelectionConfig.max_contradicted`` of the silhouette on a farther brick's mask
+  (``contradicted_px / amodal_px``) and at most ``SelectionConfig.max_unexplained`` of
+  the mask outside the silhouette (``unexplained_px / visible_px``); a file without
+  those columns: no such check (:func:`on_accepted_poses`). ``ours`` applies its own
+  config's rules inside ``select``.
 """
 
 from __future__ import annotations
@@ -50,6 +55,7 @@ class Context:
     rng: np.random.Generator
     diameter: float
     box: ObjectBox
+    seed: tuple[int, ...] = (0,)  # what ``rng`` was seeded with (each method gets a fresh one)
 
 
 Strategy = Callable[[Candidates, Context], Index]
@@ -213,15 +219,18 @@ def oracle_selection(c: Candidates, ctx: Context) -> Index:
 #: The report's methods, in the paper's table order. ``oracle_pose_*`` run the
 #: same selection on GT poses (see :func:`gt_candidates`).
 STRATEGIES: dict[str, Strategy] = {
-    "all_poses": on_accepted_poses(all_poses),
-    "random": on_accepted_poses(random_choice),
-    "confidence": on_accepted_poses(confidence),
+    "all_poses": all_poses,
+    "random": random_choice,
+    "confidence": confidence,
     "inertial_only": on_accepted_poses(inertial_only),
     "vision_only": on_accepted_poses(vision_only),
     "ours_top1": partial(ours, k=1),
     "ours_top2": partial(ours, k=2),
     "ours_top3": partial(ours, k=3),
     "oracle_selection": on_accepted_poses(oracle_selection),
+    "all_poses_accepted": on_accepted_poses(all_poses),
+    "random_accepted": on_accepted_poses(random_choice),
+    "confidence_accepted": on_accepted_poses(confidence),
 }
 ORACLE_POSE = {"oracle_pose_top1": partial(ours, k=1)}
 

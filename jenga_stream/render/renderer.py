@@ -11,6 +11,7 @@ Labels: 0 = nothing, 1..N = brick index + 1, :data:`OTHER` = room / clutter.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pyrender
@@ -35,8 +36,23 @@ def _label_colour(label: int) -> np.ndarray:
     return np.array([label & 0xFF, (label >> 8) & 0xFF, 0], dtype=np.float64)
 
 
+class _Node(pyrender.Node):
+    """A node hashed by its place in the scene. pyrender keeps a scene's nodes in sets, and
+    with the default identity hash their order, hence the order in which the lights'
+    contributions are summed (and coplanar faces drawn), changes from one process to the
+    next: the same scene rendered with a last-bit difference in a few pixels."""
+
+    def __init__(self, index: int, **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self._index = index
+
+    def __hash__(self) -> int:
+        return self._index
+
+
 class SceneRenderer:
-    """Owns one offscreen EGL context; load a scene, then render its views."""
+    """Owns one offscreen EGL context; load a scene, then render its views (the same
+    pixels, bit for bit, in every process)."""
 
     def __init__(self, width: int, height: int) -> None:
         self.width, self.height = width, height
@@ -48,25 +64,32 @@ class SceneRenderer:
     def load(self, spec: SceneSpec, model: ObjectModel) -> None:
         scene = pyrender.Scene(bg_color=[0.1, 0.1, 0.1, 1.0], ambient_light=list(spec.ambient))
         seg: dict[pyrender.Node, np.ndarray] = {}
+        count = iter(range(1 << 30))
+
+        def add(pose: np.ndarray | None = None, **what: Any) -> pyrender.Node:
+            node = _Node(next(count), matrix=np.eye(4) if pose is None else pose, **what)
+            scene.add_node(node)
+            return node
+
         meshes = [textured_object_mesh(model, m) for m in spec.brick_materials]
         for i, brick in enumerate(spec.bricks):
-            node = scene.add(meshes[brick.material], pose=as_matrix(brick.world_from_obj))
+            node = add(as_matrix(brick.world_from_obj), mesh=meshes[brick.material])
             seg[node] = _label_colour(i + 1)
         other = _label_colour(OTHER)
         for mesh in room_meshes(spec.room):
-            seg[scene.add(mesh)] = other
+            seg[add(mesh=mesh)] = other
         for item in spec.clutter:
-            seg[scene.add(clutter_mesh(item), pose=as_matrix(item.world_from_obj))] = other
+            seg[add(as_matrix(item.world_from_obj), mesh=clutter_mesh(item))] = other
         for light in spec.lights:
             cls = pyrender.PointLight if light.kind == "point" else pyrender.DirectionalLight
-            scene.add(
-                cls(color=list(light.color), intensity=light.intensity),
-                pose=as_matrix(light.world_from_light),
+            add(
+                as_matrix(light.world_from_light),
+                light=cls(color=list(light.color), intensity=light.intensity),
             )
         k = spec.intrinsics
         cx, cy = gl_principal_point(k.matrix)
         camera = pyrender.IntrinsicsCamera(k.fx, k.fy, cx, cy, znear=0.05, zfar=50.0)
-        self._camera_node = scene.add(camera, pose=np.eye(4))
+        self._camera_node = add(camera=camera)
         self._scene, self._seg = scene, seg
 
     def render(self, world_from_cam: np.ndarray) -> RenderedView:

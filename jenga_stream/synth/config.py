@@ -11,8 +11,9 @@ class StackConfig:
     max_stacks: int = 3
     p_extra_stack: float = 0.35  # chance of one more stack beside the previous
     layers_range: tuple[int, int] = (1, 5)
-    layouts: tuple[str, ...] = ("pallet2", "pallet3", "columns", "tower")
+    layouts: tuple[str, ...] = ("pallet2", "pallet3", "columns", "tower")  # synth/stacks.py
     layout_weights: tuple[float, ...] = (0.35, 0.3, 0.2, 0.15)
+    units_range: tuple[int, int] = (1, 1)  # "units" layout: 3 x 3 units along each side
     p_partial_top: float = 0.6  # top layer only partly filled
     p_missing: float = 0.35  # exposed bricks removed from the layer under the top
     p_across: float = 0.25  # a brick lying across the top layer

@@ -6,6 +6,8 @@ Layouts (each stack is aligned with the world axes, z up):
       brick pallet.
     - ``tower``: two bricks per layer, alternating (a Jenga tower of bricks).
     - ``columns``: an n x m grid with every layer laid the same way.
+    - ``units``: a grid of 3 x 3 brick units (``StackConfig.units_range`` units along
+      each side), every layer laid the same way: the paper's pallets.
 Irregularities: a partial top layer, bricks missing from the layer under it
 (only ones with nothing on top), position/yaw jitter, a brick lying across the
 top, several stacks side by side, an optional pallet underneath.
@@ -22,6 +24,8 @@ from jenga_stream.synth.config import StackConfig
 
 PALLET_HEIGHT_M = 0.144
 PALLET_MARGIN_M = 0.03
+LAYOUTS = ("pallet2", "pallet3", "columns", "tower", "units")
+UNIT = 3  # bricks along each side of a unit
 
 
 @dataclass(frozen=True)
@@ -60,7 +64,12 @@ def _layer(
 
 
 def _layout_layers(
-    layout: str, n_layers: int, size: np.ndarray, gap: float, rng: np.random.Generator
+    layout: str,
+    n_layers: int,
+    size: np.ndarray,
+    gap: float,
+    rng: np.random.Generator,
+    units_range: tuple[int, int] = (1, 1),
 ) -> tuple[list[list[tuple[float, float, float]]], tuple[float, float]]:
     length, width = float(size[0]), float(size[1])
     layers = []
@@ -75,9 +84,12 @@ def _layout_layers(
             along_x = first ^ (k % 2 == 1)
             layers.append(_layer(n_len, n_wid, along_x, side / n_len, side / n_wid))
         return layers, (side, side)
-    if layout == "columns":
-        n_len = int(rng.integers(2, 4))
-        n_wid = int(rng.integers(2, 5))
+    if layout in ("columns", "units"):
+        if layout == "columns":
+            n_len, n_wid = int(rng.integers(2, 4)), int(rng.integers(2, 5))
+        else:
+            lo, hi = units_range
+            n_len, n_wid = (UNIT * int(rng.integers(lo, hi + 1)) for _ in range(2))
         along_x = bool(rng.integers(2))
         for _ in range(n_layers):
             layers.append(_layer(n_len, n_wid, along_x, length + gap, width + gap))
@@ -134,7 +146,7 @@ def sample_stack(
     """One stack centred at the origin (xy); place it with :func:`shift_stack`."""
     sloppy = rng.random() < cfg.p_sloppy
     gap = float(rng.uniform(*cfg.gap_range_m)) * (2.0 if sloppy else 1.0)
-    layers, footprint = _layout_layers(layout, n_layers, size, gap, rng)
+    layers, footprint = _layout_layers(layout, n_layers, size, gap, rng, cfg.units_range)
     layers = _irregular(layers, cfg, size, rng)
     on_pallet = rng.random() < cfg.p_pallet
     base_z = PALLET_HEIGHT_M if on_pallet else 0.0
@@ -180,10 +192,13 @@ def shift_stack(stack: Stack, dx: float, dy: float) -> Stack:
     return Stack(moved, stack.footprint, (cx + dx, cy + dy), stack.on_pallet)
 
 
-def _bricks_per_layer(layout: str, size: np.ndarray) -> int:
+def _bricks_per_layer(layout: str, size: np.ndarray, units_range: tuple[int, int]) -> int:
+    """About how many bricks a layer holds (its grid is sampled later): budgets layers."""
     length, width = float(size[0]), float(size[1])
     if layout == "columns":
-        return 6  # expected 2.5 x 3 (sampled later); used only to budget layers
+        return 6  # expected 2.5 x 3
+    if layout == "units":
+        return int(UNIT**2 * ((units_range[0] + units_range[1]) / 2) ** 2)
     n_len = {"pallet2": 2, "pallet3": 3, "tower": 1}[layout]
     return n_len * max(1, int(np.floor(n_len * length / width)))
 
@@ -198,9 +213,10 @@ def sample_stacks(rng: np.random.Generator, cfg: StackConfig, size: np.ndarray) 
         total = 0
         while len(stacks) < cfg.max_stacks:
             layout = str(rng.choice(cfg.layouts, p=weights))
-            per_layer = _bricks_per_layer(layout, size)
+            per_layer = _bricks_per_layer(layout, size, cfg.units_range)
             max_layers = max(1, min(cfg.layers_range[1], (hi - total) // per_layer))
-            n_layers = int(rng.integers(cfg.layers_range[0], max_layers + 1))
+            # fewer layers than asked when the brick budget holds no more
+            n_layers = int(rng.integers(min(cfg.layers_range[0], max_layers), max_layers + 1))
             stack = sample_stack(
                 rng, cfg, size, stack_index=len(stacks), n_layers=n_layers, layout=layout
             )

@@ -92,3 +92,25 @@ def test_random_strategy_is_seeded_and_uniform() -> None:
     b = evaluate_images(MODEL, images, seed=3, bootstrap=0)[0]["random"]
     c = evaluate_images(MODEL, images, seed=4, bootstrap=0)[0]["random"]
     assert a == b and a.ap_mssd != c.ap_mssd
+
+
+def test_each_method_draws_on_its_own_and_the_accepted_variant_is_a_subset_draw() -> None:
+    """A method's draws do not depend on which other methods run (each gets the image's
+    seed afresh); with every pose accepted the accepted variant equals the paper's."""
+    from jenga_stream.evaluation.run import Evaluation
+    from jenga_stream.evaluation.strategies import STRATEGIES
+
+    rng = np.random.default_rng(6)
+    images = [(t, noisy_candidates(rng, t)) for t in (random_truth(rng, im=i) for i in range(30))]
+
+    def random_alone(names: tuple[str, ...]) -> dict:
+        ev = Evaluation(MODEL, seed=2, strategies={n: STRATEGIES[n] for n in names}, oracle_pose={})
+        for truth, c in images:
+            ev.update(truth, c)
+        return ev.compute(bootstrap=0)
+
+    alone = random_alone(("random",))["random"]
+    together = random_alone(("all_poses", "random_accepted", "confidence", "random"))
+    assert alone == together["random"]
+    # noisy_candidates carry no n_inliers or mask columns: every pose is accepted
+    assert together["random_accepted"] == alone

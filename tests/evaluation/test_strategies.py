@@ -51,16 +51,19 @@ def test_poses_the_default_rejects_are_no_baseline_s_choice() -> None:
     c, ctx = _candidates(np.full(12, 400))
     c = _misfit(c, [5], min(1.0, limit + 0.1))
     assert 5 not in accepted_poses(c).tolist() and len(accepted_poses(c)) == 11
-    for name in ("confidence", "inertial_only", "vision_only"):
+    for name in ("confidence_accepted", "inertial_only", "vision_only"):
         picked = STRATEGIES[name](c, ctx)
         assert len(picked) == 1 and picked[0] != 5, name
         assert picked[0] < len(c)  # an index into the full set
-    assert 5 not in STRATEGIES["all_poses"](c, ctx).tolist()
-    assert len(STRATEGIES["all_poses"](c, ctx)) == 11
+    assert 5 not in STRATEGIES["all_poses_accepted"](c, ctx).tolist()
+    assert len(STRATEGIES["all_poses_accepted"](c, ctx)) == 11
+    # the paper's baselines draw from every detection, the rejected pose too
+    assert len(STRATEGIES["all_poses"](c, ctx)) == 12
+    assert STRATEGIES["confidence"](c, ctx).tolist() == [int(np.argmax(c.scores))]
     # the same pose within the limit wins all three
     c2, ctx2 = _candidates(np.full(12, 400))
     c2 = _misfit(c2, [5], limit)
-    for name in ("confidence", "inertial_only", "vision_only"):
+    for name in ("confidence_accepted", "inertial_only", "vision_only"):
         assert STRATEGIES[name](c2, ctx2).tolist() == [5], name
 
 
