@@ -131,6 +131,8 @@ def test_an_overridden_split_is_recorded_and_reproduces_bit_for_bit(tmp_path: Pa
         "camera:\n  elevation_range_deg: [25, 45]\n  width: 320\n  height: 240\n"
         "  cx: 160\n  cy: 120\n  fx: 300\n  fy: 300\n"
         "stack:\n  layouts: [units]\n  layout_weights: [1]\n  layers_range: [2, 3]\n"
+        "sensor:\n  noise_std_range: [2, 5]\n  motion_blur_px_range: [0, 4]\n"
+        "  jpeg_quality_range: [50, 90]\n"
     )
     a = generate_cli(tmp_path / "a", "--config", str(cfg), images=2, views=2, seed=3)
     b = generate_cli(tmp_path / "b", "--config", str(cfg), images=2, views=2, seed=3)
@@ -140,6 +142,7 @@ def test_an_overridden_split_is_recorded_and_reproduces_bit_for_bit(tmp_path: Pa
     assert record["overrides"]["camera"]["views_per_scene"] == 2  # --views-per-scene too
     assert record["config"]["camera"]["width"] == 320
     assert record["config"]["stack"]["layouts"] == ["units"]
+    assert record["config"]["sensor"]["noise_std_range"] == [2, 5]
     assert _digest(a / "test") == _digest(b / "test")
     spec = json.loads(next((a / "test").glob("*/scene_spec.json")).read_text())
     assert spec["intrinsics"]["width"] == 320

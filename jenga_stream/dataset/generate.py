@@ -15,9 +15,11 @@ import time
 from collections import deque
 from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from jenga_stream import __version__
 from jenga_stream.dataset.bop import BopSceneWriter, dump_json, write_models
@@ -28,8 +30,10 @@ from jenga_stream.render.renderer import RenderedView
 from jenga_stream.scene import SceneSpec, ViewSpec, as_matrix, spec_to_json
 from jenga_stream.synth.config import GeneratorConfig
 from jenga_stream.synth.sampler import SPLIT_CODES, sample_scene
+from jenga_stream.synth.sensor import SensorConfig, degrade
 
 CONFIG_FILE = "generation_config.json"
+SENSOR_STREAM = 7  # the sensor effects' own random stream of a scene's seed
 
 
 @dataclass(frozen=True)
@@ -95,10 +99,16 @@ def render_scene(
     spec = sample_scene(
         model, job.config, seed=job.seed, split=job.split, scene_index=scene_index, n_views=n_views
     )
-    return write_scene(renderer, model, spec, job.out / job.split)
+    return write_scene(renderer, model, spec, job.out / job.split, job.config.sensor)
 
 
-def write_scene(renderer: Any, model: ObjectModel, spec: SceneSpec, split_dir: Path) -> int:
+def write_scene(
+    renderer: Any,
+    model: ObjectModel,
+    spec: SceneSpec,
+    split_dir: Path,
+    sensor: SensorConfig | None = None,
+) -> int:
     """Render a scene description and write its BOP + COCO files under ``split_dir``.
 
     Used by :func:`render_scene`, and on its own to re-render a saved
@@ -114,6 +124,9 @@ def write_scene(renderer: Any, model: ObjectModel, spec: SceneSpec, split_dir: P
     # (the encoders and most numpy calls release the GIL)
 
     def finish(view: ViewSpec, rendered: RenderedView) -> None:
+        if sensor is not None and sensor.active:  # the camera's effects, seeded per view
+            rng = np.random.default_rng([*spec.seed, SENSOR_STREAM, view.im_id])
+            rendered = replace(rendered, rgb=degrade(rendered.rgb, sensor, rng))
         gt = image_gt(spec, view, rendered, model, graspable)
         bop.add(gt)
         coco.add(gt)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from jenga_stream.synth.sensor import SensorConfig
+
 
 @dataclass(frozen=True)
 class StackConfig:
@@ -64,7 +66,11 @@ class SceneConfig:
     n_lights_range: tuple[int, int] = (1, 3)
     p_directional: float = 0.5
     ambient_range: tuple[float, float] = (0.15, 0.5)
-    brick_materials: int = 4
+    point_intensity_range: tuple[float, float] = (6.0, 30.0)  # each point light
+    directional_intensity_range: tuple[float, float] = (1.0, 4.0)  # the sun-like light
+    brick_materials: int = 4  # clay textures of a scene (each brick takes one)
+    brick_tint_range: tuple[float, float] = (0.85, 1.15)  # per channel, on the clay colour
+    brick_roughness_range: tuple[float, float] = (0.6, 0.95)
 
 
 @dataclass(frozen=True)
@@ -73,3 +79,4 @@ class GeneratorConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     imu: ImuConfig = field(default_factory=ImuConfig)
     scene: SceneConfig = field(default_factory=SceneConfig)
+    sensor: SensorConfig = field(default_factory=SensorConfig)  # off: synth/sensor.py

@@ -1,7 +1,7 @@
 """Describe a cell: overrides of the generator's config tree, from a preset or a file.
 
 An override is a nested mapping that mirrors :class:`~jenga_stream.synth.config.GeneratorConfig`
-(``stack``, ``camera``, ``imu``, ``scene``), e.g. in YAML::
+(``stack``, ``camera``, ``imu``, ``scene``, ``sensor``), e.g. in YAML::
 
     camera:
       distance_range_m: [1.2, 2.5]
@@ -181,5 +181,10 @@ def check(config: GeneratorConfig) -> None:
         raise ConfigError("camera.elevation_range_deg: at most 90 (the upper hemisphere)")
     if c.views_per_scene < 1:
         raise ConfigError("camera.views_per_scene: at least 1")
+    q = config.sensor.jpeg_quality_range
+    if not (q[0] >= 1 and q[1] <= 100):
+        raise ConfigError(f"sensor.jpeg_quality_range: within 1..100, got {list(q)}")
+    if config.sensor.exposure_range[0] <= 0:
+        raise ConfigError("sensor.exposure_range: a gain above 0")
     if sc.n_lights_range[0] < 1 or sc.brick_materials < 1:
         raise ConfigError("scene: n_lights_range and brick_materials start at 1")

@@ -101,14 +101,19 @@ def _lights(
                 "point",
                 to_tuple(make_transform(np.eye(3), pos)),
                 color,
-                float(rng.uniform(6.0, 30.0)),
+                float(rng.uniform(*cfg.scene.point_intensity_range)),
             )
         )
     if rng.random() < cfg.scene.p_directional:
         sun = look_at(rng.normal(0, 1, 3) * [1, 1, 0] + [0, 0, 3], [0, 0, 0])
         pose = sun @ np.diag([1.0, -1.0, -1.0, 1.0])  # pyrender lights shine along -z
         lights.append(
-            LightSpec("directional", to_tuple(pose), (1.0, 1.0, 1.0), float(rng.uniform(1.0, 4.0)))
+            LightSpec(
+                "directional",
+                to_tuple(pose),
+                (1.0, 1.0, 1.0),
+                float(rng.uniform(*cfg.scene.directional_intensity_range)),
+            )
         )
     return lights
 
@@ -143,8 +148,8 @@ def sample_scene(
     materials = tuple(
         BrickMaterial(
             int(rng.integers(2**31)),
-            tuple(float(v) for v in rng.uniform(0.85, 1.15, 3)),  # type: ignore[arg-type]
-            float(rng.uniform(0.6, 0.95)),
+            tuple(float(v) for v in rng.uniform(*cfg.scene.brick_tint_range, 3)),  # type: ignore[arg-type]
+            float(rng.uniform(*cfg.scene.brick_roughness_range)),
         )
         for _ in range(cfg.scene.brick_materials)
     )
