@@ -1,4 +1,4 @@
-"""The ablation's ordering (issue 6): each method's mAP and the paired differences of the
+"""The ablation's ordering: each method's mAP and the paired differences of the
 ordering random < confidence < inertial only, vision only < ours top-1, per split and
 pooled over the splits, with 95% intervals that resample whole scenes together.
 

@@ -150,3 +150,15 @@ def test_an_overridden_split_is_recorded_and_reproduces_bit_for_bit(tmp_path: Pa
     assert generate_cli(tmp_path / "a", "--config", str(cfg), images=2, views=2, seed=3)
     with pytest.raises(AssertionError):
         generate_cli(tmp_path / "a", images=2, views=2, seed=3)
+
+
+def test_the_worked_examples_in_the_docs_are_valid_trees() -> None:
+    import re
+
+    import yaml
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "dataset.md").read_text()
+    blocks = re.findall(r"```yaml\n(.*?)```", doc, flags=re.S)
+    assert len(blocks) >= 3
+    for block in blocks:
+        apply_overrides(GeneratorConfig(), yaml.safe_load(block))
