@@ -78,7 +78,7 @@ from jenga_stream.results import FrameResult
 from jenga_stream.streaming.record import FrameRecord
 from recorders.renderings import pngs
 from recorders.style import candidate_label, fate_colour, log_level, pick_label
-from recorders.world import centred_box, drawn, world_frame
+from recorders.world import centred_box, world_frame
 
 RESULT_SCHEMA = {
     "title": "jenga.FrameResult",
@@ -412,7 +412,7 @@ class McapSink:
                 ),
                 log_time=t,
             )
-            self._scene(result, ts, t)
+            self._scene(result, world.drawn, ts, t)
             self.picks.log(
                 PosesInFrame(
                     timestamp=ts,
@@ -422,11 +422,11 @@ class McapSink:
                 log_time=t,
             )
 
-    def _scene(self, result: FrameResult, ts: Any, t: int) -> None:
+    def _scene(self, result: FrameResult, shown: np.ndarray, ts: Any, t: int) -> None:
         sx, sy, sz = (float(v) for v in self.box.extents)
         cubes = []
         quats = quats_xyzw(result.poses.cam_from_obj[:, :3, :3])  # one vectorised pass
-        for i in drawn(result):
+        for i in shown:
             reason = result.selection.reasons[i]
             cubes.append(
                 CubePrimitive(

@@ -77,7 +77,7 @@ from recorders.style import (
     mosaic_origins,
     pick_label,
 )
-from recorders.world import CAMERA_UP, WorldFrame, centred_box, drawn, world_frame
+from recorders.world import CAMERA_UP, WorldFrame, centred_box, world_frame
 
 F64 = NDArray[np.float64]
 
@@ -410,8 +410,8 @@ class RerunSink:
         rank: Mapping[int, int],
     ) -> None:
         poses = result.poses
-        ok = drawn(result)
         world = world_frame(result, gravity, self._box)
+        ok = world.drawn
         self.rec.log(
             CAMERA, rr.Transform3D(translation=world.camera_position, mat3x3=world.world_from_cam)
         )

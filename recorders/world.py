@@ -30,6 +30,7 @@ class WorldFrame:
     world_from_cam: F64  # (3, 3) rotation
     origin: F64  # (3,) the world origin in camera-frame axes rotated by world_from_cam
     up_from_gravity: bool  # False: image up stood in for gravity
+    drawn: NDArray[np.int64]  # the candidates with a pose to draw (see :func:`drawn`)
 
     @property
     def camera_position(self) -> F64:
@@ -55,12 +56,13 @@ def world_frame(
 ) -> WorldFrame:
     """The frame of one frame's drawing (see the module docstring)."""
     up = None if gravity is None else gravity.usable_up
-    poses = np.zeros((0, 4, 4)) if result is None else result.poses.cam_from_obj[drawn(result)]
+    shown = np.zeros(0, np.int64) if result is None else drawn(result)
+    poses = np.zeros((0, 4, 4)) if result is None else result.poses.cam_from_obj[shown]
     rot = gravity_frame(poses[:, :3, :3], CAMERA_UP if up is None else up, box)
     origin = np.zeros(3)
     if len(poses):  # centre the stack; keep z = height relative to the camera
         origin[:2] = np.median(poses[:, :3, 3] @ rot.T, axis=0)[:2]
-    return WorldFrame(rot, origin, up is not None)
+    return WorldFrame(rot, origin, up is not None, shown)
 
 
 def centred_box(extents: tuple[float, float, float] | F64) -> ObjectBox:

@@ -135,7 +135,6 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
 
 
 def _cmd_train_pose(args: argparse.Namespace) -> int:
-    from dataclasses import replace as _replace
 
     from jenga_stream.pose.config import PoseConfig
     from jenga_stream.pose.train import train_pose
@@ -155,8 +154,8 @@ def _cmd_train_pose(args: argparse.Namespace) -> int:
             raise UserError("--hidden-code-weight must not be negative")
         train["hidden_code_weight"] = args.hidden_code_weight
     cfg = PoseConfig(
-        _replace(cfg.model, amodal=bool(args.amodal)),
-        _replace(cfg.train, **train),  # type: ignore[arg-type]
+        replace(cfg.model, amodal=bool(args.amodal)),
+        replace(cfg.train, **train),  # type: ignore[arg-type]
     )
     try:
         result = train_pose(

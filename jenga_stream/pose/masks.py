@@ -103,13 +103,6 @@ class RoiMasks:
             ]
         return out
 
-    def select(self, keep: Sequence[int] | NDArray[np.integer]) -> RoiMasks:
-        """The masks ``keep`` (indices), in that order."""
-        idx = [int(i) for i in keep]
-        return RoiMasks(
-            self.size, tuple(self.windows[i] for i in idx), tuple(self.crops[i] for i in idx)
-        )
-
 
 def clip(window: Window, width: int, height: int) -> Window:
     """A window clipped to a width x height image."""
