@@ -113,7 +113,9 @@ def _child(src: str, mcap: str, rrd: str | None, log: str, err: str, real: bool)
     from recorders.rerun_sink import RerunSink
 
     if not real:
-        cli_stream._pipeline = lambda args: FakePipeline(delay_s=0.02)  # type: ignore[assignment]
+        cli_stream._pipeline = lambda args, selection: FakePipeline(  # type: ignore[assignment]
+            delay_s=0.02, selection=selection
+        )
     fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     write = McapSink.write
 

@@ -198,6 +198,8 @@ def result_record(record: FrameRecord) -> dict[str, Any]:
         for pk in result.picks
     ]
     rec["mode"] = sel.mode
+    # the visibility threshold the picks passed (below the config's: a fallback)
+    rec["eps_vis_used"] = sel.eps_vis_used
     rec["unavailable"] = list(sel.unavailable)
     return rec
 
@@ -457,7 +459,9 @@ class McapSink:
                     font_size=14.0,
                     scale_invariant=True,
                     color=_colour((255, 255, 255)),
-                    text=pick_label(pk.rank, pk.index, pk.height_m, pk.track_id),
+                    text=pick_label(
+                        pk.rank, pk.index, pk.height_m, pk.track_id, result.selection.relaxed_to
+                    ),
                 )
             )
         self.scene.log(

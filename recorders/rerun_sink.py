@@ -477,7 +477,11 @@ class RerunSink:
                 colors=[fate_colour("")] * len(rows),
                 labels=[
                     pick_label(
-                        r, i, float(result.heights[i]), -1 if tracks is None else int(tracks[i])
+                        r,
+                        i,
+                        float(result.heights[i]),
+                        -1 if tracks is None else int(tracks[i]),
+                        result.selection.relaxed_to,
                     )
                     for r, _, i in rows
                 ],
@@ -510,6 +514,10 @@ class RerunSink:
         why = ", ".join(f"{k} {FATE_LABELS.get(r, r)}" for r, k in sorted(lost.items()))
         line = f"frame {index} [{sel.mode}]: {picks or 'no pick'}; {len(reasons)} candidates"
         line += f" ({why})" if why else ""
+        if sel.relaxed_to is not None:
+            line += (
+                f"; visibility relaxed to {sel.relaxed_to:g} (none passed {sel.config.eps_vis:g})"
+            )
         if sel.unavailable:
             line += "; unavailable: " + "; ".join(sel.unavailable)
         self._text(line, "INFO" if len(sel.picks) and not sel.unavailable else "WARN")

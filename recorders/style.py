@@ -156,9 +156,14 @@ def candidate_label(index: int, reason: str, rank: int | None, ratio: float, hei
     return f"#{index} {fate} r={r} h={fmt_m(height)}"
 
 
-def pick_label(rank: int, index: int, height: float, track_id: int = -1) -> str:
-    """A pick's label in the 3D views: "pick 0 #3 h=0.41m", with ", id 7" when tracked."""
-    return f"pick {rank} #{index} h={fmt_m(height)}" + (f", id {track_id}" if track_id >= 0 else "")
+def pick_label(
+    rank: int, index: int, height: float, track_id: int = -1, relaxed_to: float | None = None
+) -> str:
+    """A pick's label in the 3D views: "pick 0 #3 h=0.41m", with ", id 7" when tracked and
+    ", vis>=0.8" when it passed a fallback visibility threshold only."""
+    label = f"pick {rank} #{index} h={fmt_m(height)}"
+    label += f", id {track_id}" if track_id >= 0 else ""
+    return label + (f", vis>={relaxed_to:g}" if relaxed_to is not None else "")
 
 
 #: The levels of a diagnostic, as both sinks log them; other spellings map onto them

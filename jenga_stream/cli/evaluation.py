@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from jenga_stream.cli.errors import UserError
 from jenga_stream.cli.runtime import add_runtime_options, runtime_from
+from jenga_stream.cli.selection import add_selection_option, selection_from_args
 
 if TYPE_CHECKING:
     from jenga_stream.pose.infer import PoseEstimator
@@ -27,6 +28,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="report directory")
     p.add_argument("--seed", type=int, default=0, help="random strategy and bootstrap seed")
     p.add_argument("--bootstrap", type=int, default=1000, help="resamples for the 95%% intervals")
+    add_selection_option(p, 'the selection "ours" runs (and whose pose rules accept poses)')
     p.set_defaults(func=_cmd_evaluate)
 
 
@@ -38,9 +40,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         raise UserError(f"{args.data / args.split} does not exist")
     if args.bootstrap < 0:
         raise UserError("--bootstrap must be >= 0")
+    selection = selection_from_args(args, UserError)
     try:
         scores, unavailable, meta = evaluate_split(
-            args.data, args.split, args.predictions, seed=args.seed, bootstrap=args.bootstrap
+            args.data,
+            args.split,
+            args.predictions,
+            seed=args.seed,
+            bootstrap=args.bootstrap,
+            selection=selection,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None
@@ -96,6 +104,7 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--split", default="val")
     s.add_argument("--predictions", type=Path, required=True, help="CSV from `predict`")
     s.add_argument("--out", type=Path, required=True, help="directory for sweep.md/.csv/.png")
+    add_selection_option(s, "the incumbent the choice is compared with")
     s.set_defaults(func=_cmd_sweep)
 
 
@@ -131,17 +140,24 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     if not (args.data / args.split).is_dir():
         raise UserError(f"{args.data / args.split} does not exist")
+    incumbent = selection_from_args(args, UserError)
     try:
         results = sweep(args.data, args.split, args.predictions)
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    verdict = versus_default(args.data, args.split, args.predictions, best(results)[0])
+    verdict = versus_default(args.data, args.split, args.predictions, best(results)[0], incumbent)
     chosen = write_sweep(args.out, results, verdict)
     print((args.out / "sweep.md").read_text())
     print(f"best: {chosen['label']} (mAP {chosen['map']:.3f}, coverage {chosen['coverage']:.3f})")
     lo, hi = verdict["ci95"]
+    cover = {
+        k: f"coverage {verdict[k + '_coverage']:.3f}"
+        + ("" if verdict[k + "_covers"] else " (too few images)")
+        for k in ("incumbent", "challenger")
+    }
     print(
-        f"against the default ({verdict['incumbent']}, mAP {verdict['incumbent_map']:.3f}): "
+        f"against the default ({verdict['incumbent']}, mAP {verdict['incumbent_map']:.3f}, "
+        f"{cover['incumbent']}; the choice: {cover['challenger']}): "
         f"{verdict['difference']:+.3f}, paired 95% CI {lo:+.3f} to {hi:+.3f}: "
         + ("replace the default" if verdict["replace_default"] else "keep the default")
     )

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from jenga_stream.cli.runtime import add_runtime_options, runtime_from
+from jenga_stream.cli.selection import add_selection_option, selection_from_args
 
 
 class StreamError(Exception):
@@ -56,6 +57,7 @@ def _outputs(p: argparse.ArgumentParser) -> None:
         "fall behind and the pipeline waits for them",
     )
     p.add_argument("--no-progress", action="store_true")
+    add_selection_option(p)
     add_runtime_options(p)
 
 
@@ -116,7 +118,7 @@ def _check_outputs(args: argparse.Namespace, inputs: list[Path]) -> list[Path]:
     return outs
 
 
-def _pipeline(args: argparse.Namespace) -> Any:
+def _pipeline(args: argparse.Namespace, selection: Any) -> Any:
     from jenga_stream.detector.infer import Detector
     from jenga_stream.pipeline import Pipeline
     from jenga_stream.pose.infer import PoseEstimator
@@ -126,6 +128,7 @@ def _pipeline(args: argparse.Namespace) -> Any:
         return Pipeline(
             Detector(args.detector_weights, runtime=rt),
             PoseEstimator(args.pose_weights, runtime=rt),
+            selection=selection,
         )
     except (ValueError, FileNotFoundError) as exc:
         raise StreamError(f"cannot load the networks: {exc}") from None
@@ -238,6 +241,7 @@ def _meta(pipeline: Any, source: str) -> dict[str, str]:
 def cmd_replay(args: argparse.Namespace) -> int:
     from jenga_stream.streaming.mcap import McapSource, time_range
 
+    selection = selection_from_args(args, StreamError)  # refused before any file is touched
     _check_outputs(args, [args.input])
     try:
         source = McapSource(args.input, topic_overrides=args.topics)
@@ -246,7 +250,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.start is not None or args.end is not None:
         source.start_ns, source.end_ns = time_range(source, args.start, args.end)
     print(f"replaying {args.input}: {source.topics}", file=sys.stderr)
-    pipeline = _pipeline(args)
+    pipeline = _pipeline(args, selection)
     sinks = _sinks(args, pipeline, _meta(pipeline, str(args.input)))
     code = _run(args, source, pipeline, sinks)
     if source.stats:
@@ -263,12 +267,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_live(args: argparse.Namespace) -> int:
     from jenga_stream.streaming.synthetic import LiveConfig, LiveLikeSource
 
+    selection = selection_from_args(args, StreamError)  # refused before any file is touched
     _check_outputs(args, [])
     try:
         cfg = LiveConfig(fps=args.fps, frames=args.frames, realtime=not args.fast, seed=args.seed)
     except ValueError as exc:
         raise StreamError(str(exc)) from None
-    pipeline = _pipeline(args)
+    pipeline = _pipeline(args, selection)
     source = LiveLikeSource(cfg)
     sinks = _sinks(args, pipeline, _meta(pipeline, f"live seed={args.seed} fps={args.fps}"))
     return _run(args, source, pipeline, sinks)

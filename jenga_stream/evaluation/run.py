@@ -29,6 +29,8 @@ from jenga_stream.evaluation.strategies import (
     Strategy,
     Unavailable,
     gt_candidates,
+    oracle_pose_for,
+    strategies_for,
 )
 from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import SelectionConfig
@@ -99,15 +101,24 @@ def evaluate_images(
     *,
     seed: int = 0,
     bootstrap: int = 1000,
+    selection: SelectionConfig | None = None,
 ) -> tuple[dict[str, MethodScores], dict[str, str]]:
-    ev = Evaluation(model, seed=seed)
+    """Every method over ``images``; ``selection``: "ours" and its pose rules (default:
+    the pipeline's :class:`SelectionConfig`)."""
+    cfg = selection or SelectionConfig()
+    ev = Evaluation(
+        model, seed=seed, strategies=strategies_for(cfg), oracle_pose=oracle_pose_for(cfg)
+    )
     for truth, candidates in images:
         ev.update(truth, candidates)
     return ev.compute(bootstrap=bootstrap), dict(ev.unavailable)
 
 
-def protocol(seed: int, n_points: int, bootstrap: int) -> dict[str, Any]:
+def protocol(
+    seed: int, n_points: int, bootstrap: int, selection: SelectionConfig | None = None
+) -> dict[str, Any]:
     """Every choice the numbers depend on, for the report."""
+    cfg = selection or SelectionConfig()
     return {
         "thresholds_x_diameter": [float(t) for t in THRESHOLDS],
         "precision": "micro over the split: sum TP / sum selected; 0 if nothing is selected",
@@ -122,16 +133,17 @@ def protocol(seed: int, n_points: int, bootstrap: int) -> dict[str, Any]:
         "adds_points": f"{n_points} surface samples closed under the symmetries (seeded)",
         "mssd": "max over mesh vertices, min over models_info symmetries",
         "eps_vis": EPS_VIS,
-        "pose_hypotheses": "the rows the pipeline accepts as poses: n_inliers >= "
-        f"{SelectionConfig().min_inliers} (every row when the file has no n_inliers column) "
-        f"contradicted_px / amodal_px <= {SelectionConfig().max_contradicted} and "
-        f"unexplained_px / visible_px <= {SelectionConfig().max_unexplained} (1: off; not "
+        "pose_hypotheses": "the rows the selection accepts as poses: n_inliers >= "
+        f"{cfg.min_inliers} (every row when the file has no n_inliers column) "
+        f"contradicted_px / amodal_px <= {cfg.max_contradicted} and "
+        f"unexplained_px / visible_px <= {cfg.max_unexplained} (1: off; not "
         "applied when the file lacks the columns); inertial_only, vision_only, ours, the "
         "oracle selection and the *_accepted rows choose among them",
         "all_detections": "all_poses, random and confidence choose among every row (every "
         "detection with a pose), as the paper defines them",
-        "ours": "the pipeline's selection (jenga_stream.selection.select), default config "
-        f"{asdict(SelectionConfig())}, top-k",
+        "ours": "the pipeline's selection (jenga_stream.selection.select), "
+        + ("the default config " if cfg == SelectionConfig() else "config ")
+        + f"{asdict(cfg)}, top-k",
         "vision_only": "highest visib_ratio among those >= eps_vis",
         "inertial_only": "highest height (height_mm column, else up_cam . t from scene_imu.json)",
         "random": "one candidate drawn uniformly, rng seeded by (seed, scene_id, im_id) for "
@@ -153,8 +165,10 @@ def evaluate_split(
     seed: int = 0,
     bootstrap: int = 1000,
     n_points: int = DEFAULT_POINTS,
+    selection: SelectionConfig | None = None,
 ) -> tuple[dict[str, MethodScores], dict[str, str], dict[str, Any]]:
-    """Score a predictions CSV (or ``"gt"``: every GT pose as a prediction) on a BOP split.
+    """Score a predictions CSV (or ``"gt"``: every GT pose as a prediction) on a BOP split;
+    ``selection``: the config "ours" runs (default: the pipeline's).
 
     Returns the scores, the methods that could not run (with why), and the
     report metadata (protocol, counts, inputs).
@@ -173,7 +187,9 @@ def evaluate_split(
                 "(scene/im ids differ): wrong split?"
             )
         images = [(t, pred.get(t.key)) for t in truths]
-    scores, unavailable = evaluate_images(model, images, seed=seed, bootstrap=bootstrap)
+    scores, unavailable = evaluate_images(
+        model, images, seed=seed, bootstrap=bootstrap, selection=selection
+    )
     stray = 0 if pred is None else len(set(pred.by_image) - {t.key for t in truths})
     meta = {
         "dataset": {
@@ -190,5 +206,5 @@ def evaluate_split(
             "images_not_in_split": stray,
         },
     }
-    meta["protocol"] = protocol(seed, len(model.points), bootstrap)
+    meta["protocol"] = protocol(seed, len(model.points), bootstrap, selection)
     return scores, unavailable, meta

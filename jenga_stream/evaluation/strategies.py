@@ -9,7 +9,8 @@ the up-vector from the ``up_x, up_y, up_z`` columns (the gravity estimate the
 pipeline used) or else the dataset's accelerometer reading (``scene_imu.json``).
 
 ``ours_top{k}`` is :func:`jenga_stream.selection.select.select` with the
-pipeline's default :class:`SelectionConfig` — the same code the pipeline runs.
+pipeline's default :class:`SelectionConfig` (or the one given to
+:func:`strategies_for`) — the same code the pipeline runs.
 
 What each method chooses from:
 
@@ -18,7 +19,8 @@ What each method chooses from:
   selection from all detections", "top confidence detection").
 - ``inertial_only``, ``vision_only``, the oracle selection and the ``*_accepted``
   variants of the three above choose from the poses the pipeline accepts (the pose
-  hypotheses ``ours`` works on): at least ``SelectionConfig.min_inliers`` PnP inliers
+  hypotheses ``ours`` works on; the selection's own pose rules): at least
+  ``SelectionConfig.min_inliers`` PnP inliers
   (``n_inliers`` column; a file without it: every row), at most
   ``SelectionConfig.max_contradicted`` of the silhouette on a farther brick's mask
   (``contradicted_px / amodal_px``) and at most ``SelectionConfig.max_unexplained`` of
@@ -113,18 +115,21 @@ def accepted_poses(
     min_inliers: int | None = None,
     max_contradicted: float | None = None,
     max_unexplained: float | None = None,
+    *,
+    cfg: SelectionConfig | None = None,
 ) -> Index:
     """Rows with at least ``min_inliers`` PnP inliers, at most ``max_contradicted`` of
     the silhouette contradicted and at most ``max_unexplained`` of the mask unexplained
-    (defaults: the pipeline's); a rule whose columns the file lacks is not applied."""
-    default = SelectionConfig()
+    (defaults: ``cfg``'s, else the pipeline's default); a rule whose columns the file
+    lacks is not applied."""
+    rules = cfg or SelectionConfig()
     keep = np.ones(len(c), dtype=bool)
     if "n_inliers" in c.attrs:
-        minimum = default.min_inliers if min_inliers is None else min_inliers
+        minimum = rules.min_inliers if min_inliers is None else min_inliers
         keep &= pose_support(c.attrs["n_inliers"], minimum)
     for share, asked, limit in (
-        (contradicted_share(c), max_contradicted, default.max_contradicted),
-        (unexplained_share(c), max_unexplained, default.max_unexplained),
+        (contradicted_share(c), max_contradicted, rules.max_contradicted),
+        (unexplained_share(c), max_unexplained, rules.max_unexplained),
     ):
         limit = limit if asked is None else asked
         if share is not None and limit < 1.0:
@@ -132,11 +137,12 @@ def accepted_poses(
     return np.flatnonzero(keep).astype(np.int64)
 
 
-def on_accepted_poses(strategy: Strategy) -> Strategy:
-    """``strategy`` run on the accepted poses only; indices into the full set."""
+def on_accepted_poses(strategy: Strategy, cfg: SelectionConfig | None = None) -> Strategy:
+    """``strategy`` run on the poses ``cfg`` accepts (default: the pipeline's) only;
+    indices into the full set."""
 
     def run(c: Candidates, ctx: Context) -> Index:
-        keep = accepted_poses(c)
+        keep = accepted_poses(c, cfg=cfg)
         return keep[strategy(c.take(keep), ctx)]
 
     run.__name__ = getattr(strategy, "__name__", "strategy")
@@ -216,23 +222,34 @@ def oracle_selection(c: Candidates, ctx: Context) -> Index:
     return order[keep] if len(order) else order
 
 
-#: The report's methods, in the paper's table order. ``oracle_pose_*`` run the
-#: same selection on GT poses (see :func:`gt_candidates`).
-STRATEGIES: dict[str, Strategy] = {
-    "all_poses": all_poses,
-    "random": random_choice,
-    "confidence": confidence,
-    "inertial_only": on_accepted_poses(inertial_only),
-    "vision_only": on_accepted_poses(vision_only),
-    "ours_top1": partial(ours, k=1),
-    "ours_top2": partial(ours, k=2),
-    "ours_top3": partial(ours, k=3),
-    "oracle_selection": on_accepted_poses(oracle_selection),
-    "all_poses_accepted": on_accepted_poses(all_poses),
-    "random_accepted": on_accepted_poses(random_choice),
-    "confidence_accepted": on_accepted_poses(confidence),
-}
-ORACLE_POSE = {"oracle_pose_top1": partial(ours, k=1)}
+def strategies_for(cfg: SelectionConfig) -> dict[str, Strategy]:
+    """The report's methods, in the paper's table order, with ``cfg`` as "ours" and its
+    pose rules deciding the accepted poses. ``oracle_pose_*`` (:func:`oracle_pose_for`)
+    run the same selection on GT poses (see :func:`gt_candidates`)."""
+    accepted = partial(on_accepted_poses, cfg=cfg)
+    return {
+        "all_poses": all_poses,
+        "random": random_choice,
+        "confidence": confidence,
+        "inertial_only": accepted(inertial_only),
+        "vision_only": accepted(vision_only),
+        "ours_top1": partial(ours, k=1, cfg=cfg),
+        "ours_top2": partial(ours, k=2, cfg=cfg),
+        "ours_top3": partial(ours, k=3, cfg=cfg),
+        "oracle_selection": accepted(oracle_selection),
+        "all_poses_accepted": accepted(all_poses),
+        "random_accepted": accepted(random_choice),
+        "confidence_accepted": accepted(confidence),
+    }
+
+
+def oracle_pose_for(cfg: SelectionConfig) -> dict[str, Strategy]:
+    return {"oracle_pose_top1": partial(ours, k=1, cfg=cfg)}
+
+
+#: the methods with the pipeline's default selection
+STRATEGIES: dict[str, Strategy] = strategies_for(SelectionConfig())
+ORACLE_POSE = oracle_pose_for(SelectionConfig())
 
 
 def gt_candidates(truth: ImageTruth, *, visible_only: bool = True) -> Candidates:

@@ -89,10 +89,29 @@ def pose_rule_grid(configs: list[SelectionConfig]) -> list[SelectionConfig]:
     ]
 
 
+#: the visibility fallbacks the third stage tries (each kept only below the config's eps)
+FALLBACKS: tuple[tuple[float, ...], ...] = ((0.8,), (0.8, 0.7), (0.8, 0.7, 0.6, 0.5))
+
+
+def fallback_grid(configs: list[SelectionConfig]) -> list[SelectionConfig]:
+    """Each configuration with the vision step given each fallback ladder below its eps."""
+    out: list[SelectionConfig] = []
+    for c in configs:
+        if "vision" not in c.steps:
+            continue
+        ladders = {tuple(e for e in f if e < c.eps_vis) for f in FALLBACKS}
+        out += [
+            replace(c, eps_vis_fallback=f) for f in sorted(ladders) if f and f != c.eps_vis_fallback
+        ]
+    return out
+
+
 def label(cfg: SelectionConfig) -> str:
     parts = ["+".join(cfg.steps)]
     if "vision" in cfg.steps:
         parts.append(f"eps={cfg.eps_vis:g}")
+        if cfg.eps_vis_fallback:
+            parts.append("then " + ",".join(f"{e:g}" for e in cfg.eps_vis_fallback))
     if "structural" in cfg.steps:
         parts.append(f"tol={cfg.struct_tol_m * 1000:g}mm")
         parts.append("support" if cfg.assume_support else "no-support")
@@ -113,11 +132,12 @@ REFINE_TOP = 30
 def sweep(
     data: Path, split: str, predictions: Path, configs: list[SelectionConfig] | None = None
 ) -> list[tuple[SelectionConfig, MethodScores]]:
-    """``configs`` given: exactly those. Otherwise two stages (the full cross product
-    would be 12x the first stage, ~2 h on these 2 cores): :func:`grid`, then the
+    """``configs`` given: exactly those. Otherwise three stages (the full cross product
+    would be 12x the first stage, ~2 h on these 2 cores): :func:`grid`; the
     ``REFINE_TOP`` best configurations with a coverage lower bound >= ``MIN_COVERAGE``
-    crossed with the pose-mask checks (:func:`pose_rule_grid`); both stages' rows are
-    returned."""
+    crossed with the pose-mask checks (:func:`pose_rule_grid`); the ``REFINE_TOP`` best
+    by mAP of both with each visibility fallback (:func:`fallback_grid`). Every stage's
+    rows are returned."""
     model = load_error_model(data / "models")
     pred = read_predictions(predictions)
     truths = list(iter_split(data / split))
@@ -136,10 +156,17 @@ def sweep(
 
     if configs is not None:
         return run(configs)
+
+    def leaders(rows: list[tuple[SelectionConfig, MethodScores]]) -> list[SelectionConfig]:
+        feasible = [r for r in rows if coverage_lower_bound(r[1]) >= MIN_COVERAGE] or rows
+        return [c for c, _ in sorted(feasible, key=lambda r: -r[1].map)[:REFINE_TOP]]
+
     first = run(grid())
-    feasible = [r for r in first if coverage_lower_bound(r[1]) >= MIN_COVERAGE] or first
-    top = sorted(feasible, key=lambda r: -r[1].map)[:REFINE_TOP]
-    return first + run(pose_rule_grid([c for c, _ in top]))
+    second = run(pose_rule_grid(leaders(first)))
+    # fallbacks last, on the best by mAP regardless of coverage: they only add picks to
+    # frames that had none, so they can lift a precise configuration over the line
+    best_map = sorted(first + second, key=lambda r: -r[1].map)[:REFINE_TOP]
+    return first + second + run(fallback_grid([c for c, _ in best_map]))
 
 
 MIN_COVERAGE = 0.95

@@ -26,12 +26,19 @@ Steps:
 
 Steps that need gravity are skipped, and listed in ``unavailable``, when
 ``up_cam`` is None; the result's ``mode`` is then ``"vision_only"``.
+
+When nothing survives the composition and ``eps_vis_fallback`` lists lower
+visibility thresholds, the steps run again at each in turn until one leaves a
+survivor (:attr:`Selection.eps_vis_used` says which): a frame whose graspable
+bricks are all a little occluded then still gets a pick, and every frame that has
+one at ``eps_vis`` keeps exactly the picks it had.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from itertools import pairwise
 
 import numpy as np
 from numpy.typing import NDArray
@@ -77,6 +84,9 @@ class SelectionConfig:
     # its own mask outside its silhouette; 1: no such check
     max_contradicted: float = 0.2
     max_unexplained: float = 0.15
+    # visibility thresholds tried in turn, each below the one before, when no candidate
+    # survives the composition at eps_vis (() = none: the frame gets no pick)
+    eps_vis_fallback: tuple[float, ...] = ()
     prefilter_k: int = 3
     k: int = 1
 
@@ -88,6 +98,12 @@ class SelectionConfig:
             raise ValueError("k and prefilter_k must be at least 1")
         if self.min_inliers < 0:
             raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
+        ladder = (self.eps_vis, *self.eps_vis_fallback)
+        if any(b >= a for a, b in pairwise(ladder)):
+            raise ValueError(
+                f"eps_vis_fallback must descend below eps_vis {self.eps_vis}, "
+                f"got {self.eps_vis_fallback}"
+            )
         for name in ("max_contradicted", "max_unexplained"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
@@ -103,6 +119,16 @@ class Selection:
     unavailable: tuple[str, ...]  # steps skipped, each "step: why"
     mode: str  # "full" or "vision_only"
     config: SelectionConfig = field(repr=False)
+    # the visibility threshold the picks passed: config.eps_vis, or the fallback that
+    # gave the first survivors (the last one tried when none did); None without "vision"
+    eps_vis_used: float | None = None
+
+    @property
+    def relaxed_to(self) -> float | None:
+        """The fallback visibility threshold the picks passed, None when they passed
+        ``config.eps_vis`` (or there is no pick)."""
+        e = self.eps_vis_used
+        return e if e is not None and e < self.config.eps_vis and len(self.picks) else None
 
 
 def rank(values: np.ndarray, translations: np.ndarray) -> Index:
@@ -154,10 +180,10 @@ def select(
         checks.append((CONTRADICTED, filters.at_most(contradicted, cfg.max_contradicted)))
     if unexplained is not None and cfg.max_unexplained < 1.0:
         checks.append((MISFIT, filters.at_most(unexplained, cfg.max_unexplained)))
-    reasons = [PICKED if ok[i] else NO_POSE for i in range(n)]
+    hypothesis_reasons = [PICKED if ok[i] else NO_POSE for i in range(n)]
     for reason, passes in checks:
         for i in np.flatnonzero(ok & ~passes):
-            reasons[i] = reason
+            hypothesis_reasons[i] = reason
         ok &= passes
     have_gravity = up_cam is not None and bool(np.all(np.isfinite(up_cam)))
     if heights is not None:
@@ -166,39 +192,27 @@ def select(
         h = filters.heights(t, np.asarray(up_cam))
     else:
         h = np.full(n, np.nan)
-    masks: dict[str, NDArray[np.bool_]] = {}
-    missing = None
-    unavailable = []
-    alive = ok.copy()
-    for step in cfg.steps:
-        if step in NEEDS_GRAVITY and not have_gravity:
-            unavailable.append(f"{step}: no valid gravity estimate")
-            continue
-        if step == "confidence":
-            conf = np.ones(n) if confidence is None else np.asarray(confidence)
-            mask = filters.pose_confidence(conf, cfg.min_pose_conf)
-        elif step == "vision":
-            mask = filters.vision(ratios, cfg.eps_vis)
-        elif step == "top_layer":
-            mask = filters.top_layer(rot, h, np.asarray(up_cam), box, cfg.layer_tol, ok)
-        elif step == "structural":
-            mask, missing = filters.structural(
-                rot,
-                t,
-                np.asarray(up_cam),
-                box,
-                ok,
-                tol_m=cfg.struct_tol_m,
-                assume_support=cfg.assume_support,
-            )
-        else:  # height_topk: the k highest of those still alive
-            order = rank(h, t)
-            mask = np.zeros(n, dtype=bool)
-            mask[order[alive[order]][: cfg.prefilter_k]] = True
-        masks[step] = mask
-        for i in np.flatnonzero(alive & ~mask):
-            reasons[i] = REASONS[step]
-        alive &= mask
+    up = None if up_cam is None else np.asarray(up_cam)
+    # the strictest visibility first; a fallback threshold only when nothing passed
+    thresholds = (cfg.eps_vis, *cfg.eps_vis_fallback) if "vision" in cfg.steps else (cfg.eps_vis,)
+    for eps in thresholds:
+        reasons = list(hypothesis_reasons)
+        masks, missing, unavailable, alive = _apply_steps(
+            cfg,
+            eps,
+            ok,
+            have_gravity,
+            reasons,
+            confidence=confidence,
+            ratios=ratios,
+            rot=rot,
+            t=t,
+            h=h,
+            up=up,
+            box=box,
+        )
+        if alive.any():
+            break
     order = rank(h if have_gravity or heights is not None else ratios, t)
     survivors = order[alive[order]]
     picks = survivors[: cfg.k]
@@ -213,4 +227,56 @@ def select(
         unavailable=tuple(unavailable),
         mode="full" if have_gravity else "vision_only",
         config=cfg,
+        eps_vis_used=eps if "vision" in cfg.steps else None,
     )
+
+
+def _apply_steps(
+    cfg: SelectionConfig,
+    eps_vis: float,
+    ok: NDArray[np.bool_],
+    have_gravity: bool,
+    reasons: list[str],
+    *,
+    confidence: np.ndarray | None,
+    ratios: np.ndarray,
+    rot: F64,
+    t: F64,
+    h: F64,
+    up: np.ndarray | None,
+    box: ObjectBox,
+) -> tuple[dict[str, NDArray[np.bool_]], NDArray[np.bool_] | None, list[str], NDArray[np.bool_]]:
+    """The composition's steps in order over the pose hypotheses ``ok``, the vision filter
+    at ``eps_vis``; writes each removed candidate's reason into ``reasons``. Returns the
+    masks, the structural table, the skipped steps and the survivors."""
+    n = len(t)
+    masks: dict[str, NDArray[np.bool_]] = {}
+    missing = None
+    unavailable = []
+    alive = ok.copy()
+    for step in cfg.steps:
+        if step in NEEDS_GRAVITY and not have_gravity:
+            unavailable.append(f"{step}: no valid gravity estimate")
+            continue
+        if step == "confidence":
+            conf = np.ones(n) if confidence is None else np.asarray(confidence)
+            mask = filters.pose_confidence(conf, cfg.min_pose_conf)
+        elif step == "vision":
+            mask = filters.vision(ratios, eps_vis)
+        elif step == "top_layer":
+            assert up is not None
+            mask = filters.top_layer(rot, h, up, box, cfg.layer_tol, ok)
+        elif step == "structural":
+            assert up is not None
+            mask, missing = filters.structural(
+                rot, t, up, box, ok, tol_m=cfg.struct_tol_m, assume_support=cfg.assume_support
+            )
+        else:  # height_topk: the k highest of those still alive
+            order = rank(h, t)
+            mask = np.zeros(n, dtype=bool)
+            mask[order[alive[order]][: cfg.prefilter_k]] = True
+        masks[step] = mask
+        for i in np.flatnonzero(alive & ~mask):
+            reasons[i] = REASONS[step]
+        alive &= mask
+    return masks, missing, unavailable, alive

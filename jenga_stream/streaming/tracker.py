@@ -176,4 +176,5 @@ class PickTracker:
             return False
         if not all(bool(m[j]) for step, m in sel.masks.items() if step != "vision"):
             return False
-        return bool(result.visib_ratio[j] >= sel.config.eps_vis - self.config.keep_below_cut)
+        cut = sel.config.eps_vis if sel.eps_vis_used is None else sel.eps_vis_used
+        return bool(result.visib_ratio[j] >= cut - self.config.keep_below_cut)

@@ -101,6 +101,7 @@ def test_the_sweep_says_whether_its_choice_replaces_the_default(
     small_dataset: Path, tmp_path: Path, capsys, monkeypatch
 ) -> None:
     from jenga_stream.evaluation import sweep as sweep_module
+    from jenga_stream.evaluation.sweep_verdict import replaces
     from jenga_stream.selection.select import SelectionConfig
 
     split = small_dataset / "test"
@@ -117,7 +118,33 @@ def test_the_sweep_says_whether_its_choice_replaces_the_default(
     verdict = json.loads((out / "best.json").read_text())["versus_default"]
     lo, hi = verdict["ci95"]
     assert lo <= verdict["difference"] <= hi
-    assert verdict["replace_default"] == (lo > 0)
+    covers = (verdict["incumbent_covers"], verdict["challenger_covers"])
+    assert verdict["replace_default"] == replaces((lo, hi), *covers)
     text = capsys.readouterr().out
     assert "against the default" in text
     assert ("replace the default" in text) == verdict["replace_default"]
+
+
+def test_evaluate_runs_the_selection_it_is_given(
+    small_dataset: Path, tmp_path: Path, capsys
+) -> None:
+    split = small_dataset / "test"
+    pred = noisy_gt_predictions(split, tmp_path / "p.csv", 2, 0.003, with_visibility=True)
+    sel = tmp_path / "sel.yaml"
+    # the paper's literal order, strict: the highest brick or nothing
+    sel.write_text("steps: [height_topk, vision]\nprefilter_k: 1\neps_vis: 0.99\n")
+    args = ("--split", "test", "--bootstrap", "0")
+    assert evaluate(small_dataset, str(pred), tmp_path / "a", *args) == 0
+    assert evaluate(small_dataset, str(pred), tmp_path / "b", *args, "--selection", str(sel)) == 0
+    a = json.loads((tmp_path / "a" / "report.json").read_text())
+    b = json.loads((tmp_path / "b" / "report.json").read_text())
+    assert "'eps_vis': 0.99" in b["protocol"]["ours"] and "default" not in b["protocol"]["ours"]
+    assert "the default config" in a["protocol"]["ours"]
+    assert b["methods"]["ours_top1"]["coverage"] < a["methods"]["ours_top1"]["coverage"]
+    # the baselines that do not use "ours" are the same
+    assert b["methods"]["random"] == a["methods"]["random"]
+    capsys.readouterr()
+    sel.write_text("eps_vis: 2\n")
+    assert evaluate(small_dataset, str(pred), tmp_path / "c", *args, "--selection", str(sel)) == 2
+    assert "eps_vis is a visibility ratio" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()

@@ -9,6 +9,7 @@ from jenga_stream.evaluation.strategies import (
     Context,
     accepted_poses,
     on_accepted_poses,
+    strategies_for,
 )
 from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import SelectionConfig
@@ -65,6 +66,24 @@ def test_poses_the_default_rejects_are_no_baseline_s_choice() -> None:
     c2 = _misfit(c2, [5], limit)
     for name in ("confidence_accepted", "inertial_only", "vision_only"):
         assert STRATEGIES[name](c2, ctx2).tolist() == [5], name
+
+
+def test_a_given_selection_decides_ours_and_the_accepted_poses() -> None:
+    c, ctx = _candidates(np.full(12, 400))
+    c = _misfit(c, [5], 0.5)  # outside the default's limit
+    default = SelectionConfig()
+    lenient = SelectionConfig(max_unexplained=1.0)
+    assert 5 not in STRATEGIES["all_poses_accepted"](c, ctx).tolist()
+    assert 5 in strategies_for(lenient)["all_poses_accepted"](c, ctx).tolist()
+    assert strategies_for(lenient)["inertial_only"](c, ctx).tolist() == [5]  # the highest
+    assert strategies_for(default)["inertial_only"](c, ctx).tolist() != [5]
+    # "ours" is the given config: vision at 0.9 leaves only row 5 (ratio 1.0)
+    strict = SelectionConfig(steps=("vision",), eps_vis=0.9, max_unexplained=1.0)
+    assert strategies_for(strict)["ours_top1"](c, ctx).tolist() == [5]
+    assert strategies_for(strict)["ours_top3"](c, ctx).tolist() == [5]
+    # the paper's baselines draw from every detection whatever the selection
+    for name in ("all_poses", "confidence"):
+        assert np.array_equal(strategies_for(lenient)[name](c, ctx), STRATEGIES[name](c, ctx))
 
 
 def test_an_inlier_minimum_rejects_weak_poses() -> None:

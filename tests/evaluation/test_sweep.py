@@ -1,6 +1,7 @@
 """The sweep's choice rule: best mAP among configurations that surely cover 95% of images."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from jenga_stream.evaluation.sweep import (
     MIN_COVERAGE,
     best,
     coverage_lower_bound,
+    fallback_grid,
     grid,
     label,
     pose_rule_grid,
@@ -66,6 +68,39 @@ def test_the_grid_varies_the_inlier_threshold_and_labels_say_so() -> None:
     assert "contradicted<=0.2" in label(SelectionConfig(max_contradicted=0.2))
     assert "contradicted" not in label(SelectionConfig(max_contradicted=1.0))  # 1: off
     assert "unexplained<=0.1" in label(SelectionConfig(max_unexplained=0.1))
+
+
+def test_the_fallback_stage_adds_ladders_below_each_threshold() -> None:
+    strict = SelectionConfig(steps=("vision", "structural"), eps_vis=0.9)
+    loose = SelectionConfig(steps=("vision",), eps_vis=0.75)
+    no_vision = SelectionConfig(steps=("structural",))
+    out = fallback_grid([strict, loose, no_vision])
+    ladders = {(c.eps_vis, c.eps_vis_fallback) for c in out}
+    assert ladders == {
+        (0.9, (0.8,)),
+        (0.9, (0.8, 0.7)),
+        (0.9, (0.8, 0.7, 0.6, 0.5)),
+        (0.75, (0.7,)),
+        (0.75, (0.7, 0.6, 0.5)),
+    }
+    assert all(c.steps != ("structural",) for c in out)  # nothing to relax without vision
+    assert len({label(c) for c in [strict, loose, *out]}) == len(out) + 2
+    assert "eps=0.9 then 0.8,0.7 " in label(replace(strict, eps_vis_fallback=(0.8, 0.7)))
+
+
+def test_the_verdict_puts_coverage_first() -> None:
+    from jenga_stream.evaluation.sweep_verdict import replaces
+
+    better, level, worse = (0.001, 0.02), (-0.01, 0.01), (-0.02, -0.001)
+    # an incumbent that covers enough: only a measurably better one that also covers
+    assert replaces(better, True, True)
+    assert not replaces(level, True, True) and not replaces(worse, True, True)
+    assert not replaces(better, True, False)
+    # one that does not: a challenger that does wins unless measurably worse
+    assert replaces(level, False, True) and replaces(better, False, True)
+    assert not replaces(worse, False, True)
+    # neither covers: the mAP rule alone
+    assert replaces(better, False, False) and not replaces(level, False, False)
 
 
 def _accumulator(tp: list[int]) -> MethodAccumulator:

@@ -240,7 +240,7 @@ def replay(
 ) -> Outcome:
     """``jenga-stream replay SRC --rrd --mcap --summary`` in-process, stand-in pipeline."""
     fake = pipeline or FakePipeline()
-    monkeypatch.setattr(cli_stream, "_pipeline", lambda args: fake)
+    monkeypatch.setattr(cli_stream, "_pipeline", lambda args, selection: fake)
     out_dir = tmp_path / f"out_{src.stem}"
     mcap, rrd, summary = out_dir / "out.mcap", out_dir / "out.rrd", out_dir / "summary.json"
     capfd.readouterr()

@@ -571,3 +571,24 @@ def test_rerun_converts_the_file_with_every_topic(recorded: Path, tmp_path: Path
     assert proc.returncode == 0, proc.stderr[-2000:]
     entities = {ch.entity_path for ch in RrdReader(out).stream()}
     assert set(documented_topics()) <= entities, sorted(entities)
+
+
+def test_a_pick_from_a_fallback_threshold_says_so(tmp_path: Path) -> None:
+    g = gravity(0)
+    result = frame_result(g)
+    relaxed = dataclasses.replace(
+        result.selection, config=SelectionConfig(eps_vis_fallback=(0.8,)), eps_vis_used=0.8
+    )
+    result = dataclasses.replace(result, selection=relaxed)
+    assert relaxed.relaxed_to == 0.8
+    path = tmp_path / "relaxed.mcap"
+    with McapSink(path, object_extents=EXTENTS) as sink:
+        sink.write(FrameRecord(camera_frame(0), g, result, {}))
+    got = read_all(path)
+    assert got["/pipeline/result"][0][2]["eps_vis_used"] == 0.8
+    (entity,) = got["/pipeline/scene"][0][2].entities
+    assert entity.texts[0].text.endswith(", vis>=0.8")
+    # a pick at the config's own threshold is labelled as before
+    plain = dataclasses.replace(relaxed, eps_vis_used=0.9)
+    assert plain.relaxed_to is None
+    assert style.pick_label(0, 2, 0.41, relaxed_to=plain.relaxed_to) == "pick 0 #2 h=0.41m"

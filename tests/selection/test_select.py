@@ -173,3 +173,37 @@ def test_a_contradicted_pose_is_no_hypothesis(scene) -> None:
     misfit = SelectionConfig(steps=cfg.steps, k=1, max_unexplained=0.1)
     s = select(*args[:-1], misfit, unexplained=share)
     assert s.picks.tolist() == [TOP_CORNERS[1]] and s.reasons[18] == "misfit_pose"
+
+
+def test_the_fallback_thresholds_apply_only_when_nothing_passes(scene) -> None:
+    est, ratios, up = scene
+    strict = dict(steps=("vision", "structural"), eps_vis=0.9)
+    # every top corner a little occluded: nothing passes 0.9, two corners pass 0.8
+    dim = ratios.copy()
+    dim[TOP_CORNERS] = [0.85, 0.82, 0.7, 0.6]
+    assert run(est, dim, up, **strict).picks.size == 0
+    fb = run(est, dim, up, **strict, eps_vis_fallback=(0.8, 0.5))
+    assert fb.eps_vis_used == 0.8
+    assert fb.picks.size == 1 and fb.picks[0] in TOP_CORNERS[:2]
+    assert {fb.reasons[i] for i in TOP_CORNERS[:2]} == {"", "not_top_k"}
+    assert fb.reasons[TOP_CORNERS[2]] == fb.reasons[TOP_CORNERS[3]] == "occluded"
+    # the next rung when the first still leaves nothing
+    dim[TOP_CORNERS] = [0.7, 0.6, 0.55, 0.4]
+    lower = run(est, dim, up, **strict, eps_vis_fallback=(0.8, 0.5))
+    assert lower.eps_vis_used == 0.5 and lower.picks.size == 1
+    assert lower.reasons[TOP_CORNERS[3]] == "occluded"
+    # a frame with a pick at eps_vis keeps exactly its selection
+    plain = run(est, ratios, up, **strict, k=3)
+    with_fb = run(est, ratios, up, **strict, k=3, eps_vis_fallback=(0.8, 0.5))
+    assert with_fb.picks.tolist() == plain.picks.tolist()
+    assert with_fb.reasons == plain.reasons and with_fb.eps_vis_used == 0.9
+    # nothing at any rung: no pick, the last threshold tried reported
+    dim[TOP_CORNERS] = 0.1
+    none = run(est, dim, up, **strict, eps_vis_fallback=(0.8, 0.5))
+    assert none.picks.size == 0 and none.eps_vis_used == 0.5
+
+
+@pytest.mark.parametrize("ladder", [(0.9,), (0.95,), (0.7, 0.8), (0.8, 0.8)])
+def test_a_fallback_ladder_must_descend(ladder) -> None:
+    with pytest.raises(ValueError, match="eps_vis_fallback must descend"):
+        SelectionConfig(eps_vis=0.9, eps_vis_fallback=ladder)

@@ -155,6 +155,20 @@ def test_a_refused_replay_deletes_nothing_even_with_force(tmp_path: Path, capsys
     assert rrd.read_bytes() == b"an earlier run"
 
 
+def test_a_bad_selection_is_refused_before_any_output_is_replaced(tmp_path: Path, capsys) -> None:
+    src = imu_only_mcap(tmp_path / "in.mcap")
+    rrd = tmp_path / "old.rrd"
+    rrd.write_bytes(b"an earlier run")
+    sel = tmp_path / "sel.yaml"
+    sel.write_text("eps_vis: 0.9\neps_vis_fallback: [0.95]\n")
+    for cmd in (["replay", str(src)], ["live", "--frames", "1"]):
+        assert main([*cmd, "--rrd", str(rrd), "--force", "--selection", str(sel)]) == 2
+        assert "eps_vis_fallback must descend" in one_error_line(capsys, cmd[0])
+        assert rrd.read_bytes() == b"an earlier run"
+    assert main(["replay", str(src), "--selection", "nonesuch"]) == 2
+    assert "unknown selection 'nonesuch'" in one_error_line(capsys, "replay")
+
+
 def test_no_camera_topic_lists_the_topics_on_one_line(tmp_path: Path, capsys) -> None:
     src = imu_only_mcap(tmp_path / "imu_only.mcap")
     assert main(["replay", str(src)]) == 2
@@ -268,7 +282,7 @@ def test_no_track_turns_the_tracker_off(
     from jenga_stream.cli import stream as cli_stream
     from jenga_stream.streaming.fake_pipeline import FakePipeline
 
-    monkeypatch.setattr(cli_stream, "_pipeline", lambda args: FakePipeline())
+    monkeypatch.setattr(cli_stream, "_pipeline", lambda args, sel: FakePipeline(selection=sel))
     got = {}
     for flag in ((), ("--no-track",)):
         summary, out = tmp_path / f"s{len(flag)}.json", tmp_path / f"o{len(flag)}.mcap"
@@ -294,7 +308,7 @@ def test_the_sink_process_writes_the_same_picks_as_the_worker_thread(
     from jenga_stream.cli import stream as cli_stream
     from jenga_stream.streaming.fake_pipeline import FakePipeline
 
-    monkeypatch.setattr(cli_stream, "_pipeline", lambda args: FakePipeline())
+    monkeypatch.setattr(cli_stream, "_pipeline", lambda args, sel: FakePipeline(selection=sel))
     picks = {}
     for flag in ((), ("--sink-process",)):
         rrd, mcap = tmp_path / f"p{len(flag)}.rrd", tmp_path / f"p{len(flag)}.mcap"
@@ -324,7 +338,7 @@ def test_a_sink_that_cannot_start_in_the_sink_process_is_one_error_line(
     from jenga_stream.cli import stream as cli_stream
     from jenga_stream.streaming.fake_pipeline import FakePipeline
 
-    monkeypatch.setattr(cli_stream, "_pipeline", lambda args: FakePipeline())
+    monkeypatch.setattr(cli_stream, "_pipeline", lambda args, sel: FakePipeline(selection=sel))
     blocker = tmp_path / "a-file"
     blocker.write_text("not a directory")
     out = blocker / "x.mcap"  # its parent is a file: the sink cannot open it

@@ -1,0 +1,65 @@
+"""The selection a command runs: the default, a named one, or a file.
+
+``--selection`` takes a name of :data:`NAMED` or a YAML / JSON file of
+:class:`SelectionConfig` fields, e.g.::
+
+    steps: [vision, structural]
+    eps_vis: 0.9
+    eps_vis_fallback: [0.8]
+
+A ``best.json`` written by ``jenga-stream sweep`` is read as it is (its ``config``
+key). Unknown fields and bad values are refused with the field named.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from jenga_stream.config_file import ConfigError, apply_fields, load_mapping
+from jenga_stream.selection.select import SelectionConfig
+
+#: Selections chosen by ``jenga-stream sweep`` for a generator preset, as fields that
+#: differ from the default. Each was chosen on that preset's val split (docs/benchmark.md).
+NAMED: dict[str, dict[str, Any]] = {
+    "default": {},
+}
+
+
+def selection_from(fields: Mapping[str, Any], where: str = "the selection") -> SelectionConfig:
+    """The default config with ``fields`` set, checked; ConfigError naming what is wrong."""
+    try:
+        cfg = apply_fields(SelectionConfig(), fields)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+    except ValueError as exc:  # SelectionConfig's own rules
+        raise ConfigError(f"{where}: {exc}") from None
+    thresholds = {"eps_vis": cfg.eps_vis}
+    thresholds |= {f"eps_vis_fallback[{i}]": e for i, e in enumerate(cfg.eps_vis_fallback)}
+    for name, value in thresholds.items():
+        if not 0.0 <= value <= 1.0:
+            raise ConfigError(f"{where}: {name} is a visibility ratio in [0, 1], got {value}")
+    return cfg
+
+
+def load_selection(spec: str | Path) -> SelectionConfig:
+    """A name of :data:`NAMED`, or a path to a YAML / JSON file (a sweep's best.json too)."""
+    if str(spec) in NAMED:
+        return selection_from(NAMED[str(spec)], f"selection {spec!r}")
+    path = Path(spec)
+    if not path.exists() and path.suffix == "":
+        raise ConfigError(
+            f"unknown selection {str(spec)!r}: name one of {', '.join(NAMED)} or give a "
+            ".yaml / .json file"
+        )
+    data = load_mapping(path)
+    if isinstance(data.get("config"), Mapping):  # a sweep's best.json
+        data = dict(data["config"])
+    return selection_from(data, str(path))
+
+
+def selection_fields(cfg: SelectionConfig) -> dict[str, Any]:
+    """The fields of ``cfg`` as plain JSON values (what a file would hold)."""
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(cfg).items()}
