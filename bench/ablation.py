@@ -3,7 +3,7 @@ ordering random < confidence < inertial only, vision only < ours top-1, per spli
 pooled over the splits, with 95% intervals that resample whole scenes together.
 
     python bench/ablation.py data/bricks_s1:test:P1.csv data/bricks_s2:test:P2.csv ...
-        [--bootstrap 2000]
+        [--bootstrap 2000] [--selection NAME|FILE]
 
 Each argument is DATA:SPLIT:PREDICTIONS (a ``jenga-stream predict`` file). A paired
 difference resamples the same scenes on both sides, so it is much tighter than the two
@@ -18,12 +18,14 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from jenga_stream.config_file import ConfigError
 from jenga_stream.dataset.reader import iter_split
 from jenga_stream.evaluation.errors import load_error_model
 from jenga_stream.evaluation.predictions import read_predictions
 from jenga_stream.evaluation.run import Evaluation
 from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
-from jenga_stream.evaluation.strategies import STRATEGIES
+from jenga_stream.evaluation.strategies import strategies_for
+from jenga_stream.selection.files import load_selection
 
 METHODS = ("random", "confidence", "inertial_only", "vision_only", "ours_top1")
 #: (a, b): the ordering says mAP(a) > mAP(b)
@@ -51,7 +53,14 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("splits", nargs="+", help="DATA:SPLIT:PREDICTIONS")
     ap.add_argument("--bootstrap", type=int, default=2000)
+    ap.add_argument(
+        "--selection", default="default", help="the selection ours runs (as `evaluate --selection`)"
+    )
     args = ap.parse_args()
+    try:
+        strategies = strategies_for(load_selection(args.selection))
+    except ConfigError as exc:
+        raise SystemExit(f"bench/ablation.py: {exc}") from None
     parts: list[dict[str, MethodAccumulator]] = []
     for spec in args.splits:
         try:
@@ -60,7 +69,7 @@ def main() -> None:
             raise SystemExit(f"bench/ablation.py: {spec!r} is not DATA:SPLIT:PREDICTIONS") from None
         ev = Evaluation(
             load_error_model(Path(data) / "models"),
-            strategies={m: STRATEGIES[m] for m in METHODS},
+            strategies={m: strategies[m] for m in METHODS},
             oracle_pose={},
         )
         predictions = read_predictions(Path(pred))
