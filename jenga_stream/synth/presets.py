@@ -2,7 +2,7 @@
 
 - ``default``: the benchmark's own scenes (``GeneratorConfig()``).
 - ``paper``: scenes as hard as the paper's (docs/dataset.md, "The paper preset"):
-  pallets of 3 x 3 brick units, 1-8 layers, partly emptied top layers, cameras on a
+  pallets of 3 x 3 brick units, 5-8 layers, partly emptied top layers, cameras on a
   sphere around the stack. Its values were calibrated by measurement, so that the random
   baseline and the all-poses row read as the paper's (0.15-0.22); docs/benchmark.md has
   the figures and the commands.
