@@ -118,7 +118,8 @@ def protocol(
     seed: int, n_points: int, bootstrap: int, selection: SelectionConfig | None = None
 ) -> dict[str, Any]:
     """Every choice the numbers depend on, for the report."""
-    cfg = selection or SelectionConfig()
+    default = SelectionConfig()
+    cfg = selection or default
     return {
         "thresholds_x_diameter": [float(t) for t in THRESHOLDS],
         "precision": "micro over the split: sum TP / sum selected; 0 if nothing is selected",
@@ -133,12 +134,13 @@ def protocol(
         "adds_points": f"{n_points} surface samples closed under the symmetries (seeded)",
         "mssd": "max over mesh vertices, min over models_info symmetries",
         "eps_vis": EPS_VIS,
-        "pose_hypotheses": "the rows the selection accepts as poses: n_inliers >= "
-        f"{cfg.min_inliers} (every row when the file has no n_inliers column) "
-        f"contradicted_px / amodal_px <= {cfg.max_contradicted} and "
-        f"unexplained_px / visible_px <= {cfg.max_unexplained} (1: off; not "
-        "applied when the file lacks the columns); inertial_only, vision_only, ours, the "
-        "oracle selection and the *_accepted rows choose among them",
+        "pose_hypotheses": "the rows the default selection accepts as poses: n_inliers >= "
+        f"{default.min_inliers} (every row when the file has no n_inliers column) "
+        f"contradicted_px / amodal_px <= {default.max_contradicted} and "
+        f"unexplained_px / visible_px <= {default.max_unexplained} (1: off; not "
+        "applied when the file lacks the columns); inertial_only, vision_only, the oracle "
+        "selection and the *_accepted rows choose among them, whichever selection ours "
+        "runs; ours applies its own config's rules (the default's: these)",
         "all_detections": "all_poses, random and confidence choose among every row (every "
         "detection with a pose), as the paper defines them",
         "ours": "the pipeline's selection (jenga_stream.selection.select), "

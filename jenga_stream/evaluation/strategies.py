@@ -19,8 +19,8 @@ What each method chooses from:
   selection from all detections", "top confidence detection").
 - ``inertial_only``, ``vision_only``, the oracle selection and the ``*_accepted``
   variants of the three above choose from the poses the pipeline accepts (the pose
-  hypotheses ``ours`` works on; the selection's own pose rules): at least
-  ``SelectionConfig.min_inliers`` PnP inliers
+  hypotheses the default selection works on, whichever selection ``ours`` runs): at
+  least ``SelectionConfig.min_inliers`` PnP inliers
   (``n_inliers`` column; a file without it: every row), at most
   ``SelectionConfig.max_contradicted`` of the silhouette on a farther brick's mask
   (``contradicted_px / amodal_px``) and at most ``SelectionConfig.max_unexplained`` of
@@ -223,23 +223,24 @@ def oracle_selection(c: Candidates, ctx: Context) -> Index:
 
 
 def strategies_for(cfg: SelectionConfig) -> dict[str, Strategy]:
-    """The report's methods, in the paper's table order, with ``cfg`` as "ours" and its
-    pose rules deciding the accepted poses. ``oracle_pose_*`` (:func:`oracle_pose_for`)
-    run the same selection on GT poses (see :func:`gt_candidates`)."""
-    accepted = partial(on_accepted_poses, cfg=cfg)
+    """The report's methods, in the paper's table order, with ``cfg`` as "ours". The
+    baselines do not depend on it: every report on the same predictions has the same
+    reference rows, whichever selection it scores. ``oracle_pose_*``
+    (:func:`oracle_pose_for`) run the same selection on GT poses (see
+    :func:`gt_candidates`)."""
     return {
         "all_poses": all_poses,
         "random": random_choice,
         "confidence": confidence,
-        "inertial_only": accepted(inertial_only),
-        "vision_only": accepted(vision_only),
+        "inertial_only": on_accepted_poses(inertial_only),
+        "vision_only": on_accepted_poses(vision_only),
         "ours_top1": partial(ours, k=1, cfg=cfg),
         "ours_top2": partial(ours, k=2, cfg=cfg),
         "ours_top3": partial(ours, k=3, cfg=cfg),
-        "oracle_selection": accepted(oracle_selection),
-        "all_poses_accepted": accepted(all_poses),
-        "random_accepted": accepted(random_choice),
-        "confidence_accepted": accepted(confidence),
+        "oracle_selection": on_accepted_poses(oracle_selection),
+        "all_poses_accepted": on_accepted_poses(all_poses),
+        "random_accepted": on_accepted_poses(random_choice),
+        "confidence_accepted": on_accepted_poses(confidence),
     }
 
 

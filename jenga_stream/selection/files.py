@@ -25,6 +25,16 @@ from jenga_stream.selection.select import SelectionConfig
 #: differ from the default. Each was chosen on that preset's val split (docs/benchmark.md).
 NAMED: dict[str, dict[str, Any]] = {
     "default": {},
+    # `generate --preset paper`: the sweep's choice on that preset's 500-image val split
+    # (`generate --out data/paper --split val --images 500 --seed 0 --preset paper`): mAP
+    # 0.836 at coverage 0.990, where the default reads 0.824 at 0.952 (95% lower bound
+    # 0.930, too few images); paired difference +0.011 (-0.003..+0.027)
+    "paper": {
+        "min_inliers": 100,
+        "max_contradicted": 1.0,
+        "max_unexplained": 1.0,
+        "eps_vis_fallback": [0.8, 0.7, 0.6, 0.5],
+    },
 }
 
 

@@ -1,5 +1,7 @@
 """The baselines choose among the poses the pipeline accepts (the default's pose checks)."""
 
+from dataclasses import replace
+
 import numpy as np
 from helpers import DIAMETER, random_truth
 
@@ -68,22 +70,21 @@ def test_poses_the_default_rejects_are_no_baseline_s_choice() -> None:
         assert STRATEGIES[name](c2, ctx2).tolist() == [5], name
 
 
-def test_a_given_selection_decides_ours_and_the_accepted_poses() -> None:
+def test_a_given_selection_is_ours_and_the_baselines_stay_the_same() -> None:
     c, ctx = _candidates(np.full(12, 400))
     c = _misfit(c, [5], 0.5)  # outside the default's limit
-    default = SelectionConfig()
-    lenient = SelectionConfig(max_unexplained=1.0)
-    assert 5 not in STRATEGIES["all_poses_accepted"](c, ctx).tolist()
-    assert 5 in strategies_for(lenient)["all_poses_accepted"](c, ctx).tolist()
-    assert strategies_for(lenient)["inertial_only"](c, ctx).tolist() == [5]  # the highest
-    assert strategies_for(default)["inertial_only"](c, ctx).tolist() != [5]
+    lenient = SelectionConfig(steps=("vision",), eps_vis=0.9, max_unexplained=1.0)
     # "ours" is the given config: vision at 0.9 leaves only row 5 (ratio 1.0)
-    strict = SelectionConfig(steps=("vision",), eps_vis=0.9, max_unexplained=1.0)
-    assert strategies_for(strict)["ours_top1"](c, ctx).tolist() == [5]
-    assert strategies_for(strict)["ours_top3"](c, ctx).tolist() == [5]
-    # the paper's baselines draw from every detection whatever the selection
-    for name in ("all_poses", "confidence"):
-        assert np.array_equal(strategies_for(lenient)[name](c, ctx), STRATEGIES[name](c, ctx))
+    assert strategies_for(lenient)["ours_top1"](c, ctx).tolist() == [5]
+    assert strategies_for(lenient)["ours_top3"](c, ctx).tolist() == [5]
+    assert 5 not in STRATEGIES["ours_top3"](c, ctx).tolist()
+    # every other row is the default's: the same reference rows for any selection
+    for name in STRATEGIES:
+        if not name.startswith("ours"):
+            got = strategies_for(lenient)[name](c, replace(ctx, rng=np.random.default_rng(1)))
+            want = STRATEGIES[name](c, replace(ctx, rng=np.random.default_rng(1)))
+            assert np.array_equal(got, want), name
+    assert strategies_for(lenient)["inertial_only"](c, ctx).tolist() != [5]
 
 
 def test_an_inlier_minimum_rejects_weak_poses() -> None:

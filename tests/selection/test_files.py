@@ -62,7 +62,7 @@ def test_bad_files_are_refused_with_the_field_named(tmp_path: Path, text, messag
 
 
 def test_an_unknown_name_lists_the_names() -> None:
-    with pytest.raises(ConfigError, match=r"unknown selection 'papr'.*default"):
+    with pytest.raises(ConfigError, match=r"unknown selection 'papr'.*default, paper"):
         load_selection("papr")
     with pytest.raises(ConfigError, match="no such config file"):
         load_selection("missing.yaml")
