@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from jenga_stream.cli.errors import UserError
 
@@ -23,9 +23,48 @@ def _train_parser(
     )
     p.add_argument("--out", type=Path, required=True, help="weights file to write (.pt)")
     p.add_argument("--epochs", type=int, default=None)
+    p.add_argument(
+        "--camera-effects",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="YAML / JSON of camera effects (the generator's `sensor` section: exposure, "
+        "white balance, defocus, motion blur, noise, JPEG) applied to training samples "
+        "(default: none; docs/dataset.md)",
+    )
+    p.add_argument(
+        "--p-camera",
+        type=float,
+        default=None,
+        help="with --camera-effects: the share of samples they apply to (default 0.5)",
+    )
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=func)
     return p
+
+
+def _camera(args: argparse.Namespace) -> dict[str, Any]:
+    """The train config's ``camera`` and ``p_camera`` from the command line (empty: none)."""
+    from jenga_stream.synth.config import GeneratorConfig
+    from jenga_stream.synth.overrides import ConfigError, apply_overrides, load_overrides
+
+    out: dict[str, Any] = {}
+    if args.p_camera is not None:
+        if args.camera_effects is None:
+            raise UserError("--p-camera needs --camera-effects")
+        if not 0.0 <= args.p_camera <= 1.0:
+            raise UserError("--p-camera must be in [0, 1]")
+        out["p_camera"] = args.p_camera
+    if args.camera_effects is not None:
+        try:
+            fields = load_overrides(args.camera_effects)
+            camera = apply_overrides(GeneratorConfig(), {"sensor": fields}).sensor
+        except ConfigError as exc:
+            raise UserError(f"{args.camera_effects}: {exc}") from None
+        if not camera.active:
+            raise UserError(f"{args.camera_effects}: sets no camera effect")
+        out["camera"] = camera
+    return out
 
 
 def _epochs(args: argparse.Namespace) -> int | None:
@@ -115,7 +154,7 @@ def _cmd_train_detector(args: argparse.Namespace) -> int:
         "giou_weight": args.giou_weight,
         "ema_decay": args.ema_decay,
     }
-    given = {k: v for k, v in changes.items() if v is not None}
+    given = {k: v for k, v in changes.items() if v is not None} | _camera(args)
     cfg = replace(cfg, train=replace(cfg.train, **given))
     if args.input_size is not None:
         cfg = replace(cfg, infer=_input_size(args.input_size))
@@ -140,7 +179,7 @@ def _cmd_train_pose(args: argparse.Namespace) -> int:
     from jenga_stream.pose.train import train_pose
 
     cfg = PoseConfig()
-    train: dict[str, object] = {}
+    train: dict[str, object] = _camera(args)
     if (epochs := _epochs(args)) is not None:
         train["epochs"] = epochs
     if args.lr is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+from jenga_stream.synth.sensor import SensorConfig
 from jenga_stream.weights_io import tuples
 
 
@@ -54,8 +55,14 @@ class TrainConfig:
     # "visible": the centre if it is on the brick's visible mask, else the nearest visible
     # pixel (detector/anchors.py)
     anchor: Literal["centre", "visible"] = "visible"
+    # camera effects (synth/sensor.py) on a share p_camera of the training frames, before
+    # the crop; off (every range neutral) in the shipped recipe
+    camera: SensorConfig = field(default_factory=SensorConfig)
+    p_camera: float = 0.5
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.p_camera <= 1.0:
+            raise ValueError(f"p_camera must be in [0, 1], not {self.p_camera}")
         if self.anchor not in ("centre", "visible"):
             raise ValueError(f"anchor must be 'centre' or 'visible', not {self.anchor!r}")
         if self.giou_weight < 0:
@@ -119,6 +126,7 @@ class DetectorConfig:
     def from_dict(d: dict[str, Any]) -> DetectorConfig:
         # older weights predate these keys: they were trained the old way
         train = {"anchor": "centre", "giou_weight": 0.0, "ema_decay": 0.0, **tuples(d["train"])}
+        train["camera"] = SensorConfig(**tuples(train.get("camera") or {}))
         return DetectorConfig(
             ModelConfig(**tuples(d["model"])),
             TrainConfig(**train),

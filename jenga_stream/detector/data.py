@@ -4,7 +4,8 @@ Boxes are the visible boxes (``bbox_visib``) as xyxy in continuous pixel
 coordinates (a box over pixel columns x..x+w-1 spans [x, x + w)). Bricks with
 ``visib_fract < min_visib`` are ignore regions, not negatives.
 Augmentation (domain gap to real cameras): scale and crop/pad, horizontal
-flip, brightness/contrast/saturation/hue jitter, blur, sensor noise.
+flip, brightness/contrast/saturation/hue jitter, blur, sensor noise; optionally the
+generator's camera effects (``TrainConfig.camera``, synth/sensor.py).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from numpy.typing import NDArray
 from jenga_stream.dataset.bop import load_json, scene_dirs
 from jenga_stream.detector.anchors import load_scene_anchors
 from jenga_stream.detector.config import ModelConfig, TrainConfig
+from jenga_stream.synth.sensor import degrade
 
 U8 = NDArray[np.uint8]
 
@@ -111,6 +113,10 @@ def augment(
     if flip:
         a = np.array([[-1.0, 0, out_w], [0, 1, 0]]) @ np.vstack([a, [0, 0, 1]])
     border = tuple(int(v) for v in rng.integers(0, 256, 3))
+    # camera effects on the whole frame, at its own pixel scale (no draw when off, so the
+    # shipped recipe's samples do not change)
+    if train.camera.active and rng.random() < train.p_camera:
+        rgb = degrade(rgb, train.camera, rng)
     img = cv2.warpAffine(rgb, a, (out_w, out_h), flags=cv2.INTER_LINEAR, borderValue=border)
     boxes = item.boxes.astype(np.float64)
     xs = boxes[:, [0, 2]] * a[0, 0] + a[0, 2]

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from jenga_stream.synth.sensor import SensorConfig
 from jenga_stream.weights_io import tuples
 
 
@@ -53,6 +54,14 @@ class PoseTrainConfig:
     bf16: bool = True
     seed: int = 0
     val_instances: int = 400
+    # camera effects (synth/sensor.py) on a share p_camera of the training crops, their
+    # blurs scaled to the crop's zoom; off (every range neutral) in the shipped recipe
+    camera: SensorConfig = field(default_factory=SensorConfig)
+    p_camera: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.p_camera <= 1.0:
+            raise ValueError(f"p_camera must be in [0, 1], not {self.p_camera}")
 
 
 @dataclass(frozen=True)
@@ -67,8 +76,8 @@ class PoseConfig:
     def from_dict(d: dict[str, Any]) -> PoseConfig:
         """Older files lack keys added since: those take their defaults (``amodal`` off)."""
         try:
-            return PoseConfig(
-                PoseModelConfig(**tuples(d["model"])), PoseTrainConfig(**tuples(d["train"]))
-            )
+            train = tuples(d["train"])
+            train["camera"] = SensorConfig(**tuples(train.get("camera") or {}))
+            return PoseConfig(PoseModelConfig(**tuples(d["model"])), PoseTrainConfig(**train))
         except (KeyError, TypeError) as exc:
             raise ValueError(f"not a pose network config ({exc})") from None

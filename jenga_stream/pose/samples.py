@@ -23,6 +23,7 @@ from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.encoding import SurfaceCode
 from jenga_stream.pose.raycast import ConvexShape, surface_points
 from jenga_stream.pose.symmetry import canonical_pose
+from jenga_stream.synth.sensor import at_zoom, degrade
 
 U8 = NDArray[np.uint8]
 
@@ -155,5 +156,9 @@ def training_sample(
     codes, hit = code_targets(
         code, shape, symmetries, inst.cam_from_obj, inst.camera_matrix, roi, n
     )
-    image = photometric(rng, crop(rgb, roi, model.input_size), train)
-    return image, visible, codes, hit
+    image = crop(rgb, roi, model.input_size)
+    # camera effects at the crop's zoom (no draw when off: the shipped recipe's samples
+    # do not change)
+    if train.camera.active and rng.random() < train.p_camera:
+        image = degrade(image, at_zoom(train.camera, model.input_size / roi.side), rng)
+    return photometric(rng, image, train), visible, codes, hit

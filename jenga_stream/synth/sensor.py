@@ -4,12 +4,14 @@ defocus, motion blur, sensor noise and JPEG artefacts (all off by default).
 Each image draws its own settings from the ranges of :class:`SensorConfig`, seeded by
 its scene and view (the same split, bit for bit). Applied in this order, as in a camera:
 light (exposure, white balance), optics (defocus), motion during the exposure, the
-sensor's noise, then the encoder.
+sensor's noise, then the encoder. Both trainings can apply the same effects to their
+samples (``camera`` and ``p_camera`` of the detector's and the pose network's train
+configs; ``train ... --camera-effects FILE``).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -30,6 +32,17 @@ class SensorConfig:
     @property
     def active(self) -> bool:
         return self != SensorConfig()
+
+
+def at_zoom(cfg: SensorConfig, zoom: float) -> SensorConfig:
+    """``cfg`` for an image resampled by ``zoom`` (a training crop): the blurs' pixel
+    sizes scale with it, so a crop shows what the full frame would."""
+    d, m = cfg.defocus_px_range, cfg.motion_blur_px_range
+    return replace(
+        cfg,
+        defocus_px_range=(d[0] * zoom, d[1] * zoom),
+        motion_blur_px_range=(m[0] * zoom, m[1] * zoom),
+    )
 
 
 def degrade(rgb: U8, cfg: SensorConfig, rng: np.random.Generator) -> U8:
