@@ -105,6 +105,7 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--predictions", type=Path, required=True, help="CSV from `predict`")
     s.add_argument("--out", type=Path, required=True, help="directory for sweep.md/.csv/.png")
     add_selection_option(s, "the incumbent the choice is compared with")
+    s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=_cmd_sweep)
 
 
@@ -142,7 +143,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise UserError(f"{args.data / args.split} does not exist")
     incumbent = selection_from_args(args, UserError)
     try:
-        results = sweep(args.data, args.split, args.predictions)
+        results = sweep(args.data, args.split, args.predictions, progress=not args.no_progress)
     except ValueError as exc:
         raise UserError(str(exc)) from None
     verdict = versus_default(args.data, args.split, args.predictions, best(results)[0], incumbent)

@@ -15,12 +15,13 @@ the default: :mod:`.sweep_verdict`; the files it writes: :mod:`.sweep_report`.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import replace
 from functools import partial
 from itertools import product
 from pathlib import Path
 
-from jenga_stream.dataset.reader import iter_split
+from jenga_stream.dataset.reader import ImageTruth, iter_split
 from jenga_stream.evaluation.errors import load_error_model
 from jenga_stream.evaluation.predictions import read_predictions
 from jenga_stream.evaluation.run import Evaluation
@@ -130,24 +131,32 @@ REFINE_TOP = 30
 
 
 def sweep(
-    data: Path, split: str, predictions: Path, configs: list[SelectionConfig] | None = None
+    data: Path,
+    split: str,
+    predictions: Path,
+    configs: list[SelectionConfig] | None = None,
+    *,
+    progress: bool = False,
 ) -> list[tuple[SelectionConfig, MethodScores]]:
     """``configs`` given: exactly those. Otherwise three stages (the full cross product
     would be 12x the first stage, ~2 h on these 2 cores): :func:`grid`; the
     ``REFINE_TOP`` best configurations with a coverage lower bound >= ``MIN_COVERAGE``
     crossed with the pose-mask checks (:func:`pose_rule_grid`); the ``REFINE_TOP`` best
     by mAP of both with each visibility fallback (:func:`fallback_grid`). Every stage's
-    rows are returned."""
+    rows are returned. ``progress``: a bar per stage on stderr (the paper preset's val
+    split takes over an hour on 2 cores)."""
     model = load_error_model(data / "models")
     pred = read_predictions(predictions)
     truths = list(iter_split(data / split))
 
-    def run(cfgs: list[SelectionConfig]) -> list[tuple[SelectionConfig, MethodScores]]:
+    def run(
+        cfgs: list[SelectionConfig], stage: str = "sweep"
+    ) -> list[tuple[SelectionConfig, MethodScores]]:
         strategies: dict[str, Strategy] = {
             str(i): partial(ours, k=1, cfg=c) for i, c in enumerate(cfgs)
         }
         ev = Evaluation(model, strategies=strategies, oracle_pose={})
-        for truth in truths:
+        for truth in _progress(truths, progress, f"{stage}: {len(cfgs)} configurations"):
             ev.update(truth, pred.get(truth.key))
         scores = ev.compute(bootstrap=0)
         if ev.unavailable:
@@ -161,12 +170,20 @@ def sweep(
         feasible = [r for r in rows if coverage_lower_bound(r[1]) >= MIN_COVERAGE] or rows
         return [c for c, _ in sorted(feasible, key=lambda r: -r[1].map)[:REFINE_TOP]]
 
-    first = run(grid())
-    second = run(pose_rule_grid(leaders(first)))
+    first = run(grid(), "stage 1/3")
+    second = run(pose_rule_grid(leaders(first)), "stage 2/3")
     # fallbacks last, on the best by mAP regardless of coverage: they only add picks to
     # frames that had none, so they can lift a precise configuration over the line
     best_map = sorted(first + second, key=lambda r: -r[1].map)[:REFINE_TOP]
-    return first + second + run(fallback_grid([c for c, _ in best_map]))
+    return first + second + run(fallback_grid([c for c, _ in best_map]), "stage 3/3")
+
+
+def _progress(items: list[ImageTruth], on: bool, desc: str) -> Iterable[ImageTruth]:
+    if not on:
+        return items
+    from tqdm import tqdm
+
+    return tqdm(items, desc=desc, unit="img", leave=True)
 
 
 MIN_COVERAGE = 0.95

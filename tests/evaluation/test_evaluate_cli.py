@@ -110,7 +110,9 @@ def test_the_sweep_says_whether_its_choice_replaces_the_default(
     # two configurations instead of the grid: the default and one it should not lose to
     loose = SelectionConfig(steps=("vision",), eps_vis=0.5, max_contradicted=1.0)
     monkeypatch.setattr(
-        sweep_module, "sweep", lambda d, s, p: real(d, s, p, [SelectionConfig(), loose])
+        sweep_module,
+        "sweep",
+        lambda d, s, p, progress: real(d, s, p, [SelectionConfig(), loose], progress=progress),
     )
     out = tmp_path / "sweep"
     args = ["sweep", "--data", str(small_dataset), "--split", "test", "--predictions", str(pred)]
@@ -120,9 +122,13 @@ def test_the_sweep_says_whether_its_choice_replaces_the_default(
     assert lo <= verdict["difference"] <= hi
     covers = (verdict["incumbent_covers"], verdict["challenger_covers"])
     assert verdict["replace_default"] == replaces((lo, hi), *covers)
-    text = capsys.readouterr().out
+    captured = capsys.readouterr()
+    text = captured.out
     assert "against the default" in text
     assert ("replace the default" in text) == verdict["replace_default"]
+    assert "sweep: 2 configurations" in captured.err  # the progress bar
+    assert main([*args, "--out", str(out), "--no-progress"]) == 0
+    assert "configurations" not in capsys.readouterr().err
 
 
 def test_evaluate_runs_the_selection_it_is_given(
