@@ -28,7 +28,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="report directory")
     p.add_argument("--seed", type=int, default=0, help="random strategy and bootstrap seed")
     p.add_argument("--bootstrap", type=int, default=1000, help="resamples for the 95%% intervals")
-    add_selection_option(p, 'the selection "ours" runs (and whose pose rules accept poses)')
+    add_selection_option(p, 'the selection the "ours" rows run (the baselines stay)')
     p.set_defaults(func=_cmd_evaluate)
 
 

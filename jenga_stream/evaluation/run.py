@@ -144,7 +144,7 @@ def protocol(
         "all_detections": "all_poses, random and confidence choose among every row (every "
         "detection with a pose), as the paper defines them",
         "ours": "the pipeline's selection (jenga_stream.selection.select), "
-        + ("the default config " if cfg == SelectionConfig() else "config ")
+        + ("the default config " if cfg == default else "config ")
         + f"{asdict(cfg)}, top-k",
         "vision_only": "highest visib_ratio among those >= eps_vis",
         "inertial_only": "highest height (height_mm column, else up_cam . t from scene_imu.json)",

@@ -115,21 +115,18 @@ def accepted_poses(
     min_inliers: int | None = None,
     max_contradicted: float | None = None,
     max_unexplained: float | None = None,
-    *,
-    cfg: SelectionConfig | None = None,
 ) -> Index:
     """Rows with at least ``min_inliers`` PnP inliers, at most ``max_contradicted`` of
     the silhouette contradicted and at most ``max_unexplained`` of the mask unexplained
-    (defaults: ``cfg``'s, else the pipeline's default); a rule whose columns the file
-    lacks is not applied."""
-    rules = cfg or SelectionConfig()
+    (defaults: the pipeline's); a rule whose columns the file lacks is not applied."""
+    default = SelectionConfig()
     keep = np.ones(len(c), dtype=bool)
     if "n_inliers" in c.attrs:
-        minimum = rules.min_inliers if min_inliers is None else min_inliers
+        minimum = default.min_inliers if min_inliers is None else min_inliers
         keep &= pose_support(c.attrs["n_inliers"], minimum)
     for share, asked, limit in (
-        (contradicted_share(c), max_contradicted, rules.max_contradicted),
-        (unexplained_share(c), max_unexplained, rules.max_unexplained),
+        (contradicted_share(c), max_contradicted, default.max_contradicted),
+        (unexplained_share(c), max_unexplained, default.max_unexplained),
     ):
         limit = limit if asked is None else asked
         if share is not None and limit < 1.0:
@@ -137,12 +134,11 @@ def accepted_poses(
     return np.flatnonzero(keep).astype(np.int64)
 
 
-def on_accepted_poses(strategy: Strategy, cfg: SelectionConfig | None = None) -> Strategy:
-    """``strategy`` run on the poses ``cfg`` accepts (default: the pipeline's) only;
-    indices into the full set."""
+def on_accepted_poses(strategy: Strategy) -> Strategy:
+    """``strategy`` run on the accepted poses only; indices into the full set."""
 
     def run(c: Candidates, ctx: Context) -> Index:
-        keep = accepted_poses(c, cfg=cfg)
+        keep = accepted_poses(c)
         return keep[strategy(c.take(keep), ctx)]
 
     run.__name__ = getattr(strategy, "__name__", "strategy")

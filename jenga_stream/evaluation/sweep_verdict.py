@@ -29,9 +29,11 @@ def replaces(
 ) -> bool:
     """:data:`RULE` on the paired interval of mAP(challenger) - mAP(incumbent)."""
     lo, hi = difference_ci
+    if incumbent_covers and not challenger_covers:
+        return False
     if challenger_covers and not incumbent_covers:
         return hi >= 0.0  # coverage gained, at no measurable cost in mAP
-    return lo > 0.0 and (challenger_covers or not incumbent_covers)
+    return lo > 0.0
 
 
 def versus_default(

@@ -42,9 +42,7 @@ def selection_from(fields: Mapping[str, Any], where: str = "the selection") -> S
     """The default config with ``fields`` set, checked; ConfigError naming what is wrong."""
     try:
         cfg = apply_fields(SelectionConfig(), fields)
-    except ConfigError as exc:
-        raise ConfigError(f"{where}: {exc}") from None
-    except ValueError as exc:  # SelectionConfig's own rules
+    except ValueError as exc:  # a ConfigError, or one of SelectionConfig's own rules
         raise ConfigError(f"{where}: {exc}") from None
     thresholds = {"eps_vis": cfg.eps_vis}
     thresholds |= {f"eps_vis_fallback[{i}]": e for i, e in enumerate(cfg.eps_vis_fallback)}

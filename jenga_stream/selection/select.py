@@ -192,25 +192,34 @@ def select(
         h = filters.heights(t, np.asarray(up_cam))
     else:
         h = np.full(n, np.nan)
-    up = None if up_cam is None else np.asarray(up_cam)
+    # the masks that do not depend on the visibility threshold, once
+    skipped = [step for step in cfg.steps if step in NEEDS_GRAVITY and not have_gravity]
+    fixed: dict[str, NDArray[np.bool_]] = {}
+    missing = None
+    for step in cfg.steps:
+        if step in skipped:
+            continue
+        if step == "confidence":
+            conf = np.ones(n) if confidence is None else np.asarray(confidence)
+            fixed[step] = filters.pose_confidence(conf, cfg.min_pose_conf)
+        elif step == "top_layer":
+            fixed[step] = filters.top_layer(rot, h, np.asarray(up_cam), box, cfg.layer_tol, ok)
+        elif step == "structural":
+            fixed[step], missing = filters.structural(
+                rot,
+                t,
+                np.asarray(up_cam),
+                box,
+                ok,
+                tol_m=cfg.struct_tol_m,
+                assume_support=cfg.assume_support,
+            )
     # the strictest visibility first; a fallback threshold only when nothing passed
     thresholds = (cfg.eps_vis, *cfg.eps_vis_fallback) if "vision" in cfg.steps else (cfg.eps_vis,)
     for eps in thresholds:
         reasons = list(hypothesis_reasons)
-        masks, missing, unavailable, alive = _apply_steps(
-            cfg,
-            eps,
-            ok,
-            have_gravity,
-            reasons,
-            confidence=confidence,
-            ratios=ratios,
-            rot=rot,
-            t=t,
-            h=h,
-            up=up,
-            box=box,
-        )
+        vision = filters.vision(ratios, eps)
+        masks, alive = _apply_steps(cfg, skipped, fixed, vision, ok, h, t, reasons)
         if alive.any():
             break
     order = rank(h if have_gravity or heights is not None else ratios, t)
@@ -224,7 +233,7 @@ def select(
         masks=masks,
         heights=h,
         missing=missing,
-        unavailable=tuple(unavailable),
+        unavailable=tuple(f"{step}: no valid gravity estimate" for step in skipped),
         mode="full" if have_gravity else "vision_only",
         config=cfg,
         eps_vis_used=eps if "vision" in cfg.steps else None,
@@ -233,50 +242,33 @@ def select(
 
 def _apply_steps(
     cfg: SelectionConfig,
-    eps_vis: float,
+    skipped: list[str],
+    fixed: Mapping[str, NDArray[np.bool_]],
+    vision: NDArray[np.bool_],
     ok: NDArray[np.bool_],
-    have_gravity: bool,
-    reasons: list[str],
-    *,
-    confidence: np.ndarray | None,
-    ratios: np.ndarray,
-    rot: F64,
-    t: F64,
     h: F64,
-    up: np.ndarray | None,
-    box: ObjectBox,
-) -> tuple[dict[str, NDArray[np.bool_]], NDArray[np.bool_] | None, list[str], NDArray[np.bool_]]:
-    """The composition's steps in order over the pose hypotheses ``ok``, the vision filter
-    at ``eps_vis``; writes each removed candidate's reason into ``reasons``. Returns the
-    masks, the structural table, the skipped steps and the survivors."""
-    n = len(t)
+    t: F64,
+    reasons: list[str],
+) -> tuple[dict[str, NDArray[np.bool_]], NDArray[np.bool_]]:
+    """The composition's steps but ``skipped`` in order over the pose hypotheses ``ok``:
+    ``fixed`` holds each step's mask but the vision filter's (``vision``) and
+    height_topk's (the k highest of those still alive). Writes each removed candidate's
+    reason into ``reasons``; returns the masks and the survivors."""
     masks: dict[str, NDArray[np.bool_]] = {}
-    missing = None
-    unavailable = []
     alive = ok.copy()
     for step in cfg.steps:
-        if step in NEEDS_GRAVITY and not have_gravity:
-            unavailable.append(f"{step}: no valid gravity estimate")
+        if step in skipped:
             continue
-        if step == "confidence":
-            conf = np.ones(n) if confidence is None else np.asarray(confidence)
-            mask = filters.pose_confidence(conf, cfg.min_pose_conf)
-        elif step == "vision":
-            mask = filters.vision(ratios, eps_vis)
-        elif step == "top_layer":
-            assert up is not None
-            mask = filters.top_layer(rot, h, up, box, cfg.layer_tol, ok)
-        elif step == "structural":
-            assert up is not None
-            mask, missing = filters.structural(
-                rot, t, up, box, ok, tol_m=cfg.struct_tol_m, assume_support=cfg.assume_support
-            )
-        else:  # height_topk: the k highest of those still alive
+        if step == "vision":
+            mask = vision
+        elif step == "height_topk":
             order = rank(h, t)
-            mask = np.zeros(n, dtype=bool)
+            mask = np.zeros(len(t), dtype=bool)
             mask[order[alive[order]][: cfg.prefilter_k]] = True
+        else:
+            mask = fixed[step]
         masks[step] = mask
         for i in np.flatnonzero(alive & ~mask):
             reasons[i] = REASONS[step]
         alive &= mask
-    return masks, missing, unavailable, alive
+    return masks, alive
