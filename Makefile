@@ -29,8 +29,9 @@ lint: setup
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 
+# one pytest worker a core (pytest-xdist; tests/conftest.py gives each its share of threads)
 test: lint
-	$(VENV)/bin/pytest -q
+	$(VENV)/bin/pytest -q -n auto --dist worksteal
 
 bench: setup
 	$(PY) bench/generate.py

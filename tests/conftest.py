@@ -9,6 +9,13 @@ from pathlib import Path
 
 import pytest
 
+# Under pytest-xdist (make test) each worker takes its share of the cores for torch, ONNX
+# Runtime and OpenVINO (jenga_stream.runtime reads OMP_NUM_THREADS), set before they are
+# imported: W workers each on every core would run W x cores threads.
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+if _WORKERS > 1 and "OMP_NUM_THREADS" not in os.environ:
+    os.environ["OMP_NUM_THREADS"] = str(max(1, (os.cpu_count() or 1) // _WORKERS))
+
 from jenga_stream.cli import main
 from jenga_stream.detector.config import DetectorConfig
 from jenga_stream.objects import ObjectModel, cuboid_model
