@@ -29,9 +29,16 @@ lint: setup
 	$(VENV)/bin/ruff format --check .
 	$(VENV)/bin/mypy
 
-# one pytest worker a core (pytest-xdist; tests/conftest.py gives each its share of threads)
-test: lint
-	$(VENV)/bin/pytest -q -n auto --dist worksteal
+# ruff, then mypy beside pytest: one pytest worker a core (pytest-xdist; tests/conftest.py
+# gives each its share of threads), mypy in the time the workers leave; its report follows
+# pytest's, and either failing fails the target.
+test: setup
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	@$(VENV)/bin/mypy > $(VENV)/mypy.log 2>&1 & types=$$!; \
+	$(VENV)/bin/pytest -q -n auto --dist worksteal; tests=$$?; \
+	wait $$types; typed=$$?; echo "mypy:"; cat $(VENV)/mypy.log; \
+	[ $$tests -eq 0 ] && [ $$typed -eq 0 ]
 
 bench: setup
 	$(PY) bench/generate.py
