@@ -16,6 +16,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
+from jenga_stream.evaluation import errors
+from jenga_stream.evaluation.errors import ErrorModel
+
 #: Fractions of the object diameter (BOP-style): 0.05, 0.10, ..., 0.50.
 THRESHOLDS: NDArray[np.float64] = np.round(np.arange(1, 11) * 0.05, 2)
 #: Top-1 success: the first-ranked candidate is within this MSSD of a graspable brick.
@@ -29,6 +32,16 @@ class ImageMatch:
     tp_adds: NDArray[np.int64]  # (T,) TP count per threshold
     tp_mssd: NDArray[np.int64]
     top1_ok: bool
+
+
+def protocol_errors(
+    model: ErrorModel, r_e: np.ndarray, t_e: np.ndarray, r_g: np.ndarray, t_g: np.ndarray
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """ADD-S and MSSD, each (P, G) metres, of the estimates against the GT poses, clipped at
+    the largest threshold (see above)."""
+    cap = float(THRESHOLDS[-1]) * model.diameter
+    adds = errors.adds(model, r_e, t_e, r_g, t_g, cap=cap)
+    return adds, np.minimum(errors.mssd(model, r_e, t_e, r_g, t_g), cap)
 
 
 def true_positives(cost: np.ndarray, limits: np.ndarray) -> NDArray[np.int64]:

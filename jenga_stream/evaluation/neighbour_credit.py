@@ -26,16 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment
 
 from jenga_stream.dataset.reader import ImageTruth
-from jenga_stream.evaluation import errors
 from jenga_stream.evaluation.errors import ErrorModel
-from jenga_stream.evaluation.matching import THRESHOLDS
+from jenga_stream.evaluation.matching import THRESHOLDS, protocol_errors, true_positives
 
 #: candidates: bricks at least this visible (the benchmark's "seen" bricks)
 MIN_VISIB = 0.1
-KINDS = ("adds", "mssd")
 
 
 @dataclass(frozen=True)
@@ -75,15 +72,15 @@ def image_credit(
     matched, within = np.zeros(2), np.zeros(2)
     if len(cand) and len(q):
         limits = THRESHOLDS * model.diameter
-        args = (truth.rotations[cand], truth.translations[cand])
-        gt = (truth.rotations[q], truth.translations[q])
-        for k, kind in enumerate(KINDS):
-            if kind == "adds":
-                e = errors.adds(model, *args, *gt, cap=float(limits[-1]))
-            else:
-                e = np.minimum(errors.mssd(model, *args, *gt), limits[-1])
-            rows, cols = linear_sum_assignment(e)
-            matched[k] = (e[rows, cols][None] < limits[:, None]).sum(axis=1).mean()
+        pair = protocol_errors(
+            model,
+            truth.rotations[cand],
+            truth.translations[cand],
+            truth.rotations[q],
+            truth.translations[q],
+        )
+        for k, e in enumerate(pair):
+            matched[k] = true_positives(e, limits).mean()
             within[k] = (e.min(axis=1)[None] < limits[:, None]).sum(axis=1).mean()
     return ImageCredit(len(cand), len(q), matched, within)
 

@@ -16,9 +16,13 @@ from typing import Any
 import numpy as np
 
 from jenga_stream.dataset.reader import ImageTruth, iter_split
-from jenga_stream.evaluation import errors
 from jenga_stream.evaluation.errors import DEFAULT_POINTS, ErrorModel, load_error_model
-from jenga_stream.evaluation.matching import THRESHOLDS, TOP1_THRESHOLD, match_image
+from jenga_stream.evaluation.matching import (
+    THRESHOLDS,
+    TOP1_THRESHOLD,
+    match_image,
+    protocol_errors,
+)
 from jenga_stream.evaluation.predictions import Candidates, read_predictions
 from jenga_stream.evaluation.scores import MethodAccumulator, MethodScores
 from jenga_stream.evaluation.strategies import (
@@ -71,11 +75,13 @@ class Evaluation:
             return
         rows = np.unique(np.concatenate([*chosen.values(), np.zeros(0, np.int64)]))
         q = np.flatnonzero(truth.graspable)
-        cap = float(THRESHOLDS[-1]) * self.model.diameter
-        r_e, t_e = c.rotations[rows], c.translations[rows]
-        r_g, t_g = truth.rotations[q], truth.translations[q]
-        e_adds = errors.adds(self.model, r_e, t_e, r_g, t_g, cap=cap)
-        e_mssd = np.minimum(errors.mssd(self.model, r_e, t_e, r_g, t_g), cap)
+        e_adds, e_mssd = protocol_errors(
+            self.model,
+            c.rotations[rows],
+            c.translations[rows],
+            truth.rotations[q],
+            truth.translations[q],
+        )
         for name, idx in chosen.items():
             pos = np.searchsorted(rows, idx)
             match = match_image(e_adds[pos], e_mssd[pos], self.model.diameter)

@@ -13,9 +13,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from jenga_stream.evaluation import errors
 from jenga_stream.evaluation.errors import ErrorModel
-from jenga_stream.evaluation.matching import THRESHOLDS, match_image
+from jenga_stream.evaluation.matching import THRESHOLDS, match_image, protocol_errors
 from jenga_stream.results import FrameResult
 from jenga_stream.streaming.frames import FrameTruth
 
@@ -34,10 +33,9 @@ class SelectionScore:
         picks = result.selection.picks
         gt = np.asarray(truth.cam_from_obj).reshape(-1, 4, 4)[np.asarray(truth.graspable, bool)]
         est = result.poses.cam_from_obj[picks]
-        cap = float(THRESHOLDS[-1]) * self.model.diameter
-        args = (est[:, :3, :3], est[:, :3, 3], gt[:, :3, :3], gt[:, :3, 3])
-        e_adds = errors.adds(self.model, *args, cap=cap)
-        e_mssd = np.minimum(errors.mssd(self.model, *args), cap)
+        e_adds, e_mssd = protocol_errors(
+            self.model, est[:, :3, :3], est[:, :3, 3], gt[:, :3, :3], gt[:, :3, 3]
+        )
         m = match_image(e_adds, e_mssd, self.model.diameter)
         self.frames += 1
         self.with_pick += int(len(picks) > 0)
