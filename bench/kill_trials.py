@@ -16,6 +16,9 @@ Every ``--rrd-every``-th trial also writes an .rrd and checks that
 the .rrd's last flush (every 100 frames or 30 s; the MCAP is the output with the
 one-second bound). A trial passes when nothing is missing and the child printed
 no traceback.
+
+``--parallel N`` runs N trials at a time (the trials sleep most of their time; each has
+its own child, files and random stream, so the outcome of a trial does not depend on N).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import signal
 import sys
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -270,18 +274,53 @@ def forkserver(real: bool = False) -> mp.context.BaseContext:
     return ctx
 
 
-def run_trials(
-    work: Path, trials: int = 20, *, seed: int = 0, rrd_every: int = 5, real: bool = False
+def trials_on(
+    ctx: mp.context.BaseContext,
+    src: Path,
+    work: Path,
+    trials: int,
+    *,
+    seed: int,
+    rrd_every: int,
+    parallel: int = 1,
+    real: bool = False,
 ) -> list[Trial]:
-    """``trials`` kills (the first two during start-up); returns each trial's outcome."""
-    src = make_input(work / "input.mcap")
-    ctx = forkserver(real)
-    rng = random.Random(seed)
-    out = []
-    for i in range(trials):
+    """``trials`` kills of replays of ``src`` (the first two during start-up), ``parallel``
+    at a time; each trial draws its moments from its own stream (``seed``, index), so a
+    trial's outcome does not depend on ``parallel``. Returns them in index order."""
+
+    def one(i: int) -> Trial:
         rrd = rrd_every > 0 and i % rrd_every == rrd_every - 1
-        out.append(run_trial(ctx, src, work, i, rng, rrd=rrd, startup=i < 2, real=real))
-    return out
+        rng = random.Random(f"{seed}-{i}")
+        return run_trial(ctx, src, work, i, rng, rrd=rrd, startup=i < 2, real=real)
+
+    if parallel <= 1:
+        return [one(i) for i in range(trials)]
+    with ThreadPoolExecutor(parallel, "kill-trial") as pool:  # the trials mostly sleep
+        return list(pool.map(one, range(trials)))
+
+
+def run_trials(
+    work: Path,
+    trials: int = 20,
+    *,
+    seed: int = 0,
+    rrd_every: int = 5,
+    parallel: int = 1,
+    real: bool = False,
+) -> list[Trial]:
+    """``trials`` kills on a fresh input and fork server; returns each trial's outcome."""
+    src = make_input(work / "input.mcap")
+    return trials_on(
+        forkserver(real),
+        src,
+        work,
+        trials,
+        seed=seed,
+        rrd_every=rrd_every,
+        parallel=parallel,
+        real=real,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -289,6 +328,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--trials", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--rrd-every", type=int, default=5, help="also check the .rrd every Nth trial")
+    p.add_argument("--parallel", type=int, default=1, help="trials at a time")
     p.add_argument("--real-pipeline", action="store_true", help="the shipped networks")
     args = p.parse_args(argv)
     if args.real_pipeline:
@@ -304,6 +344,7 @@ def main(argv: list[str] | None = None) -> int:
             args.trials,
             seed=args.seed,
             rrd_every=args.rrd_every,
+            parallel=args.parallel,
             real=args.real_pipeline,
         )
         for t in results:

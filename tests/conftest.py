@@ -92,3 +92,28 @@ def tiny_train_config() -> Callable[..., DetectorConfig]:
         return dataclasses.replace(base, train=dataclasses.replace(base.train, **changes))
 
     return make
+
+
+# Modules that hold the suite's longest tests (10-45 s each, measured with --durations on
+# the 2-core machines), run first: under ``--dist worksteal`` a worker that runs out of
+# tests takes them from the end of the other's queue, so the queues should end with short
+# tests. Whole modules move, so module-scoped fixtures are still built once.
+LONG_FIRST = (
+    "tests/faults/test_kill_and_signals.py",
+    "tests/detector/test_ema.py",
+    "tests/pose/test_pose_train.py",
+    "tests/test_dataset.py",
+    "tests/pose/test_pose_geometry.py",
+    "tests/test_camera_training.py",
+    "tests/detector/test_inference_size.py",
+)
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    rank = {path: i for i, path in enumerate(LONG_FIRST)}
+
+    def key(item: pytest.Item) -> int:
+        path = item.nodeid.split("::", 1)[0]
+        return rank.get(path, len(LONG_FIRST))
+
+    items.sort(key=key)  # stable: the order within a module, and of the rest, is kept

@@ -41,22 +41,17 @@ def work(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, object, Path]:
 def test_sigkill_at_random_moments_always_recovers(
     work: tuple[Path, object, Path], fault_log: FaultRecorder
 ) -> None:
-    import random
-
     d, ctx, src = work
-    rng = random.Random(7)
-    results = [
-        kill_trials.run_trial(
-            ctx,
-            src,
-            d,
-            i,
-            rng,
-            rrd=i % 4 == 3,
-            startup=i < 2,  # type: ignore[arg-type]
-        )
-        for i in range(TRIALS)
-    ]
+    # two at a time: a trial sleeps most of its time (its child paces 20 ms frames)
+    results = kill_trials.trials_on(
+        ctx,  # type: ignore[arg-type]
+        src,
+        d,
+        TRIALS,
+        seed=7,
+        rrd_every=4,
+        parallel=2,
+    )
     report = "\n".join(t.line() for t in results)
     print(report)
     fault_log.tried_only(TRIALS)
