@@ -2,10 +2,13 @@
 top-1 mAP and coverage, and the paired difference with a 95% interval that resamples
 whole scenes on both sides together.
 
-    python bench/paired_predictions.py DATA SPLIT A.csv B.csv [--bootstrap 2000]
+    python bench/paired_predictions.py DATA SPLIT A.csv B.csv [--also DATA SPLIT A.csv B.csv]...
+        [--bootstrap 2000]
 
 A and B are ``jenga-stream predict`` files of DATA/SPLIT (say ``--backend openvino
 --precision int8`` and ``--backend torch --precision fp32``); the difference is A - B.
+Each ``--also`` adds another split's pair; the difference pooled over all the splits
+follows, each split's scenes resampled as their own clusters.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ from jenga_stream.dataset.reader import iter_split
 from jenga_stream.evaluation.errors import load_error_model
 from jenga_stream.evaluation.predictions import read_predictions
 from jenga_stream.evaluation.run import Evaluation
-from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference
+from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
 from jenga_stream.evaluation.strategies import ours
 
 
@@ -43,14 +46,40 @@ def main() -> None:
     ap.add_argument("split")
     ap.add_argument("a", type=Path)
     ap.add_argument("b", type=Path)
+    ap.add_argument(
+        "--also",
+        nargs=4,
+        action="append",
+        default=[],
+        metavar=("DATA", "SPLIT", "A", "B"),
+        help="another split's pair of files; the pooled difference is printed too",
+    )
     ap.add_argument("--bootstrap", type=int, default=2000)
     args = ap.parse_args()
-    acc = {p: accumulate(args.data, args.split, p) for p in (args.a, args.b)}
-    for p, a in acc.items():
-        s = a.compute(bootstrap=0)
-        print(f"{p}: ours top-1 mAP {s.map:.4f}, coverage {s.coverage:.3f} ({len(a)} images)")
-    d, lo, hi = paired_map_difference(acc[args.a], acc[args.b], bootstrap=args.bootstrap)
-    print(f"A - B: {d:+.4f}, paired 95% interval {lo:+.4f}..{hi:+.4f} (scenes resampled)")
+    pairs = [(args.data, args.split, args.a, args.b)]
+    pairs += [(Path(d), split, Path(a), Path(b)) for d, split, a, b in args.also]
+    sides: tuple[list[MethodAccumulator], list[MethodAccumulator]] = ([], [])
+    for data, split, a_csv, b_csv in pairs:
+        print(f"{data / split}:")
+        acc = (accumulate(data, split, a_csv), accumulate(data, split, b_csv))
+        for p, a in zip((a_csv, b_csv), acc, strict=True):
+            s = a.compute(bootstrap=0)
+            print(f"  {p}: ours top-1 mAP {s.map:.4f}, coverage {s.coverage:.3f} ({len(a)} images)")
+        report("  A - B", *acc, args.bootstrap)
+        sides[0].append(acc[0])
+        sides[1].append(acc[1])
+    if len(pairs) > 1:
+        report(
+            f"pooled over {len(pairs)} splits, A - B",
+            pooled(sides[0]),
+            pooled(sides[1]),
+            args.bootstrap,
+        )
+
+
+def report(label: str, a: MethodAccumulator, b: MethodAccumulator, bootstrap: int) -> None:
+    d, lo, hi = paired_map_difference(a, b, bootstrap=bootstrap)
+    print(f"{label}: {d:+.4f}, paired 95% interval {lo:+.4f}..{hi:+.4f} (scenes resampled)")
 
 
 if __name__ == "__main__":
