@@ -84,18 +84,14 @@ def test_training_validates_ships_and_resumes_the_average(
     def _cfg(epochs: int) -> DetectorConfig:
         return tiny_train_config(epochs, ema_decay=0.6)
 
-    whole = tmp_path / "whole" / "d.pt"
-    train_detector(data, whole, _cfg(2), progress=False, loader_workers=0)
-    ckpt = torch.load(whole.with_suffix(".pt.ckpt"), weights_only=True)
-    assert set(ckpt["ema"]) == set(ckpt["model"])
-    moved = [k for k, v in ckpt["model"].items() if v.dtype.is_floating_point]
-    assert any(not torch.equal(ckpt["ema"][k], ckpt["model"][k]) for k in moved)
-
     # one epoch, then the same run resumed for the second: the average must come back
     # from the checkpoint, not restart from the resumed weights
     split = tmp_path / "split" / "d.pt"
     train_detector(data, split, _cfg(1), progress=False, loader_workers=0)
     first = torch.load(split.with_suffix(".pt.ckpt"), weights_only=True)
+    assert set(first["ema"]) == set(first["model"])
+    moved = [k for k, v in first["model"].items() if v.dtype.is_floating_point]
+    assert any(not torch.equal(first["ema"][k], first["model"][k]) for k in moved)
     # the weights file (its only epoch) holds the average, not the raw weights
     shipped = load_weights(split, "detector")["state_dict"]
     for k in moved:

@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 import torch
 
+import jenga_stream.pose.train as pose_train
 from jenga_stream.detections import Detections
 from jenga_stream.detector.data import load_rgb
 from jenga_stream.pose.config import PoseConfig, PoseModelConfig
 from jenga_stream.pose.decoding import RoI
+from jenga_stream.pose.encoding import SurfaceCode
 from jenga_stream.pose.infer import WEIGHTS, PoseEstimator
 from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.samples import crop, read_instances
@@ -68,8 +70,20 @@ def test_an_amodal_net_starts_as_the_visible_one_with_its_mask_copied() -> None:
 
 
 def test_fine_tune_an_amodal_net_from_the_shipped_weights(
-    tiny_detector_data: Path, tmp_path: Path
+    tiny_detector_data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    # the three trainings build the same surface code (7 s at 17 bits): once, for real
+    built: dict[tuple, SurfaceCode] = {}
+    real_build = pose_train.build_code
+
+    def build_once(source, bits, per_code, seed=0, orientation=None):
+        flips = None if orientation is None else orientation.tobytes()
+        key = (repr(source), bits, per_code, seed, flips)
+        if key not in built:
+            built[key] = real_build(source, bits, per_code, seed, orientation)
+        return built[key]
+
+    monkeypatch.setattr(pose_train, "build_code", build_once)
     base = PoseConfig.from_dict(load_weights(WEIGHTS, "pose")["config"])
     cfg = PoseConfig(
         replace(base.model, amodal=True),
