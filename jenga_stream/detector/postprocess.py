@@ -15,8 +15,9 @@ F32 = NDArray[np.float32]
 #: against 0.758 / 0.944 for 3x3 peaks with NMS 0.7. A brick peeking out beside another
 #: has its peak in a diagonal cell of the other's; a 3x3 maximum drops it, and the box NMS
 #: at 0.8 still removes the duplicates the looser peak rule lets through. At the shipped
-#: 576x448 input, 0.65-0.75 read 0.001-0.003 higher on val but not on the fresh splits
-#: (docs/detector.md, "The NMS threshold at the shipped input size").
+#: 576x448 input, 0.65-0.75 read AP50 0.002-0.003 higher on val, but on the two fresh
+#: test splits 0.7 reads +0.002 and -0.001, at 0.003 less AP (docs/detector.md, "The NMS
+#: threshold at the shipped input size").
 NMS_IOU = 0.8
 
 
