@@ -72,7 +72,8 @@ def test_an_amodal_net_starts_as_the_visible_one_with_its_mask_copied() -> None:
 def test_fine_tune_an_amodal_net_from_the_shipped_weights(
     tiny_detector_data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # the three trainings build the same surface code (7 s at 17 bits): once, for real
+    # the two trainings that get past their checks build the same surface code (7 s at
+    # 17 bits): built once, for real, and handed to both
     built: dict[tuple, SurfaceCode] = {}
     real_build = pose_train.build_code
 
