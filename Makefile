@@ -7,11 +7,14 @@ export PYOPENGL_PLATFORM := egl
 
 .PHONY: setup demo test lint bench clean
 
-$(STAMP): pyproject.toml requirements-cpu.txt
+# --no-compile, then the bytecode of only what the project imports (tools/compile_imports.py):
+# pip alone compiles every file of every wheel, one at a time.
+$(STAMP): pyproject.toml requirements-cpu.txt tools/compile_imports.py
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -r requirements-cpu.txt
-	$(PY) -m pip install -q -e ".[dev]"
+	$(PY) -m pip install -q --no-compile -r requirements-cpu.txt
+	$(PY) -m pip install -q --no-compile -e ".[dev]"
+	$(PY) tools/compile_imports.py
 	touch $@
 
 setup: $(STAMP)
