@@ -75,6 +75,60 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> NDArray[
     return np.asarray(keep, np.int64)
 
 
+#: Box voting: a peak's box is the mean of the boxes its 3x3 cells predict, each weighted
+#: by its score squared, over the cells whose box overlaps the peak's own at IoU >= this.
+#: The cells around a centre each regress the whole box; their mean is steadier than the
+#: peak's one guess, and the gate keeps a neighbouring brick's cells out. Chosen on val
+#: (all 1000 images, raw outputs cached): AP50 0.9589 against 0.9563 without, AP 0.7833
+#: against 0.7774; the same on the fresh splits s4 and s2 (docs/detector.md, "Decoding").
+VOTE_IOU = 0.5
+_CELLS = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+
+
+def cell_boxes(
+    size: np.ndarray, offset: np.ndarray, rows: np.ndarray, cols: np.ndarray, stride: int
+) -> F32:
+    """The xyxy box (network-input pixels) each cell (rows[i], cols[i]) predicts."""
+    cx = (cols + offset[0, rows, cols]) * stride
+    cy = (rows + offset[1, rows, cols]) * stride
+    w = np.maximum(size[0, rows, cols], 0) * stride
+    h = np.maximum(size[1, rows, cols], 0) * stride
+    return np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=-1).astype(np.float32)
+
+
+def voted_boxes(
+    heat: np.ndarray,
+    size: np.ndarray,
+    offset: np.ndarray,
+    rows: np.ndarray,
+    cols: np.ndarray,
+    stride: int,
+    min_iou: float = VOTE_IOU,
+) -> F32:
+    """Each peak's box voted over its 3x3 cells (``VOTE_IOU``); cells off the grid do not
+    vote, and the peak's own cell always does."""
+    h, w = heat.shape
+    own = cell_boxes(size, offset, rows, cols, stride)
+    if len(own) == 0:
+        return own
+    r = rows[:, None] + np.array([d[0] for d in _CELLS])
+    c = cols[:, None] + np.array([d[1] for d in _CELLS])
+    on_grid = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+    r, c = np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)
+    votes = cell_boxes(size, offset, r, c, stride)  # (n, 9, 4)
+    lt = np.maximum(votes[..., :2], own[:, None, :2])
+    rb = np.minimum(votes[..., 2:], own[:, None, 2:])
+    inter = np.clip(rb - lt, 0, None).prod(axis=-1)
+    union = (votes[..., 2:] - votes[..., :2]).clip(0).prod(axis=-1)
+    union = union + (own[:, 2:] - own[:, :2]).clip(0).prod(axis=-1)[:, None] - inter
+    iou = np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
+    weight = heat[r, c] ** 2 * (on_grid & (iou >= min_iou))
+    weight[:, _CELLS.index((0, 0))] = heat[rows, cols] ** 2  # a zero-size box still votes
+    total = weight.sum(axis=1, keepdims=True)
+    voted = (votes * weight[..., None]).sum(axis=1) / np.maximum(total, 1e-12)
+    return np.where(total > 0, voted, own).astype(np.float32)
+
+
 def decode(
     heat_logit: np.ndarray,
     size: np.ndarray,
@@ -86,26 +140,22 @@ def decode(
     k: int = 100,
     min_score: float = 0.05,
     nms_iou: float = NMS_IOU,
+    vote: bool = True,
 ) -> Detections:
     """(1|h|w) logits, (2, h, w) size and offset (grid units) -> boxes in image pixels.
 
-    ``scale_x/y``: image pixels per network-input pixel.
+    ``scale_x/y``: image pixels per network-input pixel. ``vote``: each box voted over its
+    peak's 3x3 cells (:func:`voted_boxes`); off, the peak cell's box alone.
     """
     heat = 1.0 / (1.0 + np.exp(-np.asarray(heat_logit, np.float32).reshape(heat_logit.shape[-2:])))
     rows, cols, scores = peaks(heat, k)
     keep = scores >= min_score
     rows, cols, scores = rows[keep], cols[keep], scores[keep]
-    cx = (cols + offset[0, rows, cols]) * stride
-    cy = (rows + offset[1, rows, cols]) * stride
-    w = np.maximum(size[0, rows, cols], 0) * stride
-    h = np.maximum(size[1, rows, cols], 0) * stride
-    xyxy = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1) * [
-        scale_x,
-        scale_y,
-        scale_x,
-        scale_y,
-    ]
-    xyxy = xyxy.astype(np.float32)
+    if vote:
+        boxes = voted_boxes(heat, size, offset, rows, cols, stride)
+    else:
+        boxes = cell_boxes(size, offset, rows, cols, stride)
+    xyxy = (boxes.reshape(-1, 4) * [scale_x, scale_y, scale_x, scale_y]).astype(np.float32)
     if len(xyxy) and nms_iou < 1.0:
         kept = nms(xyxy, scores, nms_iou)
         xyxy, scores = xyxy[kept], scores[kept]

@@ -73,3 +73,56 @@ def test_ignore_regions_zero_the_loss_weight_but_not_centres() -> None:
 
 def test_gaussian_radius_grows_with_box_size() -> None:
     assert 0 < gaussian_radius(10, 10) < gaussian_radius(20, 20) < gaussian_radius(40, 40)
+
+
+def _maps(h: int = 8, w: int = 8) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Score map (probabilities), size and offset maps (grid units), all zero."""
+    return np.zeros((h, w), np.float32), np.zeros((2, h, w), np.float32), np.zeros((2, h, w))
+
+
+def _logit(p: np.ndarray) -> np.ndarray:
+    q = np.clip(p, 1e-6, 1 - 1e-6)
+    return np.log(q / (1 - q))
+
+
+def test_box_voting_is_the_score_squared_mean_of_the_agreeing_cells() -> None:
+    heat, size, off = _maps()
+    # the peak (3, 3): a 4 x 2 cell box centred on its cell; the cell right of it sees the
+    # same brick 1 cell further right (IoU 0.6); the cell above sees another, far smaller
+    # brick (IoU 0.06 with the peak's): it must not vote
+    heat[3, 3], heat[3, 4], heat[2, 3] = 0.9, 0.6, 0.5
+    size[:, 3, 3], size[:, 3, 4], size[:, 2, 3] = (4, 2), (4, 2), (1, 1)
+    off[0, 3, 4] = 0.0  # centre at column 4: one cell right of the peak's centre
+    stride = 4
+    d = decode(_logit(heat), size, off, stride=stride, scale_x=1.0, scale_y=1.0, min_score=0.55)
+    own = np.array([3 - 2, 3 - 1, 3 + 2, 3 + 1], np.float64) * stride
+    right = own + [stride, 0, stride, 0]
+    expected = (0.9**2 * own + 0.6**2 * right) / (0.9**2 + 0.6**2)
+    peak = int(np.argmax(d.scores))
+    assert d.scores[peak] == pytest.approx(0.9)
+    assert np.allclose(d.xyxy[peak], expected, atol=1e-3)
+    plain = decode(
+        _logit(heat), size, off, stride=stride, scale_x=1.0, scale_y=1.0, min_score=0.55, vote=False
+    )
+    assert np.allclose(plain.xyxy[int(np.argmax(plain.scores))], own, atol=1e-3)
+
+
+def test_cells_off_the_grid_do_not_vote() -> None:
+    heat, size, off = _maps()
+    # a peak on the top edge, (0, 1), with two agreeing cells: (0, 2) beside it and (1, 1)
+    # below it. Clamping the cells above the grid onto row 0 would count (0, 2) twice.
+    heat[0, 1], heat[0, 2], heat[1, 1] = 0.9, 0.5, 0.4
+    for r, c in ((0, 1), (0, 2), (1, 1)):
+        size[:, r, c] = (6, 6)
+        off[:, r, c] = (1 - c, 0 - r)  # every cell points at the centre of cell (0, 1)
+    off[0, 0, 2] += 0.5  # ... but (0, 2) half a cell right, (1, 1) half a cell down
+    off[1, 1, 1] += 0.5
+    stride = 4
+    d = decode(_logit(heat), size, off, stride=stride, scale_x=1.0, scale_y=1.0, min_score=0.85)
+    assert len(d) == 1
+    own = np.array([1 - 3, 0 - 3, 1 + 3, 0 + 3], np.float64) * stride
+    w0, w2, w11 = 0.9**2, 0.5**2, 0.4**2
+    shift_x = np.array([2, 0, 2, 0]) * 1.0
+    shift_y = np.array([0, 2, 0, 2]) * 1.0
+    expected = own + (w2 * shift_x + w11 * shift_y) / (w0 + w2 + w11)
+    assert np.allclose(d.xyxy[0], expected, atol=1e-3)
