@@ -28,8 +28,9 @@ def balanced_split(points: F64, iters: int = 8) -> NDArray[np.bool_]:
 
     The same on every machine: LAPACK returns the principal axis with an arbitrary sign
     (it differs between BLAS builds and CPU kernels), so the axis is turned to have its
-    largest component positive; equal scores at the median go by sample index (stable
-    sort). The "1" half is the far side of that axis.
+    largest component positive (of two equally large, within ``LEAD_TOL``, the first);
+    equal scores at the median go by sample index (stable sort). The "1" half is the far
+    side of that axis.
     """
     if len(points) < 2:
         return np.zeros(len(points), bool)
@@ -45,7 +46,7 @@ def balanced_splits(points: F64, iters: int = 8) -> NDArray[np.bool_]:
         iters = 0
     centred = points - points.mean(axis=1, keepdims=True)
     axes = np.linalg.svd(centred, full_matrices=False)[2][:, 0]  # (G, 3)
-    axes = axes * np.sign(np.take_along_axis(axes, np.abs(axes).argmax(1)[:, None], 1))
+    axes = axes * np.sign(np.take_along_axis(axes, _leading_component(axes)[:, None], 1))
     score = np.einsum("gnk,gk->gn", centred, axes)
     active = np.ones(g, bool)
     for _ in range(iters):
@@ -65,6 +66,18 @@ def balanced_splits(points: F64, iters: int = 8) -> NDArray[np.bool_]:
     half = np.zeros((g, n), bool)
     np.put_along_axis(half, np.argsort(score, axis=1, kind="stable")[:, n // 2 :], True, 1)
     return half
+
+
+#: components of a unit axis this close in magnitude count as equally large: an axis along
+#: a face diagonal has two, equal but for the last bits, which differ with the BLAS kernel
+LEAD_TOL = 1e-9
+
+
+def _leading_component(axes: F64) -> NDArray[np.intp]:
+    """Per axis, the index of its largest component by magnitude, the lowest index among
+    those within ``LEAD_TOL`` of the largest (so the sign rule does not hang on ulps)."""
+    mag = np.abs(axes)
+    return np.argmax(mag >= mag.max(axis=1, keepdims=True) - LEAD_TOL, axis=1)
 
 
 def node_index(level: int, prefix: int | np.ndarray) -> int | np.ndarray:

@@ -146,6 +146,23 @@ def carried_orientation(blob: dict[str, Any], bits: int) -> np.ndarray | None:
     return None if packed is None else unpack_orientation(packed.numpy(), bits)
 
 
+def carried_code(
+    blob: dict[str, Any], object_source: dict[str, Any], bits: int, per_code: int
+) -> SurfaceCode:
+    """The surface code a weights file or checkpoint was trained with, built here.
+
+    Its ``code_centres`` are authoritative: the labelling is matched against this build's
+    canonical code, so a file whose orientation flags were written against another
+    canonical labelling still reads right; a file with flags only takes them as they are.
+    ValueError if the groups themselves differ (another object or sampling)."""
+    canonical = build_code(object_source, bits, per_code)
+    centres = blob.get("code_centres")
+    if centres is None:
+        flips = carried_orientation(blob, bits)
+        return canonical if flips is None else canonical.oriented(flips)
+    return canonical.oriented(canonical.orientation_matching(centres.double().numpy()))
+
+
 def train_pose(
     data: Path,
     out: Path,
@@ -171,9 +188,10 @@ def train_pose(
     shape = ConvexShape.from_mesh(obj.mesh)
     ckpt, log = out.with_suffix(out.suffix + ".ckpt"), out.with_suffix(out.suffix + ".log.jsonl")
     init_blob, init_record, expand_head = None, None, False
-    # the code's labelling: the init net's (it carries it) or, on resume, the run's own
+    # the code: the init net's (it carries it) or, on resume, the run's own
+    bits, per_code = cfg.model.bits, cfg.model.samples_per_code
     resumed = torch.load(ckpt, map_location="cpu", weights_only=True) if ckpt.is_file() else None
-    orientation = None if resumed is None else carried_orientation(resumed, cfg.model.bits)
+    code = None if resumed is None else carried_code(resumed, source, bits, per_code)
     if init is not None and resumed is None:  # checked before minutes of image loading
         init_blob = load_weights(init, "pose", required=("code_centres",))
         init_model = PoseConfig.from_dict(init_blob["config"]).model
@@ -182,20 +200,24 @@ def train_pose(
         if replace(init_model, amodal=cfg.model.amodal) != cfg.model:
             raise ValueError(f"{init} has another network config; it cannot start this training")
         expand_head = cfg.model.amodal and not init_model.amodal
-        orientation = carried_orientation(init_blob, cfg.model.bits)
-    code = build_code(source, cfg.model.bits, cfg.model.samples_per_code, orientation=orientation)
-    if init_blob is not None and init is not None:
-        if not np.allclose(init_blob["code_centres"].double().numpy(), code.centres, atol=1e-6):
+        try:
+            code = carried_code(init_blob, source, bits, per_code)
+        except ValueError as exc:
             raise ValueError(
-                f"{init} was trained with another surface code (another object or sampling,"
-                " or weights without their code orientation)"
-            )
+                f"{init} was trained with another surface code (another object or sampling: {exc})"
+            ) from None
         init_record = {
             "file": str(init),
             "id": file_id(init),
             "epoch": dict(init_blob.get("meta", {})).get("epoch"),
         }
-    code_tensors = {"code_orientation": torch.from_numpy(pack_orientation(code.orientation))}
+    if code is None:
+        code = build_code(source, bits, per_code)
+    centres = torch.from_numpy(code.centres.astype(np.float32))
+    code_tensors = {
+        "code_orientation": torch.from_numpy(pack_orientation(code.orientation)),
+        "code_centres": centres,
+    }
     train_inst = read_instances(data / "train", min_visib=cfg.train.min_visib, limit=max_instances)
     val_inst = read_instances(data / "val", min_visib=0.5, limit=cfg.train.val_instances)
     if not train_inst or not val_inst:
@@ -317,9 +339,9 @@ def train_pose(
                 "epochs_history": history,
                 **({"init": init_record} if init_record else {}),
                 **train_machine(cfg.train.bf16),
+                "code": {"checksum": code.checksum(), "flipped_nodes": int(code.orientation.sum())},
             }
-            centres = torch.from_numpy(code.centres.astype(np.float32))
-            save_weights(out, model, cfg.to_dict(), meta, code_centres=centres, **code_tensors)
+            save_weights(out, model, cfg.to_dict(), meta, **code_tensors)
         torch.save(
             {
                 "model": model.state_dict(),

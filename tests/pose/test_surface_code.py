@@ -7,11 +7,11 @@ import torch
 from jenga_stream.pose import encoding
 from jenga_stream.pose.encoding import SurfaceCode, pack_orientation, unpack_orientation
 from jenga_stream.pose.infer import WEIGHTS
-from jenga_stream.pose.train import carried_orientation
+from jenga_stream.pose.train import build_code, carried_code, carried_orientation
 
 # sha256 of the canonical leaf means (1 nm) at the shipped settings; a change here means
 # every machine now builds another code and a network trained with it reads it wrongly
-CANONICAL_SHIPPED_SETTINGS = "63987cec0438ce71"
+CANONICAL_SHIPPED_SETTINGS = "3598c63a653359c2"
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +44,64 @@ def test_the_axis_sign_lapack_returns_does_not_change_the_code(brick, small, mon
     monkeypatch.setattr(encoding.np.linalg, "svd", flipped)
     again = SurfaceCode.build(small.samples, 8)
     assert np.array_equal(again.sample_codes, small.sample_codes)
+
+
+def test_ulps_between_two_equally_large_axis_components_do_not_change_the_split(
+    monkeypatch,
+) -> None:
+    # a group along a face diagonal: its axis has two components of one magnitude but for
+    # the last bits, and which is larger depends on the BLAS kernel (AVX2 against AVX-512
+    # OpenBLAS): the sign rule must not hang on them
+    t = np.linspace(-1.0, 1.0, 9)
+    pts = np.stack([t, -t, 0.01 * np.cos(7 * t)], axis=1)
+    svd = np.linalg.svd
+
+    def nudged(later_larger: bool):
+        def svd_(a, full_matrices=True):
+            u, s, vt = svd(a, full_matrices=full_matrices)
+            ax = vt[..., 0, :]
+            tied = np.abs(ax) >= np.abs(ax).max(axis=-1, keepdims=True) - 1e-9
+            step = 1e-15 * (np.arange(3) if later_larger else -np.arange(3))
+            vt = vt.copy()
+            vt[..., 0, :] = ax * np.where(tied, 1 + step, 1.0)
+            return u, s, vt
+
+        return svd_
+
+    def half(later_larger: bool) -> list[bool]:
+        with monkeypatch.context() as m:
+            m.setattr(encoding.np.linalg, "svd", nudged(later_larger))
+            return encoding.balanced_split(pts).tolist()
+
+    # the far side along +x (the first of the two components, made positive)
+    assert half(True) == half(False) == [False] * 4 + [True] * 5
+    # the check can fail: compared exactly, those ulps pick the sign
+    monkeypatch.setattr(encoding, "LEAD_TOL", 0.0)
+    assert half(True) != half(False)
+
+
+def test_a_file_carries_its_code_by_its_centres(brick) -> None:
+    # a weights file whose flags were written against another canonical labelling (an
+    # older rule) still reads as the code its centres say; other groups are refused
+    source = brick.source
+    canonical = build_code(source, 8, 2)
+    flips = np.random.default_rng(1).random(2**8 - 1) < 0.5
+    trained = canonical.oriented(flips)
+    stale = np.random.default_rng(2).random(2**8 - 1) < 0.5
+    blob = {
+        "code_centres": torch.from_numpy(trained.centres.astype(np.float32)),
+        "code_orientation": torch.from_numpy(pack_orientation(stale)),
+    }
+    got = carried_code(blob, source, 8, 2)
+    assert np.array_equal(got.sample_codes, trained.sample_codes)
+    assert np.array_equal(got.orientation, flips)
+    # flags alone are taken as they are
+    del blob["code_centres"]
+    assert np.array_equal(carried_code(blob, source, 8, 2).orientation, stale)
+    other = SurfaceCode.build(brick.sample_surface(2 * 2**8, seed=4), 8)
+    blob["code_centres"] = torch.from_numpy(other.centres)
+    with pytest.raises(ValueError, match="groups differ"):
+        carried_code(blob, source, 8, 2)
 
 
 def test_equal_scores_at_the_median_go_by_index() -> None:
