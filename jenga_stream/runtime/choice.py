@@ -22,8 +22,8 @@ PRECISIONS = ("fp32", "bf16", "int8")
 #: bench/backends.py (docs/runtime.md); int8 is a default only where it kept the
 #: accuracy (issue rule: val mAP and AP50 within 0.005 of fp32) and was faster
 DEFAULTS: dict[str, tuple[str, str]] = {
-    "amx": ("torch", "bf16"),
-    "avx512-bf16": ("torch", "bf16"),
+    "amx": ("torch", "bf16"),  # OpenVINO int8 not measured on an AMX CPU yet
+    "avx512-bf16": ("openvino", "int8"),  # AMD EPYC Zen 4: 0.71x torch bf16's pipeline time
     "avx512": ("openvino", "fp32"),  # not measured yet: the fp32 path, exact
     "avx2": ("openvino", "int8"),
 }
