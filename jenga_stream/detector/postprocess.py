@@ -50,15 +50,20 @@ def peaks(heat: np.ndarray, k: int) -> tuple[NDArray[np.int64], NDArray[np.int64
     )
 
 
+def box_iou(a: np.ndarray, b: np.ndarray) -> F32:
+    """IoU of xyxy boxes ``(..., 4)``, broadcast against each other."""
+    lt = np.maximum(a[..., :2], b[..., :2])
+    rb = np.minimum(a[..., 2:], b[..., 2:])
+    inter = np.clip(rb - lt, 0, None).prod(axis=-1)
+    area_a = (a[..., 2:] - a[..., :2]).clip(0).prod(axis=-1)
+    area_b = (b[..., 2:] - b[..., :2]).clip(0).prod(axis=-1)
+    union = area_a + area_b - inter
+    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0).astype(np.float32)
+
+
 def iou_matrix(a: np.ndarray, b: np.ndarray) -> F32:
     """IoU of (N, 4) and (M, 4) xyxy boxes."""
-    lt = np.maximum(a[:, None, :2], b[None, :, :2])
-    rb = np.minimum(a[:, None, 2:], b[None, :, 2:])
-    inter = np.clip(rb - lt, 0, None).prod(axis=-1)
-    area_a = (a[:, 2:] - a[:, :2]).clip(0).prod(axis=-1)
-    area_b = (b[:, 2:] - b[:, :2]).clip(0).prod(axis=-1)
-    union = area_a[:, None] + area_b[None] - inter
-    return np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0).astype(np.float32)
+    return box_iou(a[:, None], b[None])
 
 
 def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> NDArray[np.int64]:
@@ -82,7 +87,8 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> NDArray[
 #: (all 1000 images, raw outputs cached): AP50 0.9589 against 0.9563 without, AP 0.7833
 #: against 0.7774; the same on the fresh splits s4 and s2 (docs/detector.md, "Decoding").
 VOTE_IOU = 0.5
-_CELLS = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+_DR, _DC = np.divmod(np.arange(9), 3)
+_DR, _DC = _DR - 1, _DC - 1  # the 3x3 cells' row and column offsets; index 4 is the peak's
 
 
 def cell_boxes(
@@ -111,19 +117,12 @@ def voted_boxes(
     own = cell_boxes(size, offset, rows, cols, stride)
     if len(own) == 0:
         return own
-    r = rows[:, None] + np.array([d[0] for d in _CELLS])
-    c = cols[:, None] + np.array([d[1] for d in _CELLS])
+    r, c = rows[:, None] + _DR, cols[:, None] + _DC
     on_grid = (r >= 0) & (r < h) & (c >= 0) & (c < w)
     r, c = np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)
     votes = cell_boxes(size, offset, r, c, stride)  # (n, 9, 4)
-    lt = np.maximum(votes[..., :2], own[:, None, :2])
-    rb = np.minimum(votes[..., 2:], own[:, None, 2:])
-    inter = np.clip(rb - lt, 0, None).prod(axis=-1)
-    union = (votes[..., 2:] - votes[..., :2]).clip(0).prod(axis=-1)
-    union = union + (own[:, 2:] - own[:, :2]).clip(0).prod(axis=-1)[:, None] - inter
-    iou = np.where(union > 0, inter / np.maximum(union, 1e-12), 0.0)
-    weight = heat[r, c] ** 2 * (on_grid & (iou >= min_iou))
-    weight[:, _CELLS.index((0, 0))] = heat[rows, cols] ** 2  # a zero-size box still votes
+    weight = heat[r, c] ** 2 * (on_grid & (box_iou(votes, own[:, None]) >= min_iou))
+    weight[:, 4] = heat[rows, cols] ** 2  # the peak's own cell: a zero-size box still votes
     total = weight.sum(axis=1, keepdims=True)
     voted = (votes * weight[..., None]).sum(axis=1) / np.maximum(total, 1e-12)
     return np.where(total > 0, voted, own).astype(np.float32)

@@ -128,16 +128,12 @@ def hierarchical_weights(err: torch.Tensor, sigma: float) -> torch.Tensor:
 
 
 def build_code(
-    object_source: dict[str, Any],
-    bits: int,
-    per_code: int,
-    seed: int = 0,
-    orientation: np.ndarray | None = None,
+    object_source: dict[str, Any], bits: int, per_code: int, seed: int = 0
 ) -> SurfaceCode:
-    """The surface code of the object: canonical, or labelled as ``orientation`` says (the
-    one a network was trained with, from its weights: ``code_orientation``)."""
+    """The canonical surface code of the object (a network's own labelling of it:
+    ``carried_code``)."""
     model = model_from_source(object_source)
-    return SurfaceCode.build(model.sample_surface(per_code * 2**bits, seed=seed), bits, orientation)
+    return SurfaceCode.build(model.sample_surface(per_code * 2**bits, seed=seed), bits)
 
 
 def carried_orientation(blob: dict[str, Any], bits: int) -> np.ndarray | None:

@@ -77,11 +77,10 @@ def test_fine_tune_an_amodal_net_from_the_shipped_weights(
     built: dict[tuple, SurfaceCode] = {}
     real_build = pose_train.build_code
 
-    def build_once(source, bits, per_code, seed=0, orientation=None):
-        flips = None if orientation is None else orientation.tobytes()
-        key = (repr(source), bits, per_code, seed, flips)
+    def build_once(source, bits, per_code, seed=0):
+        key = (repr(source), bits, per_code, seed)
         if key not in built:
-            built[key] = real_build(source, bits, per_code, seed, orientation)
+            built[key] = real_build(source, bits, per_code, seed)
         return built[key]
 
     monkeypatch.setattr(pose_train, "build_code", build_once)
