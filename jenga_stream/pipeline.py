@@ -104,7 +104,7 @@ class Pipeline:
         cfg = selection or self.selection
         with np.errstate(divide="ignore", invalid="ignore"):
             shares = (contradicted / amodal, unexplained / visible)
-        sel = select_poses(poses, ratio, gravity, self.box, cfg, *shares)
+        sel = select_poses(poses, ratio, gravity, self.box, cfg, *shares, scores=det.scores)
         t4 = time.perf_counter()
         timings = {
             "detect": 1000 * (t1 - t0),
@@ -138,12 +138,14 @@ def select_poses(
     config: SelectionConfig,
     contradicted: np.ndarray | None = None,
     unexplained: np.ndarray | None = None,
+    scores: np.ndarray | None = None,
 ) -> Selection:
     """Stage 3 on a frame's poses: candidates are the successful poses with a finite
     visibility ratio, enough PnP inliers and (when given) neither ``contradicted`` (the
     share of each silhouette on a farther brick's mask) nor ``unexplained`` (the share
     of each mask outside its silhouette) beyond the config's limits; heights need a
-    usable gravity estimate (else vision-only)."""
+    usable gravity estimate (else vision-only). ``scores``: the detector's, one per pose
+    (what ``tier_key="detector"`` ranks the top tier by)."""
     return select(
         poses.cam_from_obj[:, :3, :3],
         poses.cam_from_obj[:, :3, 3],
@@ -156,4 +158,5 @@ def select_poses(
         n_inliers=poses.n_inliers,
         contradicted=contradicted,
         unexplained=unexplained,
+        scores=scores,
     )

@@ -105,6 +105,13 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--predictions", type=Path, required=True, help="CSV from `predict`")
     s.add_argument("--out", type=Path, required=True, help="directory for sweep.md/.csv/.png")
     add_selection_option(s, "the incumbent the choice is compared with")
+    s.add_argument(
+        "--ranking-only",
+        action="store_true",
+        help="sweep only the ranking of the incumbent's survivors: each top tier (its depth "
+        "and key, SelectionConfig.tier_m / tier_key) and the height ranking, a minute "
+        "where the full sweep takes hours",
+    )
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=_cmd_sweep)
 
@@ -143,7 +150,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         raise UserError(f"{args.data / args.split} does not exist")
     incumbent = selection_from_args(args, UserError)
     try:
-        results = sweep(args.data, args.split, args.predictions, progress=not args.no_progress)
+        results = sweep(
+            args.data,
+            args.split,
+            args.predictions,
+            ranking_of=incumbent if args.ranking_only else None,
+            progress=not args.no_progress,
+        )
     except ValueError as exc:
         raise UserError(str(exc)) from None
     verdict = versus_default(args.data, args.split, args.predictions, best(results)[0], incumbent)

@@ -194,6 +194,7 @@ def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None
         contradicted=contradicted_share(c),
         unexplained=unexplained_share(c),
         heights=h,
+        scores=c.scores,
     ).picks
 
 

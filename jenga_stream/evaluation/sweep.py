@@ -23,11 +23,11 @@ from pathlib import Path
 
 from jenga_stream.dataset.reader import ImageTruth, iter_split
 from jenga_stream.evaluation.errors import load_error_model
-from jenga_stream.evaluation.predictions import read_predictions
+from jenga_stream.evaluation.predictions import Predictions, read_predictions
 from jenga_stream.evaluation.run import Evaluation
 from jenga_stream.evaluation.scores import MethodScores
 from jenga_stream.evaluation.strategies import Strategy, ours
-from jenga_stream.selection.select import SelectionConfig
+from jenga_stream.selection.select import TIER_KEYS, SelectionConfig
 from jenga_stream.stats import wilson_lower_bound
 
 COMPOSITIONS: tuple[tuple[str, ...], ...] = (
@@ -107,6 +107,30 @@ def fallback_grid(configs: list[SelectionConfig]) -> list[SelectionConfig]:
     return out
 
 
+#: the top tier's depths (metres) the fourth stage tries, each with every key of
+#: TIER_KEYS: a third to two thirds of a layer (71 mm)
+TIERS = (0.02, 0.035, 0.05)
+
+
+def tier_grid(
+    configs: list[SelectionConfig], keys: Iterable[str] = TIER_KEYS
+) -> list[SelectionConfig]:
+    """Each configuration with each top tier (depth, and key of ``keys``) but its own: a
+    ranking only, so each one's coverage is its configuration's."""
+    return [
+        replace(c, tier_m=m, tier_key=key)
+        for c in configs
+        for m, key in product(TIERS, tuple(keys))
+        if (m, key) != (c.tier_m, c.tier_key)
+    ]
+
+
+def tier_keys(pred: Predictions) -> tuple[str, ...]:
+    """The keys of TIER_KEYS that a predictions file can replay (``inliers`` needs its
+    ``n_inliers`` column)."""
+    return tuple(k for k in TIER_KEYS if k != "inliers" or "n_inliers" in pred.columns)
+
+
 def label(cfg: SelectionConfig) -> str:
     parts = ["+".join(cfg.steps)]
     if "vision" in cfg.steps:
@@ -123,6 +147,8 @@ def label(cfg: SelectionConfig) -> str:
         parts.append(f"contradicted<={cfg.max_contradicted:g}")
     if cfg.max_unexplained < 1.0:
         parts.append(f"unexplained<={cfg.max_unexplained:g}")
+    if cfg.tier_m > 0.0:
+        parts.append(f"top {cfg.tier_m * 1000:g}mm by {cfg.tier_key}")
     return " ".join(parts)
 
 
@@ -136,14 +162,17 @@ def sweep(
     predictions: Path,
     configs: list[SelectionConfig] | None = None,
     *,
+    ranking_of: SelectionConfig | None = None,
     progress: bool = False,
 ) -> list[tuple[SelectionConfig, MethodScores]]:
-    """``configs`` given: exactly those. Otherwise three stages (the full cross product
-    would be 12x the first stage, ~2 h on these 2 cores): :func:`grid`; the
-    ``REFINE_TOP`` best configurations with a coverage lower bound >= ``MIN_COVERAGE``
-    crossed with the pose-mask checks (:func:`pose_rule_grid`); the ``REFINE_TOP`` best
-    by mAP of both with each visibility fallback (:func:`fallback_grid`). Every stage's
-    rows are returned. ``progress``: a bar per stage on stderr (the paper preset's val
+    """``configs`` given: exactly those. ``ranking_of`` given: that configuration ranked
+    by height and with each top tier (:func:`tier_grid`). Otherwise four stages (the full
+    cross product would be over 100x the first stage): :func:`grid`; the ``REFINE_TOP`` best
+    configurations with a coverage lower bound >= ``MIN_COVERAGE`` crossed with the
+    pose-mask checks (:func:`pose_rule_grid`); the ``REFINE_TOP`` best by mAP of both
+    with each visibility fallback (:func:`fallback_grid`); the ``REFINE_TOP`` best
+    feasible of all three with each top tier (:func:`tier_grid`). Every stage's rows are
+    returned. ``progress``: a bar per stage on stderr (the paper preset's val
     split takes over an hour on 2 cores)."""
     model = load_error_model(data / "models")
     pred = read_predictions(predictions)
@@ -163,19 +192,26 @@ def sweep(
             raise ValueError(f"the predictions cannot replay the selection: {ev.unavailable}")
         return [(c, scores[str(i)]) for i, c in enumerate(cfgs)]
 
+    keys = tier_keys(pred)
     if configs is not None:
         return run(configs)
+    if ranking_of is not None:
+        by_height = replace(ranking_of, tier_m=0.0)
+        return run([by_height, *tier_grid([by_height], keys)], "ranking")
 
     def leaders(rows: list[tuple[SelectionConfig, MethodScores]]) -> list[SelectionConfig]:
         feasible = [r for r in rows if coverage_lower_bound(r[1]) >= MIN_COVERAGE] or rows
         return [c for c, _ in sorted(feasible, key=lambda r: -r[1].map)[:REFINE_TOP]]
 
-    first = run(grid(), "stage 1/3")
-    second = run(pose_rule_grid(leaders(first)), "stage 2/3")
-    # fallbacks last, on the best by mAP regardless of coverage: they only add picks to
-    # frames that had none, so they can lift a precise configuration over the line
+    first = run(grid(), "stage 1/4")
+    second = run(pose_rule_grid(leaders(first)), "stage 2/4")
+    # fallbacks on the best by mAP regardless of coverage: they only add picks to frames
+    # that had none, so they can lift a precise configuration over the line
     best_map = sorted(first + second, key=lambda r: -r[1].map)[:REFINE_TOP]
-    return first + second + run(fallback_grid([c for c, _ in best_map]), "stage 3/3")
+    third = run(fallback_grid([c for c, _ in best_map]), "stage 3/4")
+    # the ranking last: it moves no frame's coverage, only which survivor comes first
+    rows = first + second + third
+    return rows + run(tier_grid(leaders(rows), keys), "stage 4/4")
 
 
 def _progress(items: list[ImageTruth], on: bool, desc: str) -> Iterable[ImageTruth]:

@@ -71,7 +71,7 @@ def _plot(
     path: Path, results: list[tuple[SelectionConfig, MethodScores]], chosen: SelectionConfig
 ) -> None:
     """Left: mAP against eps_vis per composition, at the chosen pose rules
-    (:data:`POSE_RULES`); then mAP and coverage against each pose rule for the chosen
+    (:data:`POSE_RULES`) and ranking; then mAP and coverage against each pose rule for the chosen
     configuration's other settings."""
     import matplotlib
 
@@ -84,6 +84,7 @@ def _plot(
         (c, s)
         for c, s in results
         if all(getattr(c, f) == getattr(chosen, f) for f, _ in POSE_RULES)
+        and (c.tier_m, c.tier_key) == (chosen.tier_m, chosen.tier_key)
     ]
     for c, s in here:
         if "vision" not in c.steps:

@@ -4,7 +4,12 @@ A composition is an ordered tuple of steps. Every filter's mask is computed
 over all candidates (kept in :attr:`Selection.masks`); the steps then remove
 candidates in order, and a rejected candidate's reason is the first step that
 removed it. Survivors are ranked by height (by visibility ratio when gravity is
-unavailable) and the first k are the picks.
+unavailable) and the first k are the picks. With ``tier_m`` > 0 the survivors within
+``tier_m`` of the highest survivor's height (the top tier: one layer, whose heights
+differ by the poses' errors rather than by the stack) come first, ranked by
+``tier_key``; the others follow by height. A pure height ranking there picks the pose
+whose distance came out too near (it reads highest), and which brick of a layer that
+is turns on the last millimetres of the pose, so it changes with the runtime.
 
 Before any step, a pose needs ``min_inliers`` PnP inliers (when the inlier counts
 are given): fewer is a "weak_pose" — on val, most such poses are more than 0.1 d
@@ -62,6 +67,9 @@ NO_POSE, WEAK_POSE, NOT_TOP_K, PICKED = "no_pose", "weak_pose", "not_top_k", ""
 CONTRADICTED, MISFIT = "contradicted_pose", "misfit_pose"
 #: the reasons of candidates that are not pose hypotheses at all (before any step)
 NOT_A_HYPOTHESIS = frozenset({NO_POSE, WEAK_POSE, CONTRADICTED, MISFIT})
+#: what ranks the top tier (``tier_m`` > 0), highest first: the visibility ratio, the
+#: detector's score, the PnP inlier count, or nearness to the optical axis
+TIER_KEYS = ("visibility", "detector", "inliers", "axis")
 
 
 @dataclass(frozen=True)
@@ -88,6 +96,13 @@ class SelectionConfig:
     # survives the composition at eps_vis (() = none: the frame gets no pick)
     eps_vis_fallback: tuple[float, ...] = ()
     prefilter_k: int = 3
+    # the top tier's depth below the highest survivor (metres) and what ranks it; 0: the
+    # survivors by height alone (the paper's ranking). Chosen by `sweep --ranking-only` on
+    # a second val split (`generate --split val --seed 10`, OpenVINO int8 on AVX-512 BF16):
+    # +0.017 (+0.007..+0.028) over the height ranking there, +0.009 (+0.002..+0.016)
+    # pooled with the first val split (bench/paired_selections.py; docs/benchmark.md)
+    tier_m: float = 0.035
+    tier_key: str = "visibility"
     k: int = 1
 
     def __post_init__(self) -> None:
@@ -96,6 +111,10 @@ class SelectionConfig:
             raise ValueError(f"unknown selection step(s) {unknown}; choose from {STEPS}")
         if self.k < 1 or self.prefilter_k < 1:
             raise ValueError("k and prefilter_k must be at least 1")
+        if self.tier_key not in TIER_KEYS:
+            raise ValueError(f"unknown tier_key {self.tier_key!r}; choose from {TIER_KEYS}")
+        if not self.tier_m >= 0.0:
+            raise ValueError(f"tier_m must be >= 0 metres, got {self.tier_m}")
         if self.min_inliers < 0:
             raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
         ladder = (self.eps_vis, *self.eps_vis_fallback)
@@ -139,6 +158,26 @@ def rank(values: np.ndarray, translations: np.ndarray) -> Index:
     return np.lexsort((t[:, 2], t[:, 1], t[:, 0], -v)).astype(np.int64)
 
 
+def top_tier_first(survivors: Index, h: F64, key: np.ndarray, tier_m: float) -> Index:
+    """``survivors`` (ranked by height ``h``, highest first) with those within ``tier_m``
+    of the first one moved to the front and ranked by ``key`` (descending; NaN last; ties
+    keep the height order); the rest keep their order."""
+    if len(survivors) < 2 or tier_m <= 0.0:
+        return survivors
+    hs = h[survivors]
+    top = hs >= hs[0] - tier_m
+    v = np.nan_to_num(np.asarray(key, dtype=np.float64)[survivors], nan=-np.inf)
+    order = np.lexsort((np.arange(len(survivors)), np.where(top, -v, 0.0), ~top))
+    return survivors[order]
+
+
+def off_axis(translations: np.ndarray) -> F64:
+    """Each position's angle from the camera's optical axis (tan, camera frame)."""
+    t = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.hypot(t[:, 0], t[:, 1]) / t[:, 2]
+
+
 def select(
     rotations: np.ndarray,
     translations: np.ndarray,
@@ -153,6 +192,7 @@ def select(
     contradicted: np.ndarray | None = None,
     unexplained: np.ndarray | None = None,
     heights: np.ndarray | None = None,
+    scores: np.ndarray | None = None,
 ) -> Selection:
     """Select among N candidates (camera frame, metres).
 
@@ -162,7 +202,8 @@ def select(
     of each silhouette on a farther brick's mask (above ``cfg.max_contradicted``:
     "contradicted_pose"; None: no such check); ``unexplained``: the share of each mask
     outside its silhouette (above ``cfg.max_unexplained``: "misfit_pose"). ``heights``
-    overrides ``up_cam . t`` (e.g. a file's height column).
+    overrides ``up_cam . t`` (e.g. a file's height column); ``scores``: the detector's
+    (needed by ``tier_key="detector"``).
     """
     rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
     t = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
@@ -222,8 +263,12 @@ def select(
         masks, alive = _apply_steps(cfg, skipped, fixed, vision, ok, h, t, reasons)
         if alive.any():
             break
-    order = rank(h if have_gravity or heights is not None else ratios, t)
+    by_height = have_gravity or heights is not None
+    order = rank(h if by_height else ratios, t)
     survivors = order[alive[order]]
+    if by_height and cfg.tier_m > 0.0:
+        key = _tier_values(cfg.tier_key, ratios, scores, n_inliers, t)
+        survivors = top_tier_first(survivors, h, key, cfg.tier_m)
     picks = survivors[: cfg.k]
     for i in survivors[cfg.k :]:
         reasons[i] = NOT_TOP_K
@@ -238,6 +283,25 @@ def select(
         config=cfg,
         eps_vis_used=eps if "vision" in cfg.steps else None,
     )
+
+
+def _tier_values(
+    key: str,
+    ratios: np.ndarray,
+    scores: np.ndarray | None,
+    n_inliers: np.ndarray | None,
+    t: F64,
+) -> np.ndarray:
+    """The values ``key`` (one of :data:`TIER_KEYS`) ranks the top tier by, highest first."""
+    if key == "visibility":
+        return np.asarray(ratios, dtype=np.float64)
+    if key == "axis":
+        return -off_axis(t)
+    given = {"detector": scores, "inliers": n_inliers}[key]
+    if given is None:
+        what = {"detector": "the detector's scores", "inliers": "the PnP inlier counts"}[key]
+        raise ValueError(f"tier_key {key!r} needs {what}, and none were given")
+    return np.asarray(given, dtype=np.float64)
 
 
 def _apply_steps(

@@ -110,13 +110,14 @@ class FakePipeline:
             rois=rois,
             timings_ms={"network": 0.0, "pnp_and_masks": 0.0},
         )
-        sel = select_poses(poses, ratio, gravity, self.box, self.selection)
+        scores = np.full(n, 0.9, np.float32)
+        sel = select_poses(poses, ratio, gravity, self.box, self.selection, scores=scores)
         visible = masks.reshape(n, -1).sum(axis=1).astype(np.float64)
         total = 1000 * (time.perf_counter() - t0)
         return FrameResult(
             image_size=(w, h),
             camera_matrix=k,
-            detections=Detections(xyxy, np.full(n, 0.9, np.float32)),
+            detections=Detections(xyxy, scores),
             poses=poses,
             visible_px=visible,
             amodal_px=visible / ratio,

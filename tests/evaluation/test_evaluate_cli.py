@@ -1,5 +1,6 @@
 """`jenga-stream evaluate` on a generated split: the GT sanity runs and the report."""
 
+import csv
 import json
 from pathlib import Path
 
@@ -112,7 +113,9 @@ def test_the_sweep_says_whether_its_choice_replaces_the_default(
     monkeypatch.setattr(
         sweep_module,
         "sweep",
-        lambda d, s, p, progress: real(d, s, p, [SelectionConfig(), loose], progress=progress),
+        lambda d, s, p, ranking_of, progress: real(
+            d, s, p, [SelectionConfig(), loose], progress=progress
+        ),
     )
     out = tmp_path / "sweep"
     args = ["sweep", "--data", str(small_dataset), "--split", "test", "--predictions", str(pred)]
@@ -129,6 +132,32 @@ def test_the_sweep_says_whether_its_choice_replaces_the_default(
     assert "sweep: 2 configurations" in captured.err  # the progress bar
     assert main([*args, "--out", str(out), "--no-progress"]) == 0
     assert "configurations" not in capsys.readouterr().err
+
+
+def test_the_ranking_only_sweep_tries_each_top_tier_of_the_incumbent(
+    small_dataset: Path, tmp_path: Path, capsys
+) -> None:
+    from jenga_stream.evaluation.sweep import TIERS
+    from jenga_stream.selection.select import TIER_KEYS
+
+    pred = noisy_gt_predictions(
+        small_dataset / "test", tmp_path / "p.csv", 1, 0.003, with_visibility=True
+    )
+    sel = tmp_path / "sel.yaml"
+    sel.write_text("steps: [vision]\neps_vis: 0.5\ntier_m: 0.02\ntier_key: axis\n")
+    out = tmp_path / "sweep"
+    args = ["sweep", "--data", str(small_dataset), "--split", "test", "--predictions", str(pred)]
+    args += ["--out", str(out), "--ranking-only", "--selection", str(sel), "--no-progress"]
+    assert main(args) == 0
+    with (out / "sweep.csv").open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    # the height ranking and each tier; the file has no inlier counts to rank by
+    assert len(rows) == 1 + len(TIERS) * (len(TIER_KEYS) - 1)
+    labels = [r["config"] for r in rows]
+    assert not any("by inliers" in lab for lab in labels)
+    assert all(lab.startswith("vision eps=0.5 ") for lab in labels)  # the incumbent's steps
+    assert sum(" by " not in lab for lab in labels) == 1
+    assert "against the default (vision eps=0.5" in capsys.readouterr().out
 
 
 def test_evaluate_runs_the_selection_it_is_given(

@@ -17,14 +17,16 @@ from jenga_stream.evaluation.sweep import (
     MAX_CONTRADICTED,
     MAX_UNEXPLAINED,
     MIN_COVERAGE,
+    TIERS,
     best,
     coverage_lower_bound,
     fallback_grid,
     grid,
     label,
     pose_rule_grid,
+    tier_grid,
 )
-from jenga_stream.selection.select import SelectionConfig
+from jenga_stream.selection.select import TIER_KEYS, SelectionConfig
 
 
 def scores(map_: float, coverage: float, n: int) -> MethodScores:
@@ -86,6 +88,19 @@ def test_the_fallback_stage_adds_ladders_below_each_threshold() -> None:
     assert all(c.steps != ("structural",) for c in out)  # nothing to relax without vision
     assert len({label(c) for c in [strict, loose, *out]}) == len(out) + 2
     assert "eps=0.9 then 0.8,0.7 " in label(replace(strict, eps_vis_fallback=(0.8, 0.7)))
+
+
+def test_the_tier_stage_changes_only_the_ranking() -> None:
+    base = SelectionConfig(steps=("vision", "structural"), eps_vis=0.8, tier_m=0.0)
+    tiered = replace(base, tier_m=TIERS[0], tier_key=TIER_KEYS[0])
+    out = tier_grid([base, tiered])
+    n = len(TIERS) * len(TIER_KEYS)
+    assert len(out) == 2 * n - 1  # the tiered one's own left out
+    assert {(c.tier_m, c.tier_key) for c in out} == set((m, k) for m in TIERS for k in TIER_KEYS)
+    assert all(replace(c, tier_m=0.0, tier_key=base.tier_key) == base for c in out)
+    assert len({label(c) for c in out[:n]}) == n
+    assert "top 35mm by axis" in label(replace(base, tier_m=0.035, tier_key="axis"))
+    assert " by " not in label(base)  # 0: the height ranking
 
 
 def test_the_verdict_puts_coverage_first() -> None:

@@ -207,3 +207,67 @@ def test_the_fallback_thresholds_apply_only_when_nothing_passes(scene) -> None:
 def test_a_fallback_ladder_must_descend(ladder) -> None:
     with pytest.raises(ValueError, match="eps_vis_fallback must descend"):
         SelectionConfig(eps_vis=0.9, eps_vis_fallback=ladder)
+
+
+def test_the_top_tier_is_ranked_by_its_key_and_the_rest_by_height(scene) -> None:
+    est, ratios, up = scene
+    ratios = ratios.copy()
+    ratios[TOP_CORNERS[3]] = 0.99  # the clearest view of the top layer's corners
+    scores = np.full(18, 0.5)
+    scores[TOP_CORNERS[2]] = 0.9
+    by_height = run(est, ratios, up, steps=("vision", "structural"), k=4, tier_m=0.0)
+    assert by_height.picks[0] == TOP_CORNERS[1]  # 10 mm above the rest
+    kw = dict(steps=("vision", "structural"), k=4, tier_m=0.035)
+    vis = run(est, ratios, up, tier_key="visibility", **kw)
+    assert vis.picks[0] == TOP_CORNERS[3]
+    det = select(
+        est[:, :3, :3],
+        est[:, :3, 3],
+        ratios,
+        up,
+        BOX,
+        SelectionConfig(tier_key="detector", **kw),
+        scores=scores,
+    )
+    assert det.picks[0] == TOP_CORNERS[2]
+    # equal keys keep the height order; the same picks, only ranked otherwise
+    assert sorted(det.picks.tolist()) == sorted(by_height.picks.tolist())
+    rest = [p for p in by_height.picks.tolist() if p != TOP_CORNERS[2]]
+    assert det.picks[1:].tolist() == rest
+    # 10 mm is below a tier of 5 mm: the higher corner stays first
+    thin = run(est, ratios, up, tier_key="visibility", **(kw | {"tier_m": 0.005}))
+    assert thin.picks[0] == TOP_CORNERS[1]
+
+
+def test_a_tier_below_the_top_follows_by_height(scene) -> None:
+    est, ratios, up = scene
+    est = est.copy()
+    ratios = ratios.copy()
+    ratios[TOP_CORNERS[0]] = 0.99
+    # the highest corner 60 mm up: the others are out of its 35 mm tier
+    est[TOP_CORNERS[1], :3, 3] += 0.06 * up
+    s = run(est, ratios, up, steps=("vision",), k=3, tier_m=0.035, tier_key="visibility")
+    assert s.picks[0] == TOP_CORNERS[1]
+    by_height = run(est, ratios, up, steps=("vision",), k=3, tier_m=0.0)
+    assert s.picks.tolist() == by_height.picks.tolist()
+    # a deeper tier takes the clearest corner in, and it comes first
+    deep = run(est, ratios, up, steps=("vision",), k=3, tier_m=0.07, tier_key="visibility")
+    assert deep.picks[0] == TOP_CORNERS[0]
+
+
+def test_the_axis_key_prefers_the_brick_nearest_the_optical_axis(scene) -> None:
+    est, ratios, up = scene
+    s = run(est, ratios, up, steps=("vision", "structural"), k=4, tier_m=0.035, tier_key="axis")
+    t = est[s.picks, :3, 3]
+    off = np.hypot(t[:, 0], t[:, 1]) / t[:, 2]
+    assert (np.diff(off) >= 0).all()
+
+
+def test_a_tier_key_without_its_values_is_refused(scene) -> None:
+    est, ratios, up = scene
+    with pytest.raises(ValueError, match="detector's scores"):
+        run(est, ratios, up, steps=("vision",), tier_m=0.035, tier_key="detector")
+    with pytest.raises(ValueError, match="unknown tier_key"):
+        SelectionConfig(tier_key="colour")
+    with pytest.raises(ValueError, match="tier_m"):
+        SelectionConfig(tier_m=-0.01)

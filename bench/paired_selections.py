@@ -1,0 +1,83 @@
+"""Two selections on the same predictions: each one's ours top-1 mAP and coverage per split,
+and the paired difference A - B with a 95% interval that resamples whole scenes, per split
+and pooled over the splits (each split's scenes its own clusters).
+
+    python bench/paired_selections.py DATA:SPLIT:PREDICTIONS [...] --a NAME|FILE
+        [--b NAME|FILE] [--bootstrap 2000]
+
+A and B are what ``evaluate --selection`` takes (a name, or a YAML / JSON file of
+SelectionConfig fields; a sweep's best.json too); B defaults to the shipped default.
+This is the check that a sweep's choice on one val split holds on another.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from functools import partial
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from jenga_stream.config_file import ConfigError
+from jenga_stream.dataset.reader import iter_split
+from jenga_stream.evaluation.errors import load_error_model
+from jenga_stream.evaluation.predictions import read_predictions
+from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
+from jenga_stream.evaluation.strategies import ours
+from jenga_stream.evaluation.sweep import label
+from jenga_stream.selection.files import load_selection
+from jenga_stream.selection.select import SelectionConfig
+
+
+def accumulate(
+    data: Path, split: str, predictions: Path, a: SelectionConfig, b: SelectionConfig
+) -> tuple[MethodAccumulator, MethodAccumulator]:
+    ev = Evaluation(
+        load_error_model(data / "models"),
+        strategies={"a": partial(ours, k=1, cfg=a), "b": partial(ours, k=1, cfg=b)},
+        oracle_pose={},
+    )
+    pred = read_predictions(predictions)
+    for truth in iter_split(data / split):
+        ev.update(truth, pred.get(truth.key))
+    return ev.accumulators["a"], ev.accumulators["b"]
+
+
+def report(name: str, a: MethodAccumulator, b: MethodAccumulator, bootstrap: int) -> None:
+    sa, sb = a.compute(bootstrap=0), b.compute(bootstrap=0)
+    d, lo, hi = paired_map_difference(a, b, bootstrap=bootstrap)
+    verdict = "A higher" if lo > 0 else ("B higher" if hi < 0 else "within noise")
+    print(
+        f"{name} ({len(a)} images): A {sa.map:.4f} (coverage {sa.coverage:.3f}), "
+        f"B {sb.map:.4f} (coverage {sb.coverage:.3f}); A - B {d:+.4f} ({lo:+.4f}..{hi:+.4f}) "
+        f"{verdict}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("splits", nargs="+", help="DATA:SPLIT:PREDICTIONS")
+    ap.add_argument("--a", required=True, metavar="NAME|FILE", help="the challenger")
+    ap.add_argument("--b", default="default", metavar="NAME|FILE", help="default: the default")
+    ap.add_argument("--bootstrap", type=int, default=2000)
+    args = ap.parse_args()
+    try:
+        a, b = load_selection(args.a), load_selection(args.b)
+    except ConfigError as exc:
+        raise SystemExit(f"paired_selections: {exc}") from None
+    print(f"A: {label(a)}\nB: {label(b)}")
+    sides: tuple[list[MethodAccumulator], list[MethodAccumulator]] = ([], [])
+    for spec in args.splits:
+        data, split, predictions = spec.split(":", 2)
+        acc = accumulate(Path(data), split, Path(predictions), a, b)
+        report(f"{data}/{split}", *acc, args.bootstrap)
+        sides[0].append(acc[0])
+        sides[1].append(acc[1])
+    if len(args.splits) > 1:
+        report(f"pooled over {len(args.splits)} splits", *map(pooled, sides), args.bootstrap)
+
+
+if __name__ == "__main__":
+    main()
