@@ -28,12 +28,16 @@ NAMED: dict[str, dict[str, Any]] = {
     # `generate --preset paper`: the sweep's choice on that preset's 500-image val split
     # (`generate --out data/paper --split val --images 500 --seed 0 --preset paper`): mAP
     # 0.836 at coverage 0.990, where the default reads 0.824 at 0.952 (95% lower bound
-    # 0.930, too few images); paired difference +0.011 (-0.003..+0.027)
+    # 0.930, too few images); paired difference +0.011 (-0.003..+0.027). Its top tier:
+    # `sweep --ranking-only` there (AVX-512 BF16, OpenVINO int8): 0.833 against 0.820 by
+    # height, paired +0.013 (+0.001..+0.027)
     "paper": {
         "min_inliers": 100,
         "max_contradicted": 1.0,
         "max_unexplained": 1.0,
         "eps_vis_fallback": [0.8, 0.7, 0.6, 0.5],
+        "tier_m": 0.05,
+        "tier_key": "detector",
     },
 }
 

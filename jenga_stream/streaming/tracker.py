@@ -27,7 +27,10 @@ Anti-flicker: when the previous frame's first pick is still a survivor of every 
 ``keep_below_cut`` (hysteresis) — and ranks within ``keep_margin_m`` (height;
 ``keep_margin_ratio`` in vision-only mode) of the new best, it stays first: two top
 bricks at the same height no longer swap with pose noise, and a brick near the cut
-does not drop in and out. The other picks keep the selection's order.
+does not drop in and out. With a top tier (``SelectionConfig.tier_m`` > 0) "within"
+is in the tier: within ``tier_m`` of the highest survivor, whatever its key, so the
+robot's target does not move along a layer as the keys wobble. The other picks keep
+the selection's order.
 """
 
 from __future__ import annotations
@@ -150,7 +153,12 @@ class PickTracker:
         below_cut = self._just_below_the_cut(result, j)
         if sel.reasons[j] not in (PICKED, NOT_TOP_K) and not below_cut:
             return result
-        if sel.mode == "full":
+        if sel.mode == "full" and sel.config.tier_m > 0.0:
+            # ranked by the tier's key: in the top tier is near enough the new best
+            alive = [i for i, r in enumerate(sel.reasons) if r in (PICKED, NOT_TOP_K)]
+            value, margin = sel.heights, sel.config.tier_m
+            best = max(alive, key=lambda i: sel.heights[i])
+        elif sel.mode == "full":
             value, margin = sel.heights, self.config.keep_margin_m
         else:
             value, margin = result.visib_ratio, self.config.keep_margin_ratio

@@ -157,6 +157,30 @@ def test_a_near_tie_does_not_make_the_first_pick_flicker() -> None:
     assert tracker2.stats.first_pick_changes == 1
 
 
+def test_with_a_top_tier_the_first_pick_stays_while_it_is_in_the_tier() -> None:
+    wc = camera(0)
+    up = up_of(wc)
+    est = in_camera(wc, TOP)
+    cfg = SelectionConfig(steps=("vision",), k=1, tier_m=0.035, tier_key="visibility")
+    a, b = 0, 2
+    est[a, :3, 3] += up * 0.03  # A 30 mm up: B is in its tier, past keep_margin_m
+    raw, tracked = [], []
+    tracker = PickTracker()
+    for i in range(12):
+        ratios = np.full(9, 0.92)
+        ratios[a], ratios[b] = (0.97, 0.95) if i % 2 else (0.95, 0.97)  # the key wobbles
+        r = make_result(est, up, ratios, cfg)
+        raw.append(int(r.selection.picks[0]))
+        tracked.append(int(tracker(r).selection.picks[0]))
+    assert set(raw) == {a, b}  # ranked by visibility, the first pick swaps every frame
+    assert len(set(tracked)) == 1 and tracker.stats.first_pick_changes == 0
+    # out of the tier (another brick 50 mm above it) the kept pick gives way
+    kept = tracked[-1]
+    other = 4
+    est[other, :3, 3] += up * (0.05 + (0.03 if kept == a else 0.0))
+    assert int(tracker(make_result(est, up, np.full(9, 0.95), cfg)).selection.picks[0]) == other
+
+
 def test_a_first_pick_just_below_the_visibility_cut_stays_first() -> None:
     wc = camera(0)
     up = up_of(wc)
