@@ -42,6 +42,8 @@ def accumulate(
     pred = read_predictions(predictions)
     for truth in iter_split(data / split):
         ev.update(truth, pred.get(truth.key))
+    if ev.unavailable:
+        raise ValueError(f"{predictions} cannot replay the selections: {ev.unavailable}")
     return ev.accumulators["a"], ev.accumulators["b"]
 
 
@@ -60,7 +62,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("splits", nargs="+", help="DATA:SPLIT:PREDICTIONS")
     ap.add_argument("--a", required=True, metavar="NAME|FILE", help="the challenger")
-    ap.add_argument("--b", default="default", metavar="NAME|FILE", help="default: the default")
+    ap.add_argument(
+        "--b", default="default", metavar="NAME|FILE", help="the incumbent (default: the default)"
+    )
     ap.add_argument("--bootstrap", type=int, default=2000)
     args = ap.parse_args()
     try:
@@ -70,8 +74,14 @@ def main() -> None:
     print(f"A: {label(a)}\nB: {label(b)}")
     sides: tuple[list[MethodAccumulator], list[MethodAccumulator]] = ([], [])
     for spec in args.splits:
-        data, split, predictions = spec.split(":", 2)
-        acc = accumulate(Path(data), split, Path(predictions), a, b)
+        parts = spec.split(":", 2)
+        if len(parts) != 3:
+            raise SystemExit(f"paired_selections: {spec!r} is not DATA:SPLIT:PREDICTIONS")
+        data, split, predictions = parts
+        try:
+            acc = accumulate(Path(data), split, Path(predictions), a, b)
+        except (OSError, ValueError) as exc:
+            raise SystemExit(f"paired_selections: {exc}") from None
         report(f"{data}/{split}", *acc, args.bootstrap)
         sides[0].append(acc[0])
         sides[1].append(acc[1])

@@ -157,9 +157,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             ranking_of=incumbent if args.ranking_only else None,
             progress=not args.no_progress,
         )
+        verdict = versus_default(
+            args.data, args.split, args.predictions, best(results)[0], incumbent
+        )
     except ValueError as exc:
         raise UserError(str(exc)) from None
-    verdict = versus_default(args.data, args.split, args.predictions, best(results)[0], incumbent)
     chosen = write_sweep(args.out, results, verdict)
     print((args.out / "sweep.md").read_text())
     print(f"best: {chosen['label']} (mAP {chosen['map']:.3f}, coverage {chosen['coverage']:.3f})")

@@ -156,7 +156,8 @@ def protocol(
         "inertial_only": "highest height (height_mm column, else up_cam . t from scene_imu.json)",
         "random": "one candidate drawn uniformly, rng seeded by (seed, scene_id, im_id) for "
         "each method afresh",
-        "oracle_pose_top1": "ours_top1 on GT poses of visible bricks, visib_ratio = visib_fract",
+        "oracle_pose_top1": "ours_top1 on GT poses of visible bricks, visib_ratio = visib_fract "
+        "(and the detector score, for a tier ranked by it, = visib_fract)",
         "oracle_selection": "candidates whose brick (gt_id, else nearest GT origin within 0.25 d) "
         "is graspable",
         "bootstrap": f"{bootstrap} resamples of whole scenes (an image's outcome goes with "

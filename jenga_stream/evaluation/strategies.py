@@ -180,7 +180,11 @@ def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None
     up = up_vector(c, ctx)
     if up is None and any(s in ("top_layer", "structural", "height_topk") for s in cfg.steps):
         raise Unavailable("needs gravity: up_x/up_y/up_z columns or the dataset's IMU")
-    r = visibility(c) if "vision" in cfg.steps else np.ones(len(c))
+    tiered = cfg.tier_m > 0.0
+    wants_ratio = "vision" in cfg.steps or (tiered and cfg.tier_key == "visibility")
+    r = visibility(c) if wants_ratio else np.ones(len(c))
+    if tiered and cfg.tier_key == "inliers" and "n_inliers" not in c.attrs:
+        raise Unavailable("tier_key 'inliers' needs the n_inliers column")
     h = heights(c, ctx)
     return select(
         c.rotations,

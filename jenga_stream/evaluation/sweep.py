@@ -108,21 +108,26 @@ def fallback_grid(configs: list[SelectionConfig]) -> list[SelectionConfig]:
 
 
 #: the top tier's depths (metres) the fourth stage tries, each with every key of
-#: TIER_KEYS: a third to two thirds of a layer (71 mm)
+#: TIER_KEYS, beside the height ranking: a third to two thirds of a layer (71 mm)
 TIERS = (0.02, 0.035, 0.05)
 
 
 def tier_grid(
     configs: list[SelectionConfig], keys: Iterable[str] = TIER_KEYS
 ) -> list[SelectionConfig]:
-    """Each configuration with each top tier (depth, and key of ``keys``) but its own: a
-    ranking only, so each one's coverage is its configuration's."""
-    return [
-        replace(c, tier_m=m, tier_key=key)
-        for c in configs
-        for m, key in product(TIERS, tuple(keys))
-        if (m, key) != (c.tier_m, c.tier_key)
-    ]
+    """Each configuration with each top tier (depth, and key of ``keys``) and with the
+    height ranking (``tier_m`` 0), each but its own: a ranking only, so each one's
+    coverage is its configuration's."""
+    out: list[SelectionConfig] = []
+    for c in configs:
+        if c.tier_m > 0.0:
+            out.append(replace(c, tier_m=0.0))
+        out += [
+            replace(c, tier_m=m, tier_key=key)
+            for m, key in product(TIERS, tuple(keys))
+            if (m, key) != (c.tier_m, c.tier_key)
+        ]
+    return out
 
 
 def tier_keys(pred: Predictions) -> tuple[str, ...]:

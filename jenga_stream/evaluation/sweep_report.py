@@ -71,20 +71,21 @@ def _plot(
     path: Path, results: list[tuple[SelectionConfig, MethodScores]], chosen: SelectionConfig
 ) -> None:
     """Left: mAP against eps_vis per composition, at the chosen pose rules
-    (:data:`POSE_RULES`) and ranking; then mAP and coverage against each pose rule for the chosen
-    configuration's other settings."""
+    (:data:`POSE_RULES`) and the grid's ranking; then mAP and coverage against each pose
+    rule for the chosen configuration's other settings."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, (ax, *rule_axes) = plt.subplots(1, 4, figsize=(18, 5), width_ratios=(2, 1, 1, 1))
+    grid_ranking = SelectionConfig()  # the ranking every composition of the grid has
     series: dict[str, list[tuple[float, float]]] = {}
     here = [
         (c, s)
         for c, s in results
         if all(getattr(c, f) == getattr(chosen, f) for f, _ in POSE_RULES)
-        and (c.tier_m, c.tier_key) == (chosen.tier_m, chosen.tier_key)
+        and (c.tier_m, c.tier_key) == (grid_ranking.tier_m, grid_ranking.tier_key)
     ]
     for c, s in here:
         if "vision" not in c.steps:

@@ -8,7 +8,8 @@
     eps_vis_fallback: [0.8]
 
 A ``best.json`` written by ``jenga-stream sweep`` is read as it is (its ``config``
-key). Unknown fields and bad values are refused with the field named.
+key). Unknown fields and bad values are refused with the field named. A field a file
+leaves out takes the default's value: ``tier_m: 0`` ranks the survivors by height alone.
 """
 
 from __future__ import annotations

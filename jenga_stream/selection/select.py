@@ -7,9 +7,9 @@ removed it. Survivors are ranked by height (by visibility ratio when gravity is
 unavailable) and the first k are the picks. With ``tier_m`` > 0 the survivors within
 ``tier_m`` of the highest survivor's height (the top tier: one layer, whose heights
 differ by the poses' errors rather than by the stack) come first, ranked by
-``tier_key``; the others follow by height. A pure height ranking there picks the pose
-whose distance came out too near (it reads highest), and which brick of a layer that
-is turns on the last millimetres of the pose, so it changes with the runtime.
+``tier_key``; the others follow by height. Within a layer a pure height ranking picks
+the pose whose distance came out too near (it reads highest); which brick that is
+depends on the last millimetres of the poses, so it changes with the runtime.
 
 Before any step, a pose needs ``min_inliers`` PnP inliers (when the inlier counts
 are given): fewer is a "weak_pose" — on val, most such poses are more than 0.1 d
@@ -172,10 +172,10 @@ def top_tier_first(survivors: Index, h: F64, key: np.ndarray, tier_m: float) -> 
 
 
 def off_axis(translations: np.ndarray) -> F64:
-    """Each position's angle from the camera's optical axis (tan, camera frame)."""
+    """Each position's angle from the camera's optical axis (radians, camera frame; a
+    position behind the camera is more than 90 degrees off)."""
     t = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.hypot(t[:, 0], t[:, 1]) / t[:, 2]
+    return np.asarray(np.arctan2(np.hypot(t[:, 0], t[:, 1]), t[:, 2]), dtype=np.float64)
 
 
 def select(
@@ -291,17 +291,20 @@ def _tier_values(
     scores: np.ndarray | None,
     n_inliers: np.ndarray | None,
     t: F64,
-) -> np.ndarray:
+) -> F64:
     """The values ``key`` (one of :data:`TIER_KEYS`) ranks the top tier by, highest first."""
     if key == "visibility":
         return np.asarray(ratios, dtype=np.float64)
     if key == "axis":
         return -off_axis(t)
     given = {"detector": scores, "inliers": n_inliers}[key]
+    what = {"detector": "the detector's scores", "inliers": "the PnP inlier counts"}[key]
     if given is None:
-        what = {"detector": "the detector's scores", "inliers": "the PnP inlier counts"}[key]
         raise ValueError(f"tier_key {key!r} needs {what}, and none were given")
-    return np.asarray(given, dtype=np.float64)
+    values = np.asarray(given, dtype=np.float64)
+    if values.shape != (len(t),):
+        raise ValueError(f"{what}: {values.size} values for {len(t)} candidates")
+    return values
 
 
 def _apply_steps(

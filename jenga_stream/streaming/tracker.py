@@ -53,7 +53,9 @@ class TrackerConfig:
     gate_px: float = 25.0  # association gate after motion compensation
     wide_gate_px: float = 80.0  # first pass, before the frame's motion is known
     max_misses: int = 10  # frames a track survives unseen (occlusion, a missed detection)
-    keep_margin_m: float = 0.02  # the previous first pick stays first within this height
+    # the previous first pick stays first within this height of the new one (a selection
+    # with a top tier: within its tier instead)
+    keep_margin_m: float = 0.02
     keep_margin_ratio: float = 0.05  # ... or this visibility ratio in vision-only mode
     # hysteresis on the visibility cut: the previous first pick, failing only the vision
     # filter, stays eligible down to eps_vis minus this (its ratio wobbles with the
@@ -154,16 +156,19 @@ class PickTracker:
         if sel.reasons[j] not in (PICKED, NOT_TOP_K) and not below_cut:
             return result
         if sel.mode == "full" and sel.config.tier_m > 0.0:
-            # ranked by the tier's key: in the top tier is near enough the new best
+            # the layer is ranked by the tier's key, whose wobble must not move the pick:
+            # near enough is in the tier, within tier_m of the highest survivor
             alive = [i for i, r in enumerate(sel.reasons) if r in (PICKED, NOT_TOP_K)]
-            value, margin = sel.heights, sel.config.tier_m
-            best = max(alive, key=lambda i: sel.heights[i])
-        elif sel.mode == "full":
-            value, margin = sel.heights, self.config.keep_margin_m
+            top = float(np.nanmax(sel.heights[alive]))
+            if not sel.heights[j] >= top - sel.config.tier_m:
+                return result
         else:
-            value, margin = result.visib_ratio, self.config.keep_margin_ratio
-        if not value[j] >= value[best] - margin:
-            return result
+            if sel.mode == "full":
+                value, margin = sel.heights, self.config.keep_margin_m
+            else:
+                value, margin = result.visib_ratio, self.config.keep_margin_ratio
+            if not value[j] >= value[best] - margin:
+                return result
         k = len(sel.picks)
         order = [j, *[int(i) for i in sel.picks if i != j]][:k]
         reasons = list(sel.reasons)

@@ -125,3 +125,21 @@ def test_indices_map_back_to_the_full_set() -> None:
     c, ctx = _candidates(np.full(12, 400))
     c = _misfit(c, slice(0, 6), 1.0)  # only rows 6.. are accepted
     assert on_accepted_poses(last)(c, ctx).tolist() == [11, 6]
+
+
+def test_a_tier_by_a_missing_column_is_unavailable_and_a_tier_by_visibility_reads_it() -> None:
+    import pytest
+
+    from jenga_stream.evaluation.strategies import Unavailable, ours
+
+    c, ctx = _candidates(None)
+    by_inliers = SelectionConfig(steps=("structural",), tier_m=0.5, tier_key="inliers")
+    with pytest.raises(Unavailable, match="n_inliers"):
+        ours(c, ctx, cfg=by_inliers)
+    # no vision step: the tier still ranks by the file's visibility ratios, not by height
+    ratio = np.full(len(c), 0.5)
+    ratio[0] = 0.99
+    c = Candidates(c.rotations, c.translations, c.scores, {**c.attrs, "visib_ratio": ratio})
+    steps = ("confidence",)
+    assert ours(c, ctx, cfg=SelectionConfig(steps=steps, tier_m=1.0)).tolist() == [0]
+    assert ours(c, ctx, cfg=SelectionConfig(steps=steps, tier_m=0.0)).tolist() == [5]

@@ -2,6 +2,7 @@
 
 import math
 from dataclasses import replace
+from itertools import product
 
 import numpy as np
 import pytest
@@ -95,8 +96,10 @@ def test_the_tier_stage_changes_only_the_ranking() -> None:
     tiered = replace(base, tier_m=TIERS[0], tier_key=TIER_KEYS[0])
     out = tier_grid([base, tiered])
     n = len(TIERS) * len(TIER_KEYS)
-    assert len(out) == 2 * n - 1  # the tiered one's own left out
-    assert {(c.tier_m, c.tier_key) for c in out} == set((m, k) for m in TIERS for k in TIER_KEYS)
+    # each tier but its own for both, and the height ranking for the tiered one
+    assert len(out) == 2 * n
+    assert {(c.tier_m, c.tier_key) for c in out[:n]} == set(product(TIERS, TIER_KEYS))
+    assert replace(tiered, tier_m=0.0) in out[n:]
     assert all(replace(c, tier_m=0.0, tier_key=base.tier_key) == base for c in out)
     assert len({label(c) for c in out[:n]}) == n
     assert "top 35mm by axis" in label(replace(base, tier_m=0.035, tier_key="axis"))

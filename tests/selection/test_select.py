@@ -271,3 +271,25 @@ def test_a_tier_key_without_its_values_is_refused(scene) -> None:
         SelectionConfig(tier_key="colour")
     with pytest.raises(ValueError, match="tier_m"):
         SelectionConfig(tier_m=-0.01)
+
+
+def test_a_short_key_is_refused_and_a_nan_key_ranks_last(scene) -> None:
+    est, ratios, up = scene
+    cfg = SelectionConfig(steps=("vision", "structural"), k=18, tier_m=0.035, tier_key="detector")
+    scores = np.full(18, 0.5)
+    scores[TOP_CORNERS[3]] = 0.9
+    scores[TOP_CORNERS[1]] = np.nan  # the highest corner: no score, so last of the tier
+    s = select(est[:, :3, :3], est[:, :3, 3], ratios, up, BOX, cfg, scores=scores)
+    assert TOP_CORNERS[1] in s.picks  # still a survivor
+    assert s.picks[0] == TOP_CORNERS[3] and s.picks[-1] == TOP_CORNERS[1]
+    with pytest.raises(ValueError, match="3 values for 18 candidates"):
+        select(est[:, :3, :3], est[:, :3, 3], ratios, up, BOX, cfg, scores=scores[:3])
+
+
+def test_the_axis_key_puts_a_pose_behind_the_camera_last() -> None:
+    from jenga_stream.selection.select import off_axis
+
+    t = np.array([[0.0, 0.0, 1.0], [0.3, 0.0, 1.0], [0.0, 0.0, -1.0], [0.1, 0.0, 0.0]])
+    a = off_axis(t)
+    assert a[0] == 0.0 and 0 < a[1] < a[3] < a[2]
+    assert np.isclose(a[2], np.pi) and np.isclose(a[3], np.pi / 2)

@@ -30,7 +30,7 @@ def in_camera(world_from_cam: np.ndarray, world_from_obj: np.ndarray) -> np.ndar
     return np.einsum("ij,njk->nik", invert(world_from_cam), world_from_obj)
 
 
-VISION = SelectionConfig(steps=("vision",), k=1)
+VISION = SelectionConfig(steps=("vision",), k=1, tier_m=0.0)  # ranked by height alone
 
 
 def make_result(
