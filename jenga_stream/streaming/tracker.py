@@ -155,20 +155,18 @@ class PickTracker:
         below_cut = self._just_below_the_cut(result, j)
         if sel.reasons[j] not in (PICKED, NOT_TOP_K) and not below_cut:
             return result
-        if sel.mode == "full" and sel.config.tier_m > 0.0:
+        if sel.mode != "full":
+            value, ref, margin = result.visib_ratio, best, self.config.keep_margin_ratio
+        elif sel.config.tier_m > 0.0:
             # the layer is ranked by the tier's key, whose wobble must not move the pick:
             # near enough is in the tier, within tier_m of the highest survivor
             alive = [i for i, r in enumerate(sel.reasons) if r in (PICKED, NOT_TOP_K)]
-            top = float(np.nanmax(sel.heights[alive]))
-            if not sel.heights[j] >= top - sel.config.tier_m:
-                return result
+            value, margin = sel.heights, sel.config.tier_m
+            ref = alive[int(np.nanargmax(value[alive]))]
         else:
-            if sel.mode == "full":
-                value, margin = sel.heights, self.config.keep_margin_m
-            else:
-                value, margin = result.visib_ratio, self.config.keep_margin_ratio
-            if not value[j] >= value[best] - margin:
-                return result
+            value, ref, margin = sel.heights, best, self.config.keep_margin_m
+        if not value[j] >= value[ref] - margin:
+            return result
         k = len(sel.picks)
         order = [j, *[int(i) for i in sel.picks if i != j]][:k]
         reasons = list(sel.reasons)

@@ -20,8 +20,13 @@ def scene() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return est, ratios, up_from_imu(world_from_cam)
 
 
+#: select's own keyword arguments; every other keyword of ``run`` is a config field
+SELECT_KW = frozenset({"confidence", "n_inliers", "scores"})
+
+
 def run(est, ratios, up, **kw):
-    return select(est[:, :3, :3], est[:, :3, 3], ratios, up, BOX, SelectionConfig(**kw))
+    given = {k: kw.pop(k) for k in SELECT_KW & kw.keys()}
+    return select(est[:, :3, :3], est[:, :3, 3], ratios, up, BOX, SelectionConfig(**kw), **given)
 
 
 def test_default_picks_the_highest_graspable_and_explains_the_rest(scene) -> None:
@@ -220,15 +225,7 @@ def test_the_top_tier_is_ranked_by_its_key_and_the_rest_by_height(scene) -> None
     kw = dict(steps=("vision", "structural"), k=4, tier_m=0.035)
     vis = run(est, ratios, up, tier_key="visibility", **kw)
     assert vis.picks[0] == TOP_CORNERS[3]
-    det = select(
-        est[:, :3, :3],
-        est[:, :3, 3],
-        ratios,
-        up,
-        BOX,
-        SelectionConfig(tier_key="detector", **kw),
-        scores=scores,
-    )
+    det = run(est, ratios, up, tier_key="detector", scores=scores, **kw)
     assert det.picks[0] == TOP_CORNERS[2]
     # equal keys keep the height order; the same picks, only ranked otherwise
     assert sorted(det.picks.tolist()) == sorted(by_height.picks.tolist())
@@ -275,15 +272,15 @@ def test_a_tier_key_without_its_values_is_refused(scene) -> None:
 
 def test_a_short_key_is_refused_and_a_nan_key_ranks_last(scene) -> None:
     est, ratios, up = scene
-    cfg = SelectionConfig(steps=("vision", "structural"), k=18, tier_m=0.035, tier_key="detector")
+    cfg = dict(steps=("vision", "structural"), k=18, tier_m=0.035, tier_key="detector")
     scores = np.full(18, 0.5)
     scores[TOP_CORNERS[3]] = 0.9
     scores[TOP_CORNERS[1]] = np.nan  # the highest corner: no score, so last of the tier
-    s = select(est[:, :3, :3], est[:, :3, 3], ratios, up, BOX, cfg, scores=scores)
+    s = run(est, ratios, up, scores=scores, **cfg)
     assert TOP_CORNERS[1] in s.picks  # still a survivor
     assert s.picks[0] == TOP_CORNERS[3] and s.picks[-1] == TOP_CORNERS[1]
     with pytest.raises(ValueError, match="3 values for 18 candidates"):
-        select(est[:, :3, :3], est[:, :3, 3], ratios, up, BOX, cfg, scores=scores[:3])
+        run(est, ratios, up, scores=scores[:3], **cfg)
 
 
 def test_the_axis_key_puts_a_pose_behind_the_camera_last() -> None:
