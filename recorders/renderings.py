@@ -41,6 +41,7 @@ DRAW_ORDER = (
     "weak_pose",
     "contradicted_pose",
     "misfit_pose",
+    "isolated_pose",
     "uncertain_pose",
     "low_layer",
     "blocked",

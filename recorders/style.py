@@ -23,6 +23,7 @@ FATE_COLOURS: dict[str, tuple[int, int, int]] = {
     "weak_pose": (160, 110, 80),  # too few PnP inliers to trust: brown
     "contradicted_pose": (220, 120, 200),  # would hide a brick that is seen: pink
     "misfit_pose": (150, 150, 60),  # its own mask lies outside its silhouette: olive
+    "isolated_pose": (0, 200, 200),  # touches no other pose, others survived: teal
 }
 FATE_LABELS = {
     "": "PICK",
@@ -35,6 +36,7 @@ FATE_LABELS = {
     "weak_pose": "weak pose",
     "contradicted_pose": "contradicted pose",
     "misfit_pose": "misfit pose",
+    "isolated_pose": "isolated pose",
 }
 
 

@@ -109,8 +109,9 @@ def _add_predict(sub: argparse._SubParsersAction) -> None:
         "--ranking-only",
         action="store_true",
         help="sweep only the ranking of the incumbent's survivors: each top tier (its depth "
-        "and key, SelectionConfig.tier_m / tier_key) and the height ranking, a minute "
-        "where the full sweep takes hours",
+        "and key, SelectionConfig.tier_m / tier_key) and the height ranking, then the best "
+        "of those with each isolation gap (isolation_m); minutes where the full sweep "
+        "takes hours",
     )
     s.add_argument("--no-progress", action="store_true")
     s.set_defaults(func=_cmd_sweep)

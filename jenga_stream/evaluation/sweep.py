@@ -130,6 +130,21 @@ def tier_grid(
     return out
 
 
+#: the isolation gaps (metres; SelectionConfig.isolation_m) the last stage tries
+ISOLATIONS = (0.02, 0.03, 0.05, 0.08)
+#: how many of the best configurations the isolation stage takes
+ISOLATION_TOP = 5
+
+
+def isolation_grid(configs: list[SelectionConfig]) -> list[SelectionConfig]:
+    """Each configuration with each isolation gap of ``ISOLATIONS`` and without the rule
+    (``isolation_m`` 0), each but its own. Like the ranking, the rule moves no frame's
+    coverage: an isolated pose is still picked when nothing else survives."""
+    return [
+        replace(c, isolation_m=m) for c in configs for m in (0.0, *ISOLATIONS) if m != c.isolation_m
+    ]
+
+
 def tier_keys(pred: Predictions) -> tuple[str, ...]:
     """The keys of TIER_KEYS that a predictions file can replay (``inliers`` needs its
     ``n_inliers`` column)."""
@@ -154,6 +169,8 @@ def label(cfg: SelectionConfig) -> str:
         parts.append(f"unexplained<={cfg.max_unexplained:g}")
     if cfg.tier_m > 0.0:
         parts.append(f"top {cfg.tier_m * 1000:g}mm by {cfg.tier_key}")
+    if cfg.isolation_m > 0.0:
+        parts.append(f"isolated>{cfg.isolation_m * 1000:g}mm last")
     return " ".join(parts)
 
 
@@ -171,12 +188,14 @@ def sweep(
     progress: bool = False,
 ) -> list[tuple[SelectionConfig, MethodScores]]:
     """``configs`` given: exactly those. ``ranking_of`` given: that configuration ranked
-    by height and with each top tier (:func:`tier_grid`). Otherwise four stages (the full
-    cross product would be over 100x the first stage): :func:`grid`; the ``REFINE_TOP`` best
+    by height and with each top tier (:func:`tier_grid`), then the best of those with
+    each isolation gap (:func:`isolation_grid`). Otherwise five stages (the full cross
+    product would be over 100x the first stage): :func:`grid`; the ``REFINE_TOP`` best
     configurations with a coverage lower bound >= ``MIN_COVERAGE`` crossed with the
     pose-mask checks (:func:`pose_rule_grid`); the ``REFINE_TOP`` best by mAP of both
     with each visibility fallback (:func:`fallback_grid`); the ``REFINE_TOP`` best
-    feasible of all three with each top tier (:func:`tier_grid`). Every stage's rows are
+    feasible of all three with each top tier (:func:`tier_grid`); the ``ISOLATION_TOP``
+    best feasible of all four with each isolation gap. Every stage's rows are
     returned. ``progress``: a bar per stage on stderr (the paper preset's val
     split takes over an hour on 2 cores)."""
     model = load_error_model(data / "models")
@@ -200,23 +219,28 @@ def sweep(
     keys = tier_keys(pred)
     if configs is not None:
         return run(configs)
+
+    def leaders(
+        rows: list[tuple[SelectionConfig, MethodScores]], top: int = REFINE_TOP
+    ) -> list[SelectionConfig]:
+        feasible = [r for r in rows if coverage_lower_bound(r[1]) >= MIN_COVERAGE] or rows
+        return [c for c, _ in sorted(feasible, key=lambda r: -r[1].map)[:top]]
+
     if ranking_of is not None:
         by_height = replace(ranking_of, tier_m=0.0)
-        return run([by_height, *tier_grid([by_height], keys)], "ranking")
+        ranked = run([by_height, *tier_grid([by_height], keys)], "ranking")
+        return ranked + run(isolation_grid(leaders(ranked, 1)), "isolation")
 
-    def leaders(rows: list[tuple[SelectionConfig, MethodScores]]) -> list[SelectionConfig]:
-        feasible = [r for r in rows if coverage_lower_bound(r[1]) >= MIN_COVERAGE] or rows
-        return [c for c, _ in sorted(feasible, key=lambda r: -r[1].map)[:REFINE_TOP]]
-
-    first = run(grid(), "stage 1/4")
-    second = run(pose_rule_grid(leaders(first)), "stage 2/4")
+    first = run(grid(), "stage 1/5")
+    second = run(pose_rule_grid(leaders(first)), "stage 2/5")
     # fallbacks on the best by mAP regardless of coverage: they only add picks to frames
     # that had none, so they can lift a precise configuration over the line
     best_map = sorted(first + second, key=lambda r: -r[1].map)[:REFINE_TOP]
-    third = run(fallback_grid([c for c, _ in best_map]), "stage 3/4")
+    third = run(fallback_grid([c for c, _ in best_map]), "stage 3/5")
     # the ranking last: it moves no frame's coverage, only which survivor comes first
     rows = first + second + third
-    return rows + run(tier_grid(leaders(rows), keys), "stage 4/4")
+    rows += run(tier_grid(leaders(rows), keys), "stage 4/5")
+    return rows + run(isolation_grid(leaders(rows, ISOLATION_TOP)), "stage 5/5")
 
 
 def _progress(items: list[ImageTruth], on: bool, desc: str) -> Iterable[ImageTruth]:

@@ -85,7 +85,8 @@ def _plot(
         (c, s)
         for c, s in results
         if all(getattr(c, f) == getattr(chosen, f) for f, _ in POSE_RULES)
-        and (c.tier_m, c.tier_key) == (grid_ranking.tier_m, grid_ranking.tier_key)
+        and (c.tier_m, c.tier_key, c.isolation_m)
+        == (grid_ranking.tier_m, grid_ranking.tier_key, grid_ranking.isolation_m)
     ]
     for c, s in here:
         if "vision" not in c.steps:

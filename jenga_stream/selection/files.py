@@ -39,6 +39,7 @@ NAMED: dict[str, dict[str, Any]] = {
         "eps_vis_fallback": [0.8, 0.7, 0.6, 0.5],
         "tier_m": 0.05,
         "tier_key": "detector",
+        "isolation_m": 0.02,
     },
 }
 

@@ -142,3 +142,44 @@ def structural(
     missing[idx] = m
     ok[idx] = rule(m)
     return ok, missing
+
+
+def box_gaps(rotations: np.ndarray, translations: np.ndarray, box: ObjectBox) -> F64:
+    """(N, N) gaps (metres) between the posed model boxes, by the separating-axis test:
+    the widest gap along any of the 15 candidate axes of a pair (> 0: apart by at least
+    that; <= 0: they overlap, by about that much). The diagonal is +inf."""
+    rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    n = len(rot)
+    half = box.extents / 2.0
+    centre = np.einsum("nij,j->ni", rot, box.corners.mean(axis=0))
+    c = centre + np.asarray(translations, dtype=np.float64).reshape(-1, 3)
+    axes = np.swapaxes(rot, 1, 2)  # (N, 3, 3): row k = the box's k-th axis, camera frame
+    a = np.broadcast_to(axes[:, None], (n, n, 3, 3))
+    b = np.broadcast_to(axes[None, :], (n, n, 3, 3))
+    cross = np.cross(a[:, :, :, None, :], b[:, :, None, :, :]).reshape(n, n, 9, 3)
+    norm = np.linalg.norm(cross, axis=-1, keepdims=True)
+    # parallel edges give no new axis: repeat a face axis instead
+    cross = np.where(norm > 1e-6, cross / np.maximum(norm, 1e-12), a[:, :, :1, :])
+    test = np.concatenate([a, b, cross], axis=2)  # (N, N, 15, 3)
+    reach_a = np.abs(np.einsum("ijak,ijmk->ijam", test, a)) @ half
+    reach_b = np.abs(np.einsum("ijak,ijmk->ijam", test, b)) @ half
+    apart = np.abs(np.einsum("ijak,ijk->ija", test, c[None, :, :] - c[:, None, :]))
+    gaps = np.asarray((apart - reach_a - reach_b).max(axis=-1), dtype=np.float64)
+    np.fill_diagonal(gaps, np.inf)
+    return gaps
+
+
+def isolated(
+    rotations: np.ndarray, translations: np.ndarray, box: ObjectBox, valid: Mask, gap_m: float
+) -> Mask:
+    """The ``valid`` poses farther than ``gap_m`` from every other valid pose (model
+    boxes, :func:`box_gaps`): in a stack every brick touches another, so a pose that
+    touches nothing is most often one whose distance came out wrong, floating in front
+    of the stack. A lone valid pose is not isolated (there is nothing to compare)."""
+    out = np.zeros(len(valid), dtype=bool)
+    idx = np.flatnonzero(valid)
+    if len(idx) < 2:
+        return out
+    gaps = box_gaps(np.asarray(rotations)[idx], np.asarray(translations)[idx], box)
+    out[idx] = gaps.min(axis=1) > gap_m
+    return out

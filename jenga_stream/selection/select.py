@@ -64,8 +64,9 @@ REASONS = {
     "height_topk": "not_top_k",
 }
 NO_POSE, WEAK_POSE, NOT_TOP_K, PICKED = "no_pose", "weak_pose", "not_top_k", ""
-CONTRADICTED, MISFIT = "contradicted_pose", "misfit_pose"
-#: the reasons of candidates that are not pose hypotheses at all (before any step)
+CONTRADICTED, MISFIT, ISOLATED = "contradicted_pose", "misfit_pose", "isolated_pose"
+#: the reasons of candidates that are not pose hypotheses at all (before any step); an
+#: isolated pose is one, held back as a last resort
 NOT_A_HYPOTHESIS = frozenset({NO_POSE, WEAK_POSE, CONTRADICTED, MISFIT})
 #: what ranks the top tier (``tier_m`` > 0), highest first: the visibility ratio, the
 #: detector's score, the PnP inlier count, or nearness to the optical axis
@@ -103,6 +104,12 @@ class SelectionConfig:
     # pooled with the first val split (bench/paired_selections.py; docs/benchmark.md)
     tier_m: float = 0.035
     tier_key: str = "visibility"
+    # a pose hypothesis farther than this from every other pose (their model boxes'
+    # separating-axis gap, metres) is a last resort, used only when no other survives;
+    # 0: no such rule. Off here: on the two val splits (OpenVINO int8) the best gap, 80 mm,
+    # reads +0.002 (-0.000..+0.006); the paper preset's selection uses 20 mm
+    # (docs/benchmark.md, "Isolated poses")
+    isolation_m: float = 0.0
     k: int = 1
 
     def __post_init__(self) -> None:
@@ -115,6 +122,8 @@ class SelectionConfig:
             raise ValueError(f"unknown tier_key {self.tier_key!r}; choose from {TIER_KEYS}")
         if not self.tier_m >= 0.0:
             raise ValueError(f"tier_m must be >= 0 metres, got {self.tier_m}")
+        if not self.isolation_m >= 0.0:
+            raise ValueError(f"isolation_m must be >= 0 metres, got {self.isolation_m}")
         if self.min_inliers < 0:
             raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
         ladder = (self.eps_vis, *self.eps_vis_fallback)
@@ -213,6 +222,7 @@ def select(
     )
     if valid is not None:
         ok &= np.asarray(valid, dtype=bool)
+    posed = ok.copy()  # every pose, trusted or not: what an isolated pose is apart from
     # the pose-hypothesis checks, in order: a candidate failing one gets its reason
     checks: list[tuple[str, NDArray[np.bool_]]] = []
     if n_inliers is not None:
@@ -233,8 +243,60 @@ def select(
         h = filters.heights(t, np.asarray(up_cam))
     else:
         h = np.full(n, np.nan)
-    # the masks that do not depend on the visibility threshold, once
     skipped = [step for step in cfg.steps if step in NEEDS_GRAVITY and not have_gravity]
+    # an isolated pose is a last resort: first the composition without it (nobody's
+    # neighbour, never the top), and only when that leaves no survivor, with it
+    rounds = [(ok, hypothesis_reasons)]
+    if cfg.isolation_m > 0.0:
+        lone = filters.isolated(rot, t, box, posed, cfg.isolation_m) & ok
+        if lone.any():
+            first = [ISOLATED if lone[i] else r for i, r in enumerate(hypothesis_reasons)]
+            rounds.insert(0, (ok & ~lone, first))
+    for hypotheses, pass_reasons in rounds:
+        masks, alive, reasons, eps, missing = _compose(
+            cfg, skipped, rot, t, h, up_cam, box, ratios, confidence, hypotheses, pass_reasons
+        )
+        if alive.any():
+            break
+    by_height = have_gravity or heights is not None
+    order = rank(h if by_height else ratios, t)
+    survivors = order[alive[order]]
+    if by_height and cfg.tier_m > 0.0:
+        key = _tier_values(cfg.tier_key, ratios, scores, n_inliers, t)
+        survivors = top_tier_first(survivors, h, key, cfg.tier_m)
+    picks = survivors[: cfg.k]
+    for i in survivors[cfg.k :]:
+        reasons[i] = NOT_TOP_K
+    return Selection(
+        picks=picks.astype(np.int64),
+        reasons=tuple(reasons),
+        masks=masks,
+        heights=h,
+        missing=missing,
+        unavailable=tuple(f"{step}: no valid gravity estimate" for step in skipped),
+        mode="full" if have_gravity else "vision_only",
+        config=cfg,
+        eps_vis_used=eps if "vision" in cfg.steps else None,
+    )
+
+
+def _compose(
+    cfg: SelectionConfig,
+    skipped: list[str],
+    rot: F64,
+    t: F64,
+    h: F64,
+    up_cam: np.ndarray | None,
+    box: ObjectBox,
+    ratios: np.ndarray,
+    confidence: np.ndarray | None,
+    ok: NDArray[np.bool_],
+    hypothesis_reasons: list[str],
+) -> tuple[dict[str, NDArray[np.bool_]], NDArray[np.bool_], list[str], float, np.ndarray | None]:
+    """The composition over the pose hypotheses ``ok``, down the visibility ladder until a
+    threshold leaves a survivor: (masks, survivors, reasons, threshold, missing table)."""
+    n = len(t)
+    # the masks that do not depend on the visibility threshold, once
     fixed: dict[str, NDArray[np.bool_]] = {}
     missing = None
     for step in cfg.steps:
@@ -263,26 +325,7 @@ def select(
         masks, alive = _apply_steps(cfg, skipped, fixed, vision, ok, h, t, reasons)
         if alive.any():
             break
-    by_height = have_gravity or heights is not None
-    order = rank(h if by_height else ratios, t)
-    survivors = order[alive[order]]
-    if by_height and cfg.tier_m > 0.0:
-        key = _tier_values(cfg.tier_key, ratios, scores, n_inliers, t)
-        survivors = top_tier_first(survivors, h, key, cfg.tier_m)
-    picks = survivors[: cfg.k]
-    for i in survivors[cfg.k :]:
-        reasons[i] = NOT_TOP_K
-    return Selection(
-        picks=picks.astype(np.int64),
-        reasons=tuple(reasons),
-        masks=masks,
-        heights=h,
-        missing=missing,
-        unavailable=tuple(f"{step}: no valid gravity estimate" for step in skipped),
-        mode="full" if have_gravity else "vision_only",
-        config=cfg,
-        eps_vis_used=eps if "vision" in cfg.steps else None,
-    )
+    return masks, alive, reasons, eps, missing
 
 
 def _tier_values(

@@ -21,7 +21,7 @@ depth gate split identities: 46 instead of 34). The price: a false detection at 
 image position of a brick that was missed in that frame takes over its identity.
 
 Candidates are the poses the selection accepted (reason not in ``NOT_A_HYPOTHESIS``:
-no, weak, contradicted or misfit pose).
+no, weak, contradicted or misfit pose; an isolated pose is tracked).
 Anti-flicker: when the previous frame's first pick is still a survivor of every filter
 (picked or ``not_top_k``) — or fails only the visibility cut, by less than
 ``keep_below_cut`` (hysteresis) — and ranks within ``keep_margin_m`` (height;

@@ -137,7 +137,7 @@ def test_the_sweep_says_whether_its_choice_replaces_the_default(
 def test_the_ranking_only_sweep_tries_each_top_tier_of_the_incumbent(
     small_dataset: Path, tmp_path: Path, capsys
 ) -> None:
-    from jenga_stream.evaluation.sweep import TIERS
+    from jenga_stream.evaluation.sweep import ISOLATIONS, TIERS
     from jenga_stream.selection.select import TIER_KEYS
 
     pred = noisy_gt_predictions(
@@ -151,12 +151,18 @@ def test_the_ranking_only_sweep_tries_each_top_tier_of_the_incumbent(
     assert main(args) == 0
     with (out / "sweep.csv").open(newline="") as fh:
         rows = list(csv.DictReader(fh))
-    # the height ranking and each tier; the file has no inlier counts to rank by
-    assert len(rows) == 1 + len(TIERS) * (len(TIER_KEYS) - 1)
+    # the height ranking and each tier (the file has no inlier counts to rank by), then
+    # the best of those with each isolation gap
+    n_rankings = 1 + len(TIERS) * (len(TIER_KEYS) - 1)
+    assert len(rows) == n_rankings + len(ISOLATIONS)
     labels = [r["config"] for r in rows]
     assert not any("by inliers" in lab for lab in labels)
     assert all(lab.startswith("vision eps=0.5 ") for lab in labels)  # the incumbent's steps
-    assert sum(" by " not in lab for lab in labels) == 1
+    assert sum(" by " not in lab for lab in labels) <= 2  # by height, with or without gaps
+    isolating = [r for r in rows if "isolated>" in r["config"]]
+    assert len(isolating) == len(ISOLATIONS)
+    best = max(rows[:n_rankings], key=lambda r: float(r["map"]))
+    assert all(r["config"].startswith(best["config"]) for r in isolating)
     assert "against the default (vision eps=0.5" in capsys.readouterr().out
 
 

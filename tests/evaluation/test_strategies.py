@@ -140,6 +140,7 @@ def test_a_tier_by_a_missing_column_is_unavailable_and_a_tier_by_visibility_read
     ratio = np.full(len(c), 0.5)
     ratio[0] = 0.99
     c = Candidates(c.rotations, c.translations, c.scores, {**c.attrs, "visib_ratio": ratio})
-    steps = ("confidence",)
-    assert ours(c, ctx, cfg=SelectionConfig(steps=steps, tier_m=1.0)).tolist() == [0]
-    assert ours(c, ctx, cfg=SelectionConfig(steps=steps, tier_m=0.0)).tolist() == [5]
+    steps = ("confidence",)  # row 5 floats far above the others: no isolation rule here
+    tiered = SelectionConfig(steps=steps, tier_m=1.0, isolation_m=0.0)
+    assert ours(c, ctx, cfg=tiered).tolist() == [0]
+    assert ours(c, ctx, cfg=replace(tiered, tier_m=0.0)).tolist() == [5]

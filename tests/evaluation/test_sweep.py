@@ -23,6 +23,7 @@ from jenga_stream.evaluation.sweep import (
     coverage_lower_bound,
     fallback_grid,
     grid,
+    isolation_grid,
     label,
     pose_rule_grid,
     tier_grid,
@@ -104,6 +105,22 @@ def test_the_tier_stage_changes_only_the_ranking() -> None:
     assert len({label(c) for c in out[:n]}) == n
     assert "top 35mm by axis" in label(replace(base, tier_m=0.035, tier_key="axis"))
     assert " by " not in label(base)  # 0: the height ranking
+
+
+def test_the_isolation_stage_changes_only_the_isolation_gap() -> None:
+    from jenga_stream.evaluation.sweep import ISOLATIONS
+
+    base = SelectionConfig(tier_m=0.05, tier_key="detector")
+    isolating = replace(base, isolation_m=ISOLATIONS[1])
+    out = isolation_grid([base, isolating])
+    assert [c.isolation_m for c in out[: len(ISOLATIONS)]] == list(ISOLATIONS)
+    # the isolating one: the rule off and every other gap
+    assert [c.isolation_m for c in out[len(ISOLATIONS) :]] == [
+        0.0,
+        *(m for m in ISOLATIONS if m != ISOLATIONS[1]),
+    ]
+    assert all(replace(c, isolation_m=0.0) == base for c in out)
+    assert "isolated>30mm last" in label(isolating) and "isolated" not in label(base)
 
 
 def test_the_verdict_puts_coverage_first() -> None:

@@ -120,3 +120,45 @@ def test_structural_filter_ignores_invalid_poses() -> None:
     # it is nobody's neighbour: the corners beside it still qualify, the middle does not
     assert not ok[9 + 4]
     assert ok[[9, 9 + 2]].all()
+
+
+def test_box_gaps_measure_the_space_between_posed_boxes() -> None:
+    from stack_helpers import Ht, L, Wd
+
+    from jenga_stream.geometry import make_transform
+
+    side = make_transform(np.eye(3), [L + 0.03, 0.0, 0.0])  # 30 mm beside, along x
+    into = make_transform(np.eye(3), [0.0, Wd - 0.01, 0.0])  # 10 mm into it, along y
+    turned = make_transform(rot_z(np.pi / 2), [L / 2 + Wd / 2 + 0.05, 0.0, 0.0])  # 50 mm
+    world = np.stack([np.eye(4), side, into, turned])
+    # in any camera frame: the gaps are the boxes' own
+    cam = in_camera(cameras()[2], world)
+    g = filters.box_gaps(cam[:, :3, :3], cam[:, :3, 3], BOX)
+    assert g == pytest.approx(g.T)
+    assert np.isinf(np.diag(g)).all()
+    assert g[0, 1] == pytest.approx(0.03, abs=1e-9)
+    assert g[0, 2] == pytest.approx(-0.01, abs=1e-9)
+    assert g[0, 3] == pytest.approx(0.05, abs=1e-9)
+    # a box off the model's origin: the gap follows the box, not the origin
+    shifted = type(BOX).from_vertices(np.array([[0.0, -Wd / 2, -Ht / 2], [L, Wd / 2, Ht / 2]]))
+    g2 = filters.box_gaps(world[:2, :3, :3], world[:2, :3, 3], shifted)
+    assert g2[0, 1] == pytest.approx(L + 0.03 - L, abs=1e-9)
+
+
+def test_a_pose_touching_nothing_is_isolated() -> None:
+    world, _ = stack_3x3x2()
+    floater = world[9].copy()
+    floater[0, 3] -= BOX.extents[0] + 0.15  # 150 mm off the stack's edge, in free air
+    world = np.concatenate([world, floater[None]])
+    cam = in_camera(cameras()[0], world)
+    rot, t = cam[:, :3, :3], cam[:, :3, 3]
+    valid = np.ones(19, dtype=bool)
+    lone = filters.isolated(rot, t, BOX, valid, 0.05)
+    assert lone.tolist() == [False] * 18 + [True]  # 5 mm joints: every brick touches one
+    assert not filters.isolated(rot, t, BOX, valid, 0.2).any()  # within the gap
+    # an invalid pose is nobody's neighbour, and a lone valid pose has none to touch
+    only = np.zeros(19, dtype=bool)
+    only[[0, 18]] = True
+    assert filters.isolated(rot, t, BOX, only, 0.05).tolist() == [True] + [False] * 17 + [True]
+    only[0] = False
+    assert not filters.isolated(rot, t, BOX, only, 0.05).any()

@@ -290,3 +290,29 @@ def test_the_axis_key_puts_a_pose_behind_the_camera_last() -> None:
     a = off_axis(t)
     assert a[0] == 0.0 and 0 < a[1] < a[3] < a[2]
     assert np.isclose(a[2], np.pi) and np.isclose(a[3], np.pi / 2)
+
+
+def test_an_isolated_pose_is_a_last_resort_and_blocks_nobody(scene) -> None:
+    """A pose 40 mm above the best top brick, touching nothing: without the rule it is the
+    highest and blocks that brick; with it, neither, unless nothing else survives."""
+    est, ratios, up = scene
+    world, _ = stack_3x3x2()
+    world_from_cam = cameras()[1]
+    floater = world[TOP_CORNERS[1]].copy()
+    floater[2, 3] += 0.01 + BOX.extents[2] + 0.04
+    est = np.concatenate([est, in_camera(world_from_cam, floater[None])])
+    ratios = np.append(ratios, 0.95)
+    steps = ("vision", "structural")
+    off = run(est, ratios, up, steps=steps, isolation_m=0.0)
+    assert off.picks.tolist() == [18] and off.reasons[TOP_CORNERS[1]] == "blocked"
+    s = run(est, ratios, up, steps=steps, isolation_m=0.03)
+    assert s.picks.tolist() == [TOP_CORNERS[1]]
+    assert s.reasons[18] == "isolated_pose"
+    assert run(est, ratios, up, steps=steps, isolation_m=0.05).picks.tolist() == [18]  # within
+    # every other candidate occluded: the isolated pose is the pick after all
+    hidden = np.where(np.arange(19) == 18, 0.95, 0.3)
+    last = run(est, hidden, up, steps=steps, isolation_m=0.03)
+    assert last.picks.tolist() == [18] and last.reasons[18] == ""
+    assert last.reasons[TOP_CORNERS[1]] == "occluded"
+    with pytest.raises(ValueError, match="isolation_m"):
+        SelectionConfig(isolation_m=-0.01)
