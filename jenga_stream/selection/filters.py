@@ -147,24 +147,33 @@ def structural(
 def box_gaps(rotations: np.ndarray, translations: np.ndarray, box: ObjectBox) -> F64:
     """(N, N) gaps (metres) between the posed model boxes, by the separating-axis test:
     the widest gap along any of the 15 candidate axes of a pair (> 0: apart by at least
-    that; <= 0: they overlap, by about that much). The diagonal is +inf."""
+    that; <= 0: they overlap, by about that much). The diagonal is +inf.
+
+    Each pair in the first box's frame (Gottschalk et al., OBBTree): ``r = A^T B`` and
+    the centre offset ``d``; the nine edge-pair axes ``A_a x B_b`` are unnormalised
+    there, so their gaps are divided by ``|A_a x B_b| = sqrt(1 - r_ab^2)``."""
     rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
-    n = len(rot)
-    half = box.extents / 2.0
-    centre = np.einsum("nij,j->ni", rot, box.corners.mean(axis=0))
-    c = centre + np.asarray(translations, dtype=np.float64).reshape(-1, 3)
-    axes = np.swapaxes(rot, 1, 2)  # (N, 3, 3): row k = the box's k-th axis, camera frame
-    a = np.broadcast_to(axes[:, None], (n, n, 3, 3))
-    b = np.broadcast_to(axes[None, :], (n, n, 3, 3))
-    cross = np.cross(a[:, :, :, None, :], b[:, :, None, :, :]).reshape(n, n, 9, 3)
-    norm = np.linalg.norm(cross, axis=-1, keepdims=True)
-    # parallel edges give no new axis: repeat a face axis instead
-    cross = np.where(norm > 1e-6, cross / np.maximum(norm, 1e-12), a[:, :, :1, :])
-    test = np.concatenate([a, b, cross], axis=2)  # (N, N, 15, 3)
-    reach_a = np.abs(np.einsum("ijak,ijmk->ijam", test, a)) @ half
-    reach_b = np.abs(np.einsum("ijak,ijmk->ijam", test, b)) @ half
-    apart = np.abs(np.einsum("ijak,ijk->ija", test, c[None, :, :] - c[:, None, :]))
-    gaps = np.asarray((apart - reach_a - reach_b).max(axis=-1), dtype=np.float64)
+    e = box.extents / 2.0
+    c = np.einsum("nij,j->ni", rot, box.corners.mean(axis=0))
+    c = c + np.asarray(translations, dtype=np.float64).reshape(-1, 3)
+    r = np.einsum("nka,mkb->nmab", rot, rot)  # (N, N, 3, 3): A_a . B_b
+    d = np.einsum("nka,nmk->nma", rot, c[None, :, :] - c[:, None, :])  # in A's frame
+    ar = np.abs(r)
+    gaps = np.abs(d) - e - ar @ e  # A's faces
+    along_b = np.abs(np.einsum("nma,nmab->nmb", d, r)) - np.einsum("a,nmab->nmb", e, ar) - e
+    gaps = np.maximum(gaps.max(axis=-1), along_b.max(axis=-1))
+    for a in range(3):
+        a1, a2 = (a + 1) % 3, (a + 2) % 3
+        for b in range(3):
+            b1, b2 = (b + 1) % 3, (b + 2) % 3
+            length = np.sqrt(np.clip(1.0 - r[..., a, b] ** 2, 0.0, None))
+            apart = np.abs(d[..., a2] * r[..., a1, b] - d[..., a1] * r[..., a2, b])
+            reach = e[a1] * ar[..., a2, b] + e[a2] * ar[..., a1, b]
+            reach = reach + e[b1] * ar[..., a, b2] + e[b2] * ar[..., a, b1]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                edge = np.where(length > 1e-6, (apart - reach) / length, -np.inf)
+            gaps = np.maximum(gaps, edge)  # parallel edges give no new axis
+    gaps = np.asarray(gaps, dtype=np.float64)
     np.fill_diagonal(gaps, np.inf)
     return gaps
 
