@@ -138,8 +138,8 @@ ISOLATION_TOP = 5
 
 def isolation_grid(configs: list[SelectionConfig]) -> list[SelectionConfig]:
     """Each configuration with each isolation gap of ``ISOLATIONS`` and without the rule
-    (``isolation_m`` 0), each but its own. Like the ranking, the rule moves no frame's
-    coverage: an isolated pose is still picked when nothing else survives."""
+    (``isolation_m`` 0), each but its own. Like the ranking, the rule takes no frame's
+    pick away: an isolated pose is still picked when nothing else survives."""
     return [
         replace(c, isolation_m=m) for c in configs for m in (0.0, *ISOLATIONS) if m != c.isolation_m
     ]

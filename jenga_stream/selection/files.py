@@ -32,7 +32,7 @@ NAMED: dict[str, dict[str, Any]] = {
     # 0.930, too few images); paired difference +0.011 (-0.003..+0.027). Its top tier:
     # `sweep --ranking-only` there (AVX-512 BF16, OpenVINO int8): 0.833 against 0.820 by
     # height, paired +0.013 (+0.001..+0.027); and its isolation gap, the same command:
-    # 0.853 against 0.833 without the rule, paired +0.020 (+0.005..+0.036)
+    # 0.852 against 0.833 without the rule, paired +0.019 (+0.005..+0.035)
     "paper": {
         "min_inliers": 100,
         "max_contradicted": 1.0,

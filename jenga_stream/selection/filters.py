@@ -184,11 +184,15 @@ def isolated(
     """The ``valid`` poses farther than ``gap_m`` from every other valid pose (model
     boxes, :func:`box_gaps`): in a stack every brick touches another, so a pose that
     touches nothing is most often one whose distance came out wrong, floating in front
-    of the stack. A lone valid pose is not isolated (there is nothing to compare)."""
+    of the stack. A lone valid pose is not isolated (there is nothing to compare); a pose
+    that is not finite is neither isolated nor anyone's neighbour."""
     out = np.zeros(len(valid), dtype=bool)
-    idx = np.flatnonzero(valid)
+    rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    t = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
+    finite = np.isfinite(t).all(axis=1) & np.isfinite(rot).all(axis=(1, 2))
+    idx = np.flatnonzero(np.asarray(valid, dtype=bool) & finite)
     if len(idx) < 2:
         return out
-    gaps = box_gaps(np.asarray(rotations)[idx], np.asarray(translations)[idx], box)
+    gaps = box_gaps(rot[idx], t[idx], box)
     out[idx] = gaps.min(axis=1) > gap_m
     return out

@@ -21,6 +21,16 @@ mask of a farther brick is a "contradicted_pose" (it would hide what is seen; on
 val, mostly a wrong pose in front of the stack), and one with more than
 ``max_unexplained`` of its own mask outside its silhouette a "misfit_pose".
 
+A pose whose box is more than ``isolation_m`` from the box of every other pose (any
+detection's, trusted or not) touches nothing; in a stack that is most often a pose
+whose distance came out wrong (on the paper preset's test split, 8% of the first picks
+lay on no brick, 8.7 cm too near at the median, three quarters of them alone in the
+top tier). Such an "isolated_pose" is a last resort: at each visibility threshold the
+composition runs without it (it is nobody's neighbour and never defines the top) and,
+only when that leaves no survivor, again with it. So no isolated pose is picked while
+any other survives, whatever k (top-k may then hold fewer than k), and a frame with a
+pick at ``eps_vis`` keeps it at ``eps_vis``.
+
 Steps:
     ``confidence``   pose confidence (PnP inlier ratio) >= ``min_pose_conf``
     ``vision``       visibility ratio >= ``eps_vis``                  -> "occluded"
@@ -43,7 +53,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from itertools import pairwise
+from itertools import pairwise, product
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,7 +76,7 @@ REASONS = {
 NO_POSE, WEAK_POSE, NOT_TOP_K, PICKED = "no_pose", "weak_pose", "not_top_k", ""
 CONTRADICTED, MISFIT, ISOLATED = "contradicted_pose", "misfit_pose", "isolated_pose"
 #: the reasons of candidates that are not pose hypotheses at all (before any step); an
-#: isolated pose is one, held back as a last resort
+#: isolated pose is not in it: a hypothesis, held back as a last resort
 NOT_A_HYPOTHESIS = frozenset({NO_POSE, WEAK_POSE, CONTRADICTED, MISFIT})
 #: what ranks the top tier (``tier_m`` > 0), highest first: the visibility ratio, the
 #: detector's score, the PnP inlier count, or nearness to the optical axis
@@ -244,18 +254,25 @@ def select(
     else:
         h = np.full(n, np.nan)
     skipped = [step for step in cfg.steps if step in NEEDS_GRAVITY and not have_gravity]
-    # an isolated pose is a last resort: first the composition without it (nobody's
-    # neighbour, never the top), and only when that leaves no survivor, with it
+    # an isolated pose is a last resort: at each visibility threshold, first the
+    # composition without it (nobody's neighbour, never the top), and only when that
+    # leaves no survivor, with it
     rounds = [(ok, hypothesis_reasons)]
     if cfg.isolation_m > 0.0:
         lone = filters.isolated(rot, t, box, posed, cfg.isolation_m) & ok
         if lone.any():
             first = [ISOLATED if lone[i] else r for i, r in enumerate(hypothesis_reasons)]
             rounds.insert(0, (ok & ~lone, first))
-    for hypotheses, pass_reasons in rounds:
-        masks, alive, reasons, eps, missing = _compose(
-            cfg, skipped, rot, t, h, up_cam, box, ratios, confidence, hypotheses, pass_reasons
-        )
+    fixed = [
+        _fixed_masks(cfg, skipped, rot, t, h, up_cam, box, confidence, hyp) for hyp, _ in rounds
+    ]
+    # the strictest visibility first; a fallback threshold only when nothing passed
+    thresholds = (cfg.eps_vis, *cfg.eps_vis_fallback) if "vision" in cfg.steps else (cfg.eps_vis,)
+    for eps, r in product(thresholds, range(len(rounds))):
+        (hypotheses, round_reasons), (masks_fixed, missing) = rounds[r], fixed[r]
+        reasons = list(round_reasons)
+        vision = filters.vision(ratios, eps)
+        masks, alive = _apply_steps(cfg, skipped, masks_fixed, vision, hypotheses, h, t, reasons)
         if alive.any():
             break
     by_height = have_gravity or heights is not None
@@ -280,7 +297,7 @@ def select(
     )
 
 
-def _compose(
+def _fixed_masks(
     cfg: SelectionConfig,
     skipped: list[str],
     rot: F64,
@@ -288,22 +305,18 @@ def _compose(
     h: F64,
     up_cam: np.ndarray | None,
     box: ObjectBox,
-    ratios: np.ndarray,
     confidence: np.ndarray | None,
     ok: NDArray[np.bool_],
-    hypothesis_reasons: list[str],
-) -> tuple[dict[str, NDArray[np.bool_]], NDArray[np.bool_], list[str], float, np.ndarray | None]:
-    """The composition over the pose hypotheses ``ok``, down the visibility ladder until a
-    threshold leaves a survivor: (masks, survivors, reasons, threshold, missing table)."""
-    n = len(t)
-    # the masks that do not depend on the visibility threshold, once
+) -> tuple[dict[str, NDArray[np.bool_]], np.ndarray | None]:
+    """The steps' masks that do not depend on the visibility threshold, over the pose
+    hypotheses ``ok``, and the structural rule's missing-neighbour table (None: not run)."""
     fixed: dict[str, NDArray[np.bool_]] = {}
     missing = None
     for step in cfg.steps:
         if step in skipped:
             continue
         if step == "confidence":
-            conf = np.ones(n) if confidence is None else np.asarray(confidence)
+            conf = np.ones(len(t)) if confidence is None else np.asarray(confidence)
             fixed[step] = filters.pose_confidence(conf, cfg.min_pose_conf)
         elif step == "top_layer":
             fixed[step] = filters.top_layer(rot, h, np.asarray(up_cam), box, cfg.layer_tol, ok)
@@ -317,15 +330,7 @@ def _compose(
                 tol_m=cfg.struct_tol_m,
                 assume_support=cfg.assume_support,
             )
-    # the strictest visibility first; a fallback threshold only when nothing passed
-    thresholds = (cfg.eps_vis, *cfg.eps_vis_fallback) if "vision" in cfg.steps else (cfg.eps_vis,)
-    for eps in thresholds:
-        reasons = list(hypothesis_reasons)
-        vision = filters.vision(ratios, eps)
-        masks, alive = _apply_steps(cfg, skipped, fixed, vision, ok, h, t, reasons)
-        if alive.any():
-            break
-    return masks, alive, reasons, eps, missing
+    return fixed, missing
 
 
 def _tier_values(

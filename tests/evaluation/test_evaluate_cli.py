@@ -158,11 +158,13 @@ def test_the_ranking_only_sweep_tries_each_top_tier_of_the_incumbent(
     labels = [r["config"] for r in rows]
     assert not any("by inliers" in lab for lab in labels)
     assert all(lab.startswith("vision eps=0.5 ") for lab in labels)  # the incumbent's steps
-    assert sum(" by " not in lab for lab in labels) <= 2  # by height, with or without gaps
+    rankings = [r for r in rows if "isolated>" not in r["config"]]
     isolating = [r for r in rows if "isolated>" in r["config"]]
-    assert len(isolating) == len(ISOLATIONS)
-    best = max(rows[:n_rankings], key=lambda r: float(r["map"]))
-    assert all(r["config"].startswith(best["config"]) for r in isolating)
+    assert len(rankings) == n_rankings and len(isolating) == len(ISOLATIONS)
+    assert sum(" by " not in r["config"] for r in rankings) == 1  # the height ranking
+    # the gaps go on the best ranking (sweep.csv is sorted by mAP, ties in run order)
+    best = max(rankings, key=lambda r: float(r["map"]))
+    assert all(r["config"].startswith(best["config"] + " isolated>") for r in isolating)
     assert "against the default (vision eps=0.5" in capsys.readouterr().out
 
 

@@ -27,3 +27,14 @@ def test_palette_png_round_trips_through_pil(colours: int, width: int) -> None:
         Image.open(io.BytesIO(palette_png(index, tuple(palette.ravel())))).convert("RGBA")
     )
     assert (opaque[..., 3] == 255).all()
+
+
+def test_every_reason_the_selection_gives_has_a_colour_a_label_and_a_draw_rank() -> None:
+    from jenga_stream.selection import select as sel
+    from recorders.renderings import DRAW_ORDER
+    from recorders.style import FATE_COLOURS, FATE_LABELS
+
+    reasons = {*sel.REASONS.values(), sel.PICKED, sel.NOT_TOP_K, *sel.NOT_A_HYPOTHESIS}
+    reasons |= {sel.ISOLATED}
+    for reason in reasons:
+        assert reason in FATE_COLOURS and reason in FATE_LABELS and reason in DRAW_ORDER, reason

@@ -145,6 +145,32 @@ def test_box_gaps_measure_the_space_between_posed_boxes() -> None:
     assert g2[0, 1] == pytest.approx(L + 0.03 - L, abs=1e-9)
 
 
+def test_box_gaps_agree_with_projecting_every_corner_on_every_axis() -> None:
+    """Random rotations (edge axes of every length) against the gap computed from the
+    boxes' eight corners on each of the 15 axes, normalised, in the camera frame."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(7)
+    off_origin = type(BOX).from_vertices(np.array([[0.0, -0.05, -0.03], [0.24, 0.065, 0.041]]))
+    n = 40
+    rot = Rotation.random(n, random_state=rng).as_matrix()
+    t = rng.normal(0.0, 0.2, (n, 3))
+    g = filters.box_gaps(rot, t, off_origin)
+    pts = np.einsum("nij,kj->nki", rot, off_origin.corners) + t[:, None, :]
+    for i, j in zip(*np.triu_indices(n, 1), strict=True):
+        a, b = rot[i].T, rot[j].T  # rows: the boxes' axes
+        axes = [*a, *b, *(np.cross(u, v) for u in a for v in b)]
+        want = -np.inf
+        for axis in axes:
+            if np.linalg.norm(axis) < 1e-9:
+                continue
+            axis = axis / np.linalg.norm(axis)
+            pi, pj = pts[i] @ axis, pts[j] @ axis
+            want = max(want, pj.min() - pi.max(), pi.min() - pj.max())
+        assert g[i, j] == pytest.approx(want, abs=1e-9)
+        assert g[j, i] == pytest.approx(want, abs=1e-9)
+
+
 def test_a_pose_touching_nothing_is_isolated() -> None:
     world, _ = stack_3x3x2()
     floater = world[9].copy()
@@ -162,3 +188,8 @@ def test_a_pose_touching_nothing_is_isolated() -> None:
     assert filters.isolated(rot, t, BOX, only, 0.05).tolist() == [True] + [False] * 17 + [True]
     only[0] = False
     assert not filters.isolated(rot, t, BOX, only, 0.05).any()
+    # a pose that is not finite is nobody's neighbour and not isolated itself
+    t_nan = t.copy()
+    t_nan[3] = np.nan
+    lone = filters.isolated(rot, t_nan, BOX, valid, 0.05)
+    assert lone[18] and not lone[3] and lone.sum() == 1

@@ -316,3 +316,30 @@ def test_an_isolated_pose_is_a_last_resort_and_blocks_nobody(scene) -> None:
     assert last.reasons[TOP_CORNERS[1]] == "occluded"
     with pytest.raises(ValueError, match="isolation_m"):
         SelectionConfig(isolation_m=-0.01)
+
+
+def test_an_isolated_pose_keeps_its_place_on_the_visibility_ladder(scene) -> None:
+    """The isolated pose is visible, the top corners only at 0.5: it stays the pick at
+    0.9 with or without a fallback (a frame with a pick at eps_vis keeps it); for top-k
+    it never fills a slot while another pose survives; without gravity it is held back
+    from the visibility ranking too."""
+    est, ratios, up = scene
+    world, _ = stack_3x3x2()
+    floater = world[TOP_CORNERS[1]].copy()
+    floater[2, 3] += 0.01 + BOX.extents[2] + 0.04
+    est = np.concatenate([est, in_camera(cameras()[1], floater[None])])
+    dim = np.append(np.where(np.isin(np.arange(18), TOP_CORNERS), 0.6, 0.3), 0.97)
+    steps = ("vision", "structural")
+    strict = run(est, dim, up, steps=steps, isolation_m=0.03)
+    ladder = run(est, dim, up, steps=steps, isolation_m=0.03, eps_vis_fallback=(0.5,))
+    assert strict.picks.tolist() == ladder.picks.tolist() == [18]
+    assert ladder.eps_vis_used == 0.9 and ladder.relaxed_to is None
+    # the corners visible: three picks asked, the isolated pose in none of them
+    ratios = np.append(ratios, 0.97)
+    top3 = run(est, ratios, up, steps=steps, isolation_m=0.03, k=3)
+    assert len(top3.picks) == 3 and 18 not in top3.picks.tolist()
+    assert top3.reasons[18] == "isolated_pose"
+    blind = run(est, ratios, None, steps=steps, isolation_m=0.03)
+    assert blind.mode == "vision_only" and blind.picks.tolist() != [18]
+    assert blind.reasons[18] == "isolated_pose"
+    assert run(est, ratios, None, steps=steps, isolation_m=0.0).picks.tolist() == [18]
