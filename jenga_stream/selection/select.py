@@ -263,13 +263,15 @@ def select(
         if lone.any():
             first = [ISOLATED if lone[i] else r for i, r in enumerate(hypothesis_reasons)]
             rounds.insert(0, (ok & ~lone, first))
-    fixed = [
-        _fixed_masks(cfg, skipped, rot, t, h, up_cam, box, confidence, hyp) for hyp, _ in rounds
-    ]
+    # each round's threshold-independent masks, once, when the round first runs
+    fixed: dict[int, tuple[dict[str, NDArray[np.bool_]], np.ndarray | None]] = {}
     # the strictest visibility first; a fallback threshold only when nothing passed
     thresholds = (cfg.eps_vis, *cfg.eps_vis_fallback) if "vision" in cfg.steps else (cfg.eps_vis,)
     for eps, r in product(thresholds, range(len(rounds))):
-        (hypotheses, round_reasons), (masks_fixed, missing) = rounds[r], fixed[r]
+        hypotheses, round_reasons = rounds[r]
+        if r not in fixed:
+            fixed[r] = _fixed_masks(cfg, skipped, rot, t, h, up_cam, box, confidence, hypotheses)
+        masks_fixed, missing = fixed[r]
         reasons = list(round_reasons)
         vision = filters.vision(ratios, eps)
         masks, alive = _apply_steps(cfg, skipped, masks_fixed, vision, hypotheses, h, t, reasons)
