@@ -80,6 +80,16 @@ def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> NDArray[
     return np.asarray(keep, np.int64)
 
 
+#: At most this many boxes a frame, after the NMS: what COCO's AP counts (maxDets 100).
+MAX_DETECTIONS = 100
+#: The peaks decoded and put through the NMS, highest first. Well above MAX_DETECTIONS:
+#: the NMS removes about a fifth of the peaks above 0.05 (duplicates, crossed boxes), so
+#: cutting at 100 before it leaves some frames 70 boxes. On `data/bricks_s11` 100 read
+#: AP50 0.9449, this 0.9484; val, s4 and s2 move by less than 0.0003 (docs/detector.md).
+#: The pipeline's frames at the operating threshold hold at most 55 peaks on the default
+#: scenes; a 6 x 6 pallet can pass 100.
+NMS_CANDIDATES = 1000
+
 #: Box voting: a peak's box is the mean of the boxes its 3x3 cells predict, each weighted
 #: by its score squared, over the cells whose box overlaps the peak's own at IoU >= this.
 #: The cells around a centre each regress the whole box; their mean is steadier than the
@@ -136,18 +146,21 @@ def decode(
     stride: int,
     scale_x: float,
     scale_y: float,
-    k: int = 100,
+    k: int = MAX_DETECTIONS,
+    candidates: int = NMS_CANDIDATES,
     min_score: float = 0.05,
     nms_iou: float = NMS_IOU,
     vote: bool = True,
 ) -> Detections:
     """(1|h|w) logits, (2, h, w) size and offset (grid units) -> boxes in image pixels.
 
-    ``scale_x/y``: image pixels per network-input pixel. ``vote``: each box voted over its
-    peak's 3x3 cells (:func:`voted_boxes`); off, the peak cell's box alone.
+    The ``candidates`` highest peaks at or above ``min_score`` are decoded and go through
+    the NMS; the ``k`` highest boxes it keeps are returned. ``scale_x/y``: image pixels
+    per network-input pixel. ``vote``: each box voted over its peak's 3x3 cells
+    (:func:`voted_boxes`); off, the peak cell's box alone.
     """
     heat = 1.0 / (1.0 + np.exp(-np.asarray(heat_logit, np.float32).reshape(heat_logit.shape[-2:])))
-    rows, cols, scores = peaks(heat, k)
+    rows, cols, scores = peaks(heat, candidates)
     keep = scores >= min_score
     rows, cols, scores = rows[keep], cols[keep], scores[keep]
     if vote:
@@ -158,4 +171,5 @@ def decode(
     if len(xyxy) and nms_iou < 1.0:
         kept = nms(xyxy, scores, nms_iou)
         xyxy, scores = xyxy[kept], scores[kept]
-    return Detections(xyxy.reshape(-1, 4), scores.astype(np.float32))
+    # both the peaks and the NMS keep the scores' descending order
+    return Detections(xyxy[:k].reshape(-1, 4), scores[:k].astype(np.float32))

@@ -126,3 +126,23 @@ def test_cells_off_the_grid_do_not_vote() -> None:
     shift_y = np.array([0, 2, 0, 2]) * 1.0
     expected = own + (w2 * shift_x + w11 * shift_y) / (w0 + w2 + w11)
     assert np.allclose(d.xyxy[0], expected, atol=1e-3)
+
+
+def test_duplicates_do_not_use_up_the_detections_a_frame_keeps() -> None:
+    """120 bricks, each with a duplicate peak of the same box in the diagonal cell, the
+    duplicates interleaved in score: the NMS removes them, and the frame keeps its 100
+    best bricks. Cutting at 100 peaks before the NMS (the old order) leaves 50."""
+    h, w = 48, 48
+    heat, size, off = _maps(h, w)
+    cells = [(r, c) for r in range(1, h - 2, 4) for c in range(1, w - 2, 4)][:120]
+    for i, (r, c) in enumerate(cells):
+        brick = 0.95 - 0.005 * i
+        heat[r, c], heat[r + 1, c + 1] = brick, brick - 0.002  # 4-neighbourhood peaks both
+        size[:, r, c] = size[:, r + 1, c + 1] = (2, 2)
+        off[:, r + 1, c + 1] = (-1, -1)  # the duplicate points at the brick's own centre
+    args = {"stride": 4, "scale_x": 1.0, "scale_y": 1.0, "min_score": 0.05, "vote": False}
+    d = decode(_logit(heat), size, off, **args)
+    assert len(d) == 100
+    assert d.scores.tolist() == pytest.approx([0.95 - 0.005 * i for i in range(100)], abs=1e-5)
+    assert len(decode(_logit(heat), size, off, candidates=100, **args)) == 50
+    assert len(decode(_logit(heat), size, off, k=30, **args)) == 30
