@@ -115,7 +115,8 @@ class Detector:
         return TorchEngine(fp32, "torch fp32 (eager)", model)
 
     def raw(self, rgb: np.ndarray, *, min_score: float = 0.05) -> Detections:
-        """Every decoded peak above ``min_score`` (for AP evaluation)."""
+        """The decoded boxes at or above ``min_score``, at most ``MAX_DETECTIONS`` after the
+        NMS (postprocess.decode; the AP evaluation's floor is 0.05)."""
         net, sx, sy = resize_for_network(rgb, self.config.input_size, self.config.infer.resize)
         heatmap, size, offset = (o[0] for o in self.engine(net[None]))
         return decode(

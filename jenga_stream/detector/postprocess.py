@@ -66,28 +66,47 @@ def iou_matrix(a: np.ndarray, b: np.ndarray) -> F32:
     return box_iou(a[:, None], b[None])
 
 
-def nms(boxes: np.ndarray, scores: np.ndarray, iou_threshold: float) -> NDArray[np.int64]:
-    """Greedy NMS: indices kept, by descending score."""
+#: Boxes up to which the NMS computes every IoU at once (cheapest for a frame's few dozen
+#: boxes at the operating threshold)
+NMS_FULL_MATRIX = 256
+
+
+def nms(
+    boxes: np.ndarray, scores: np.ndarray, iou_threshold: float, limit: int | None = None
+) -> NDArray[np.int64]:
+    """Greedy NMS: indices kept, by descending score; the first ``limit`` only (None: all).
+    Up to ``NMS_FULL_MATRIX`` boxes the IoUs are one matrix; above, each kept box's IoUs
+    with the rest are computed when it is kept (the boxes kept times the boxes in, not
+    the square of the boxes in)."""
     order = np.argsort(-scores, kind="stable")
+    ordered = np.asarray(boxes)[order]
+    full = iou_matrix(ordered, ordered) if len(order) <= NMS_FULL_MATRIX else None
     keep: list[int] = []
     suppressed = np.zeros(len(order), bool)
-    iou = iou_matrix(boxes[order], boxes[order])
     for i in range(len(order)):
         if suppressed[i]:
             continue
         keep.append(int(order[i]))
-        suppressed |= iou[i] > iou_threshold
+        if limit is not None and len(keep) >= limit:
+            break
+        row = (
+            full[i, i + 1 :]
+            if full is not None
+            else iou_matrix(ordered[i : i + 1], ordered[i + 1 :])[0]
+        )
+        suppressed[i + 1 :] |= row > iou_threshold
     return np.asarray(keep, np.int64)
 
 
 #: At most this many boxes a frame, after the NMS: what COCO's AP counts (maxDets 100).
 MAX_DETECTIONS = 100
 #: The peaks decoded and put through the NMS, highest first. Well above MAX_DETECTIONS:
-#: the NMS removes about a fifth of the peaks above 0.05 (duplicates, crossed boxes), so
-#: cutting at 100 before it leaves some frames 70 boxes. On `data/bricks_s11` 100 read
-#: AP50 0.9449, this 0.9484; val, s4 and s2 move by less than 0.0003 (docs/detector.md).
-#: The pipeline's frames at the operating threshold hold at most 55 peaks on the default
-#: scenes; a 6 x 6 pallet can pass 100.
+#: the NMS removes duplicates and crossed boxes, so cutting at 100 peaks before it leaves
+#: a crowded frame 79 boxes at the median (`data/bricks_s11`, the 123 of 300 frames with
+#: more than 100 peaks above 0.05). There 100 peaks read AP50 0.9449, this 0.9484; on
+#: val, s4 and s2 AP50 moves by at most 0.0002, AP by at most 0.0004 (docs/detector.md).
+#: At the operating threshold the default scenes' frames hold at most 61 peaks; a 6 x 6
+#: pallet can pass 100.
 NMS_CANDIDATES = 1000
 
 #: Box voting: a peak's box is the mean of the boxes its 3x3 cells predict, each weighted
@@ -169,7 +188,7 @@ def decode(
         boxes = cell_boxes(size, offset, rows, cols, stride)
     xyxy = (boxes.reshape(-1, 4) * [scale_x, scale_y, scale_x, scale_y]).astype(np.float32)
     if len(xyxy) and nms_iou < 1.0:
-        kept = nms(xyxy, scores, nms_iou)
+        kept = nms(xyxy, scores, nms_iou, limit=k)
         xyxy, scores = xyxy[kept], scores[kept]
     # both the peaks and the NMS keep the scores' descending order
     return Detections(xyxy[:k].reshape(-1, 4), scores[:k].astype(np.float32))

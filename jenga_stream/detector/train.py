@@ -155,8 +155,9 @@ def _val_detector(
     cfg: DetectorConfig,
     size: tuple[int, int] | None = None,
 ) -> Any:
-    """Every decoded peak of a val image (min score 0.05), as the evaluation sees them;
-    frames resized to ``size`` (default: the training input size)."""
+    """The decoded boxes of a val image (min score 0.05, at most ``MAX_DETECTIONS``), as
+    the evaluation sees them; frames resized to ``size`` (default: the training input
+    size)."""
     size = size or (cfg.model.input_width, cfg.model.input_height)
     lookup = {it.key: img for it, img in zip(items, images, strict=True)}
 

@@ -131,7 +131,7 @@ def test_cells_off_the_grid_do_not_vote() -> None:
 def test_duplicates_do_not_use_up_the_detections_a_frame_keeps() -> None:
     """120 bricks, each with a duplicate peak of the same box in the diagonal cell, the
     duplicates interleaved in score: the NMS removes them, and the frame keeps its 100
-    best bricks. Cutting at 100 peaks before the NMS (the old order) leaves 50."""
+    best bricks. Cutting at 100 peaks before the NMS (``candidates=100``) leaves 50."""
     h, w = 48, 48
     heat, size, off = _maps(h, w)
     cells = [(r, c) for r in range(1, h - 2, 4) for c in range(1, w - 2, 4)][:120]
@@ -146,3 +146,17 @@ def test_duplicates_do_not_use_up_the_detections_a_frame_keeps() -> None:
     assert d.scores.tolist() == pytest.approx([0.95 - 0.005 * i for i in range(100)], abs=1e-5)
     assert len(decode(_logit(heat), size, off, candidates=100, **args)) == 50
     assert len(decode(_logit(heat), size, off, k=30, **args)) == 30
+
+
+def test_the_nms_keeps_the_same_boxes_by_matrix_and_row_by_row(monkeypatch) -> None:
+    from jenga_stream.detector import postprocess
+
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0, 300, (300, 2))
+    boxes = np.concatenate([xy, xy + rng.uniform(10, 60, (300, 2))], axis=1).astype(np.float32)
+    scores = rng.random(300).astype(np.float32)
+    by_matrix = nms(boxes, scores, 0.5)
+    monkeypatch.setattr(postprocess, "NMS_FULL_MATRIX", 10)
+    assert nms(boxes, scores, 0.5).tolist() == by_matrix.tolist()
+    assert nms(boxes, scores, 0.5, limit=7).tolist() == by_matrix[:7].tolist()
+    assert len(by_matrix) > 7
