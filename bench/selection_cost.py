@@ -16,6 +16,7 @@ import argparse
 import os
 import time
 from functools import partial
+from itertools import islice
 from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
@@ -47,7 +48,7 @@ def main() -> None:
         configs = [load_selection(s) for s in args.selection]
         model = load_error_model(data / "models")
         pred = read_predictions(predictions)
-        truths = [t for _, t in zip(range(args.images), iter_split(data / split), strict=False)]
+        truths = list(islice(iter_split(data / split), args.images))
     except (ConfigError, OSError, ValueError) as exc:
         raise SystemExit(f"selection_cost: {exc}") from None
     box = Evaluation(model, strategies={}, oracle_pose={}).box
