@@ -3,11 +3,12 @@ and the paired difference A - B with a 95% interval that resamples whole scenes,
 and pooled over the splits (each split's scenes its own clusters).
 
     python bench/paired_selections.py DATA:SPLIT:PREDICTIONS [...] --a NAME|FILE
-        [--b NAME|FILE] [--bootstrap 2000]
+        [--b NAME|FILE] [--k 1 2 3] [--bootstrap 2000]
 
 A and B are what ``evaluate --selection`` takes (a name, or a YAML / JSON file of
 SelectionConfig fields; a sweep's best.json too); B defaults to the shipped default.
-This is the check that a sweep's choice on one val split holds on another.
+This is the check that a sweep's choice on one val split holds on another. ``--k``: the
+top-k mAPs compared (default top-1), all from one pass over the files.
 """
 
 from __future__ import annotations
@@ -32,19 +33,25 @@ from jenga_stream.selection.select import SelectionConfig
 
 
 def accumulate(
-    data: Path, split: str, predictions: Path, a: SelectionConfig, b: SelectionConfig
-) -> tuple[MethodAccumulator, MethodAccumulator]:
-    ev = Evaluation(
-        load_error_model(data / "models"),
-        strategies={"a": partial(ours, k=1, cfg=a), "b": partial(ours, k=1, cfg=b)},
-        oracle_pose={},
-    )
+    data: Path,
+    split: str,
+    predictions: Path,
+    a: SelectionConfig,
+    b: SelectionConfig,
+    ks: tuple[int, ...] = (1,),
+) -> dict[int, tuple[MethodAccumulator, MethodAccumulator]]:
+    """For each k, the top-k accumulators of A and of B."""
+    strategies = {}
+    for k in ks:
+        strategies[f"a{k}"] = partial(ours, k=k, cfg=a)
+        strategies[f"b{k}"] = partial(ours, k=k, cfg=b)
+    ev = Evaluation(load_error_model(data / "models"), strategies=strategies, oracle_pose={})
     pred = read_predictions(predictions)
     for truth in iter_split(data / split):
         ev.update(truth, pred.get(truth.key))
     if ev.unavailable:
         raise ValueError(f"{predictions} cannot replay the selections: {ev.unavailable}")
-    return ev.accumulators["a"], ev.accumulators["b"]
+    return {k: (ev.accumulators[f"a{k}"], ev.accumulators[f"b{k}"]) for k in ks}
 
 
 def report(name: str, a: MethodAccumulator, b: MethodAccumulator, bootstrap: int) -> None:
@@ -65,28 +72,36 @@ def main() -> None:
     ap.add_argument(
         "--b", default="default", metavar="NAME|FILE", help="the incumbent (default: the default)"
     )
+    ap.add_argument("--k", type=int, nargs="+", default=[1], help="top-k mAPs (default 1)")
     ap.add_argument("--bootstrap", type=int, default=2000)
     args = ap.parse_args()
+    ks = tuple(dict.fromkeys(args.k))
+    if min(ks) < 1:
+        raise SystemExit("paired_selections: --k takes picks counts of at least 1")
     try:
         a, b = load_selection(args.a), load_selection(args.b)
     except ConfigError as exc:
         raise SystemExit(f"paired_selections: {exc}") from None
     print(f"A: {label(a)}\nB: {label(b)}")
-    sides: tuple[list[MethodAccumulator], list[MethodAccumulator]] = ([], [])
+    sides: dict[int, tuple[list[MethodAccumulator], list[MethodAccumulator]]]
+    sides = {k: ([], []) for k in ks}
     for spec in args.splits:
         parts = spec.split(":", 2)
         if len(parts) != 3:
             raise SystemExit(f"paired_selections: {spec!r} is not DATA:SPLIT:PREDICTIONS")
         data, split, predictions = parts
         try:
-            acc = accumulate(Path(data), split, Path(predictions), a, b)
+            accs = accumulate(Path(data), split, Path(predictions), a, b, ks)
         except (OSError, ValueError) as exc:
             raise SystemExit(f"paired_selections: {exc}") from None
-        report(f"{data}/{split}", *acc, args.bootstrap)
-        sides[0].append(acc[0])
-        sides[1].append(acc[1])
+        for k, acc in accs.items():
+            report(f"{data}/{split}, top-{k}", *acc, args.bootstrap)
+            sides[k][0].append(acc[0])
+            sides[k][1].append(acc[1])
     if len(args.splits) > 1:
-        report(f"pooled over {len(args.splits)} splits", *map(pooled, sides), args.bootstrap)
+        for k, side in sides.items():
+            n = len(args.splits)
+            report(f"pooled over {n} splits, top-{k}", *map(pooled, side), args.bootstrap)
 
 
 if __name__ == "__main__":

@@ -163,6 +163,7 @@ def result_record(record: FrameRecord) -> dict[str, Any]:
     poses = np.round(p.cam_from_obj.reshape(len(result), 16), 6).tolist()
     confs = np.round(p.confidence.astype(np.float64), 4).tolist()
     tracks = [-1] * len(result) if result.track_ids is None else result.track_ids.tolist()
+    twins = [-1] * len(result) if sel.duplicate_of is None else sel.duplicate_of.tolist()
     dets = []
     for i in range(len(result)):
         dets.append(
@@ -181,6 +182,8 @@ def result_record(record: FrameRecord) -> dict[str, Any]:
                 "reason": sel.reasons[i],
                 "filters": {k: bool(v[i]) for k, v in sel.masks.items()},
                 "track_id": tracks[i],
+                # a duplicate_pose: the detection whose brick it shows again, else -1
+                "duplicate_of": twins[i],
             }
         )
     rec["detections"] = dets

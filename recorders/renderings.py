@@ -42,6 +42,7 @@ DRAW_ORDER = (
     "contradicted_pose",
     "misfit_pose",
     "isolated_pose",
+    "duplicate_pose",
     "uncertain_pose",
     "low_layer",
     "blocked",

@@ -24,6 +24,7 @@ FATE_COLOURS: dict[str, tuple[int, int, int]] = {
     "contradicted_pose": (220, 120, 200),  # would hide a brick that is seen: pink
     "misfit_pose": (150, 150, 60),  # its own mask lies outside its silhouette: olive
     "isolated_pose": (0, 200, 200),  # touches no other pose, others survived: teal
+    "duplicate_pose": (100, 100, 220),  # the same brick as a better survivor: indigo
 }
 FATE_LABELS = {
     "": "PICK",
@@ -37,6 +38,7 @@ FATE_LABELS = {
     "contradicted_pose": "contradicted pose",
     "misfit_pose": "misfit pose",
     "isolated_pose": "isolated pose",
+    "duplicate_pose": "duplicate pose",
 }
 
 

@@ -171,6 +171,9 @@ def label(cfg: SelectionConfig) -> str:
         parts.append(f"top {cfg.tier_m * 1000:g}mm by {cfg.tier_key}")
     if cfg.isolation_m > 0.0:
         parts.append(f"isolated>{cfg.isolation_m * 1000:g}mm last")
+    if cfg.duplicate_overlap != SelectionConfig.duplicate_overlap:
+        d = cfg.duplicate_overlap
+        parts.append(f"duplicates>{d:g} thin" if d > 0.0 else "duplicates kept")
     return " ".join(parts)
 
 

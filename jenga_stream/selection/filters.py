@@ -196,3 +196,24 @@ def isolated(
     gaps = box_gaps(rot[idx], t[idx], box)
     out[idx] = gaps.min(axis=1) > gap_m
     return out
+
+
+def duplicates(
+    rotations: np.ndarray, translations: np.ndarray, box: ObjectBox, depth_m: float
+) -> NDArray[np.int64]:
+    """Poses in rank order (best first): for each, the position of the better kept pose
+    its box sinks into by more than ``depth_m`` (the best-ranked such; model boxes,
+    :func:`box_gaps`), -1 for a pose that is kept. Two solid bricks cannot sink into each
+    other, so such a pose is the same brick seen twice (two detections of one brick), and
+    only the better one is kept. A pose is compared with the kept poses only."""
+    rot = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    t = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
+    out = np.full(len(t), -1, dtype=np.int64)
+    if len(t) < 2:
+        return out
+    sunk = box_gaps(rot, t, box) < -depth_m
+    for i in range(1, len(t)):
+        into = np.flatnonzero(sunk[i, :i] & (out[:i] < 0))
+        if len(into):
+            out[i] = into[0]
+    return out

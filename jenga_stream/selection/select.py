@@ -31,6 +31,12 @@ only when that leaves no survivor, again with it. So no isolated pose is picked 
 any other survives, whatever k (top-k may then hold fewer than k), and a frame with a
 pick at ``eps_vis`` keeps it at ``eps_vis``.
 
+Two detections of one brick give two poses of it, both survivors. A ranked survivor
+whose box sinks into a better-ranked survivor's by more than ``duplicate_overlap`` of the
+box's thinnest extent is a "duplicate_pose" and never a pick, so the top k are k bricks.
+On val the picks of one brick overlap by 50 mm and more, those of two bricks by 20 mm
+at most (brick 71 mm thick). The first pick never changes.
+
 Steps:
     ``confidence``   pose confidence (PnP inlier ratio) >= ``min_pose_conf``
     ``vision``       visibility ratio >= ``eps_vis``                  -> "occluded"
@@ -75,6 +81,7 @@ REASONS = {
 }
 NO_POSE, WEAK_POSE, NOT_TOP_K, PICKED = "no_pose", "weak_pose", "not_top_k", ""
 CONTRADICTED, MISFIT, ISOLATED = "contradicted_pose", "misfit_pose", "isolated_pose"
+DUPLICATE = "duplicate_pose"
 #: the reasons of candidates that are not pose hypotheses at all (before any step); an
 #: isolated pose is not in it: a hypothesis, held back as a last resort
 NOT_A_HYPOTHESIS = frozenset({NO_POSE, WEAK_POSE, CONTRADICTED, MISFIT})
@@ -120,6 +127,11 @@ class SelectionConfig:
     # reads +0.002 (-0.000..+0.006); the paper preset's selection uses 20 mm
     # (docs/benchmark.md, "Isolated poses")
     isolation_m: float = 0.0
+    # a survivor whose model box sinks into a better-ranked survivor's by more than this
+    # share of the box's thinnest extent is the same brick seen twice, never a pick; 0: no
+    # such check. On val (top-3, OpenVINO int8) one brick's two picks overlapped by 50-200
+    # mm, two bricks' by at most 20 mm: 0.5 (35.5 mm for the brick) lies between
+    duplicate_overlap: float = 0.5
     k: int = 1
 
     def __post_init__(self) -> None:
@@ -134,6 +146,11 @@ class SelectionConfig:
             raise ValueError(f"tier_m must be >= 0 metres, got {self.tier_m}")
         if not self.isolation_m >= 0.0:
             raise ValueError(f"isolation_m must be >= 0 metres, got {self.isolation_m}")
+        if not 0.0 <= self.duplicate_overlap <= 1.0:
+            raise ValueError(
+                f"duplicate_overlap is a share of the box's thinnest extent in [0, 1], "
+                f"got {self.duplicate_overlap}"
+            )
         if self.min_inliers < 0:
             raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
         ladder = (self.eps_vis, *self.eps_vis_fallback)
@@ -160,6 +177,9 @@ class Selection:
     # the visibility threshold the picks passed: config.eps_vis, or the fallback that
     # gave the first survivors (the last one tried when none did); None without "vision"
     eps_vis_used: float | None = None
+    # (N,) for a "duplicate_pose", the candidate it is a second pose of (the survivor its
+    # box sinks into); -1 for every other candidate. None: not computed
+    duplicate_of: Index | None = None
 
     @property
     def relaxed_to(self) -> float | None:
@@ -283,6 +303,15 @@ def select(
     if by_height and cfg.tier_m > 0.0:
         key = _tier_values(cfg.tier_key, ratios, scores, n_inliers, t)
         survivors = top_tier_first(survivors, h, key, cfg.tier_m)
+    duplicate_of = np.full(n, -1, np.int64)
+    if cfg.duplicate_overlap > 0.0:
+        depth = cfg.duplicate_overlap * float(box.extents.min())
+        into = filters.duplicates(rot[survivors], t[survivors], box, depth)
+        twin = into >= 0
+        duplicate_of[survivors[twin]] = survivors[into[twin]]
+        for i in survivors[twin]:
+            reasons[i] = DUPLICATE
+        survivors = survivors[~twin]
     picks = survivors[: cfg.k]
     for i in survivors[cfg.k :]:
         reasons[i] = NOT_TOP_K
@@ -296,6 +325,7 @@ def select(
         mode="full" if have_gravity else "vision_only",
         config=cfg,
         eps_vis_used=eps if "vision" in cfg.steps else None,
+        duplicate_of=duplicate_of,
     )
 
 

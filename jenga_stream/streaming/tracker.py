@@ -30,7 +30,10 @@ bricks at the same height no longer swap with pose noise, and a brick near the c
 does not drop in and out. With a top tier (``SelectionConfig.tier_m`` > 0) "within"
 is in the tier: within ``tier_m`` of the highest survivor, whatever its key, so the
 robot's target does not move along a layer as the keys wobble. The other picks keep
-the selection's order.
+the selection's order. Two detections of one brick give two poses at one image
+position, and the previous first pick's identity may land on the one the selection
+calls the ``duplicate_pose`` of the new first pick: the two then swap, so the brick
+keeps its identity and is still picked once.
 """
 
 from __future__ import annotations
@@ -42,7 +45,13 @@ from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
 from jenga_stream.results import FrameResult
-from jenga_stream.selection.select import NOT_A_HYPOTHESIS, NOT_TOP_K, PICKED, REASONS
+from jenga_stream.selection.select import (
+    DUPLICATE,
+    NOT_A_HYPOTHESIS,
+    NOT_TOP_K,
+    PICKED,
+    REASONS,
+)
 
 F64 = NDArray[np.float64]
 I64 = NDArray[np.int64]
@@ -153,7 +162,9 @@ class PickTracker:
             return result
         j, best = int(prev[0]), int(sel.picks[0])
         below_cut = self._just_below_the_cut(result, j)
-        if sel.reasons[j] not in (PICKED, NOT_TOP_K) and not below_cut:
+        of = sel.duplicate_of
+        twin = sel.reasons[j] == DUPLICATE and of is not None and int(of[j]) == best
+        if sel.reasons[j] not in (PICKED, NOT_TOP_K) and not below_cut and not twin:
             return result
         if sel.mode != "full":
             value, ref, margin = result.visib_ratio, best, self.config.keep_margin_ratio
@@ -168,16 +179,23 @@ class PickTracker:
         if not value[j] >= value[ref] - margin:
             return result
         k = len(sel.picks)
-        order = [j, *[int(i) for i in sel.picks if i != j]][:k]
+        # a twin takes its brick's place: the new first pick becomes its duplicate
+        order = [j, *[int(i) for i in sel.picks if i != j and not (twin and i == best)]][:k]
         reasons = list(sel.reasons)
         for i in sel.picks:
             reasons[int(i)] = NOT_TOP_K
         for i in order:
             reasons[i] = PICKED
+        if twin and of is not None:
+            of = of.copy()
+            of[of == best] = j
+            of[[j, best]] = -1, j
+            reasons[best] = DUPLICATE
         self.stats.kept += 1
         self.stats.kept_below_cut += int(below_cut)
         picks = np.array(order, np.int64)
-        return replace(result, selection=replace(sel, picks=picks, reasons=tuple(reasons)))
+        kept = replace(sel, picks=picks, reasons=tuple(reasons), duplicate_of=of)
+        return replace(result, selection=kept)
 
     def _just_below_the_cut(self, result: FrameResult, j: int) -> bool:
         """Candidate ``j`` failed the vision filter only, by less than ``keep_below_cut``

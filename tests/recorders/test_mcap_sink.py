@@ -285,6 +285,7 @@ def test_the_json_result_holds_the_frame_result(messages) -> None:
     dets = rec["detections"]
     assert [d["reason"] for d in dets] == list(REASONS)
     assert [d["pose_ok"] for d in dets] == [True, False, True]
+    assert [d["duplicate_of"] for d in dets] == [-1, -1, -1]  # no duplicate table: none
     assert [d["filters"] for d in dets] == [{"vision": v} for v in (False, False, True)]
     assert dets[1]["height_m"] is None and dets[1]["visib_ratio"] is None  # NaN -> null
     np.testing.assert_allclose(

@@ -35,6 +35,6 @@ def test_every_reason_the_selection_gives_has_a_colour_a_label_and_a_draw_rank()
     from recorders.style import FATE_COLOURS, FATE_LABELS
 
     reasons = {*sel.REASONS.values(), sel.PICKED, sel.NOT_TOP_K, *sel.NOT_A_HYPOTHESIS}
-    reasons |= {sel.ISOLATED}
+    reasons |= {sel.ISOLATED, sel.DUPLICATE}
     for reason in reasons:
         assert reason in FATE_COLOURS and reason in FATE_LABELS and reason in DRAW_ORDER, reason

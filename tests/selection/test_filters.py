@@ -193,3 +193,31 @@ def test_a_pose_touching_nothing_is_isolated() -> None:
     t_nan[3] = np.nan
     lone = filters.isolated(rot, t_nan, BOX, valid, 0.05)
     assert lone[18] and not lone[3] and lone.sum() == 1
+
+
+def test_a_pose_sunk_into_a_better_one_is_its_duplicate() -> None:
+    """In rank order: B sits 20 mm above A (51 of 71 mm inside it: the same brick), C 45
+    mm above A (26 mm inside A, 46 mm inside the duplicate B: kept, B is no reference),
+    D beside A, 20 mm into it (two bricks whose poses err), E turned on A's centre."""
+    from stack_helpers import Ht, Wd
+
+    from jenga_stream.geometry import make_transform
+
+    world = np.stack(
+        [
+            np.eye(4),
+            make_transform(np.eye(3), [0.0, 0.0, 0.02]),
+            make_transform(np.eye(3), [0.0, 0.0, 0.045]),
+            make_transform(np.eye(3), [0.0, Wd - 0.02, 0.0]),
+            make_transform(rot_z(np.pi / 2), [0.0, 0.0, 0.0]),
+        ]
+    )
+    cam = in_camera(cameras()[1], world)
+    rot, t = cam[:, :3, :3], cam[:, :3, 3]
+    half = 0.5 * Ht
+    assert filters.duplicates(rot, t, BOX, half).tolist() == [-1, 0, -1, -1, 0]
+    # the first pose is never a duplicate; a deeper limit keeps B, a shallow one takes D
+    assert filters.duplicates(rot[::-1], t[::-1], BOX, half)[-1] == 0  # A after E: A goes
+    assert filters.duplicates(rot, t, BOX, 0.06).tolist() == [-1, -1, -1, -1, 0]
+    assert filters.duplicates(rot, t, BOX, 0.01)[3] == 0
+    assert filters.duplicates(rot[:1], t[:1], BOX, half).tolist() == [-1]

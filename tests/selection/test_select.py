@@ -343,3 +343,31 @@ def test_an_isolated_pose_keeps_its_place_on_the_visibility_ladder(scene) -> Non
     assert blind.mode == "vision_only" and blind.picks.tolist() != [18]
     assert blind.reasons[18] == "isolated_pose"
     assert run(est, ratios, None, steps=steps, isolation_m=0.0).picks.tolist() == [18]
+
+
+def test_a_second_pose_of_a_picked_brick_never_fills_a_pick(scene) -> None:
+    """A second detection of the best brick, its pose 15 mm aside and 4 mm lower: ranked
+    second by height, it would take the second of three picks; as a duplicate it takes
+    none, the three picks are three bricks and the first pick does not move."""
+    est, ratios, up = scene
+    twin = est[TOP_CORNERS[1]].copy()
+    world_from_cam = cameras()[1]
+    world_twin = world_from_cam @ twin
+    world_twin[:3, 3] += [0.015, 0.0, -0.004]
+    est = np.concatenate([est, in_camera(world_from_cam, world_twin[None])])
+    ratios = np.append(ratios, 0.95)
+    steps = ("vision", "structural")
+    kept = run(est, ratios, up, steps=steps, k=3, duplicate_overlap=0.0)
+    assert kept.picks[:2].tolist() == [TOP_CORNERS[1], 18]
+    s = run(est, ratios, up, steps=steps, k=3)
+    assert s.picks[0] == TOP_CORNERS[1] and 18 not in s.picks.tolist()
+    assert sorted(s.picks.tolist()) == sorted(TOP_CORNERS[i] for i in (0, 1, 3))
+    assert s.reasons[18] == "duplicate_pose"
+    one = run(est, ratios, up, steps=steps, k=1)
+    assert one.picks.tolist() == kept.picks[:1].tolist()
+    # without gravity, ranked by visibility: the better-seen pose of the brick stays
+    ratios[18] = 0.99
+    blind = run(est, ratios, None, steps=steps, k=2)
+    assert blind.picks[0] == 18 and blind.reasons[TOP_CORNERS[1]] == "duplicate_pose"
+    with pytest.raises(ValueError, match="duplicate_overlap"):
+        SelectionConfig(duplicate_overlap=1.5)

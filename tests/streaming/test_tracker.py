@@ -209,6 +209,30 @@ def test_a_first_pick_just_below_the_visibility_cut_stays_first() -> None:
     assert tracker2(r).selection.picks[0] != first
 
 
+def test_a_second_pose_of_the_first_pick_does_not_take_its_identity() -> None:
+    """Frame 2 sees brick A twice: its pose where it was and a second one 8 mm aside and
+    4 mm higher, which the selection ranks first and calls A's duplicate. The tracked
+    pose keeps the pick, the second pose becomes the duplicate, one pick all along."""
+    wc = camera(0)
+    up = up_of(wc)
+    est = in_camera(wc, TOP)
+    est[1:, :3, 3] -= up * 0.05  # A (brick 0) clearly on top
+    tracker = PickTracker()
+    first = tracker(make_result(est, up))
+    assert int(first.selection.picks[0]) == 0
+    twin = est[:1].copy()
+    twin[0, :3, 3] += up * 0.004 + np.cross(up, [0.0, 0.0, 1.0]) * 0.008
+    r = make_result(np.concatenate([est, twin]), up)
+    assert int(r.selection.picks[0]) == 9 and r.selection.reasons[0] == "duplicate_pose"
+    out = tracker(r)
+    sel = out.selection
+    assert sel.picks.tolist() == [0] and sel.reasons[9] == "duplicate_pose"
+    assert sel.duplicate_of is not None and sel.duplicate_of.tolist() == [-1] * 9 + [0]
+    assert sum(x == "" for x in sel.reasons) == 1
+    assert out.track_ids is not None and out.track_ids[0] == first.track_ids[0]
+    assert tracker.stats.first_pick_changes == 0 and tracker.stats.kept == 1
+
+
 def test_after_a_reset_the_same_bricks_get_new_identities() -> None:
     wc = camera(0)
     frames = [make_result(in_camera(wc, TOP), up_of(wc)) for _ in range(2)]
