@@ -120,7 +120,10 @@ def test_fine_tune_an_amodal_net_from_the_shipped_weights(
     with torch.no_grad():
         raw = est.model(x)
     np.testing.assert_allclose(region, torch.sigmoid(raw[:, -1]).numpy(), atol=1e-5)
-    np.testing.assert_allclose(bits[0], raw[0, 1:-1].permute(1, 2, 0).numpy(), atol=1e-5)
+    # equal to float32 rounding, which grows with the logit (a wrong channel is off by O(1));
+    # under ONEDNN_MAX_CPU_ISA=AVX2 one logit of 3.1 differed by 1.1e-5
+    want = raw[0, 1:-1].permute(1, 2, 0).numpy()
+    np.testing.assert_allclose(bits[0], want, rtol=1e-5, atol=1e-5)
     got = est(rgb, inst.camera_matrix, Detections(inst.box[None].astype(np.float32), np.ones(1)))
     np.testing.assert_array_equal(got.codes[0] >= 0, region[0] > 0.5)
     est.read_hidden = False
