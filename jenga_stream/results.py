@@ -22,7 +22,7 @@ F64 = NDArray[np.float64]
 class Pick:
     index: int  # into the frame's detections
     rank: int  # 0 = best
-    cam_from_obj: F64  # (4, 4) metres
+    cam_from_obj: F64  # (4, 4) metres, at its layer's height (FrameResult.pick_pose)
     height_m: float  # along gravity, relative to the camera (NaN without gravity)
     visib_ratio: float
     score: float  # detector confidence
@@ -80,15 +80,31 @@ class FrameResult:
     def heights(self) -> F64:
         return self.selection.heights
 
+    def pick_pose(self, i: int) -> tuple[F64, float]:
+        """Candidate ``i``'s pose as a pick is given it, and its height: the estimated
+        pose moved along its ray to its layer's height (``Selection.layer_translations``;
+        the height scales with the distance), else the estimated one."""
+        s = self.selection
+        pose, height = self.poses.cam_from_obj[i], float(s.heights[i])
+        if s.layer_translations is None:
+            return pose, height
+        t, t_layer = pose[:3, 3], s.layer_translations[i]
+        if np.array_equal(t, t_layer):
+            return pose, height
+        moved = pose.copy()
+        moved[:3, 3] = t_layer
+        return moved, height * float(np.linalg.norm(t_layer) / np.linalg.norm(t))
+
     @property
     def picks(self) -> tuple[Pick, ...]:
         s, p = self.selection, self.poses
+        posed = [self.pick_pose(int(i)) for i in s.picks]
         return tuple(
             Pick(
                 index=int(i),
                 rank=r,
-                cam_from_obj=p.cam_from_obj[i],
-                height_m=float(s.heights[i]),
+                cam_from_obj=posed[r][0],
+                height_m=posed[r][1],
                 visib_ratio=float(self.visib_ratio[i]),
                 score=float(self.detections.scores[i]),
                 pose_confidence=float(p.confidence[i]),

@@ -34,6 +34,7 @@ from jenga_stream.evaluation import errors
 from jenga_stream.evaluation.errors import ErrorModel
 from jenga_stream.evaluation.matching import match_image
 from jenga_stream.evaluation.predictions import Candidates
+from jenga_stream.evaluation.strategies import Posed, indices
 
 F64 = NDArray[np.float64]
 KINDS = ("graspable", "not_graspable", "stray", "none")
@@ -96,13 +97,17 @@ class PickOutcome:
 
 
 def pick_outcome(
-    c: Candidates, picks: NDArray[np.int64], truth: ImageTruth, model: ErrorModel
+    c: Candidates, picks: NDArray[np.int64] | Posed, truth: ImageTruth, model: ErrorModel
 ) -> PickOutcome:
-    """What the first of ``picks`` (indices into ``c``, best first) is, and its credit."""
-    if len(picks) == 0:
+    """What the first of ``picks`` (indices into ``c``, best first; or a strategy's
+    :class:`Posed` picks, at their own translations) is, and its credit."""
+    first = indices(picks)
+    if len(first) == 0:
         return PickOutcome("none", 0.0)
-    i = int(picks[0])
+    i = int(first[0])
     r, t = c.rotations[i : i + 1], c.translations[i : i + 1]
+    if isinstance(picks, Posed):
+        t = picks.translations[:1]
     if len(truth.translations) == 0:
         return PickOutcome("stray", 0.0)
     e_mssd = errors.mssd(model, r, t, truth.rotations, truth.translations)[0]

@@ -30,6 +30,8 @@ from jenga_stream.evaluation.strategies import (
     ORACLE_POSE,
     STRATEGIES,
     Context,
+    Index,
+    Posed,
     Strategy,
     Unavailable,
     gt_candidates,
@@ -57,7 +59,7 @@ class Evaluation:
 
     def _select(
         self, strategies: dict[str, Strategy], c: Candidates, ctx: Context
-    ) -> dict[str, np.ndarray]:
+    ) -> dict[str, Index | Posed]:
         chosen = {}
         for name, strategy in strategies.items():
             if name in self.unavailable:
@@ -69,22 +71,32 @@ class Evaluation:
                 self.accumulators.pop(name, None)
         return chosen
 
-    def _score(self, chosen: dict[str, np.ndarray], c: Candidates, truth: ImageTruth) -> None:
-        """Errors only for the rows some strategy selected, then one match per strategy."""
+    def _score(self, chosen: dict[str, Index | Posed], c: Candidates, truth: ImageTruth) -> None:
+        """Errors only for the rows some strategy selected (once, at the rows' poses; a
+        strategy's own poses apart), then one match per strategy."""
         if not chosen:
             return
-        rows = np.unique(np.concatenate([*chosen.values(), np.zeros(0, np.int64)]))
+        plain = [v for v in chosen.values() if not isinstance(v, Posed)]
+        rows = np.unique(np.concatenate([*plain, np.zeros(0, np.int64)]))
         q = np.flatnonzero(truth.graspable)
-        e_adds, e_mssd = protocol_errors(
-            self.model,
-            c.rotations[rows],
-            c.translations[rows],
-            truth.rotations[q],
-            truth.translations[q],
-        )
-        for name, idx in chosen.items():
-            pos = np.searchsorted(rows, idx)
-            match = match_image(e_adds[pos], e_mssd[pos], self.model.diameter)
+
+        def errors(idx: Index, translations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            return protocol_errors(
+                self.model,
+                c.rotations[idx],
+                translations,
+                truth.rotations[q],
+                truth.translations[q],
+            )
+
+        e_adds, e_mssd = errors(rows, c.translations[rows])
+        for name, v in chosen.items():
+            if isinstance(v, Posed):
+                ea, em = errors(v.index, v.translations)
+            else:
+                pos = np.searchsorted(rows, v)
+                ea, em = e_adds[pos], e_mssd[pos]
+            match = match_image(ea, em, self.model.diameter)
             self.accumulators.setdefault(name, MethodAccumulator()).update(match, truth.scene_id)
 
     def update(self, truth: ImageTruth, candidates: Candidates) -> None:

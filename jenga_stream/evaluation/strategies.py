@@ -1,8 +1,10 @@
 """Selection strategies, replayable over per-candidate attributes (no networks re-run).
 
 A strategy maps one image's :class:`Candidates` to the indices it selects, best
-first (the order decides top-1 success). Strategies that need an attribute the
-predictions file lacks raise :class:`Unavailable`.
+first (the order decides top-1 success), or to :class:`Posed` when it hands its picks
+out with poses of its own (``ours``: each pick at its layer's height); :func:`indices`
+reads either. Strategies that need an attribute the predictions file lacks raise
+:class:`Unavailable`.
 
 Heights: the ``height_mm`` column when present; otherwise ``up_cam . t`` with
 the up-vector from the ``up_x, up_y, up_z`` columns (the gravity estimate the
@@ -60,7 +62,20 @@ class Context:
     seed: tuple[int, ...] = (0,)  # what ``rng`` was seeded with (each method gets a fresh one)
 
 
-Strategy = Callable[[Candidates, Context], Index]
+@dataclass(frozen=True)
+class Posed:
+    """Picks with the translations the method gives them (the rotations are the rows')."""
+
+    index: Index
+    translations: NDArray[np.float64]  # (len(index), 3) metres
+
+
+Strategy = Callable[[Candidates, Context], "Index | Posed"]
+
+
+def indices(chosen: Index | Posed) -> Index:
+    """The rows a strategy chose, best first."""
+    return chosen.index if isinstance(chosen, Posed) else chosen
 
 
 def _rank(values: np.ndarray, c: Candidates) -> Index:
@@ -137,9 +152,12 @@ def accepted_poses(
 def on_accepted_poses(strategy: Strategy) -> Strategy:
     """``strategy`` run on the accepted poses only; indices into the full set."""
 
-    def run(c: Candidates, ctx: Context) -> Index:
+    def run(c: Candidates, ctx: Context) -> Index | Posed:
         keep = accepted_poses(c)
-        return keep[strategy(c.take(keep), ctx)]
+        chosen = strategy(c.take(keep), ctx)
+        if isinstance(chosen, Posed):
+            return Posed(keep[chosen.index], chosen.translations)
+        return keep[chosen]
 
     run.__name__ = getattr(strategy, "__name__", "strategy")
     run.__doc__ = strategy.__doc__
@@ -172,11 +190,12 @@ def vision_only(c: Candidates, ctx: Context, *, eps_vis: float = EPS_VIS) -> Ind
     return order[r[order] >= eps_vis][:1]
 
 
-def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None = None) -> Index:
-    """The pipeline's selection (default composition unless ``cfg``), top-k."""
+def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None = None) -> Posed:
+    """The pipeline's selection (default composition unless ``cfg``), top-k, each pick
+    with the translation the pipeline hands it out with (its layer's height)."""
     cfg = replace(cfg or SelectionConfig(), k=k)
     if len(c) == 0:
-        return np.zeros(0, np.int64)
+        return Posed(np.zeros(0, np.int64), np.zeros((0, 3)))
     up = up_vector(c, ctx)
     if up is None and any(s in ("top_layer", "structural", "height_topk") for s in cfg.steps):
         raise Unavailable("needs gravity: up_x/up_y/up_z columns or the dataset's IMU")
@@ -186,7 +205,7 @@ def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None
     if tiered and cfg.tier_key == "inliers" and "n_inliers" not in c.attrs:
         raise Unavailable("tier_key 'inliers' needs the n_inliers column")
     h = heights(c, ctx)
-    return select(
+    sel = select(
         c.rotations,
         c.translations,
         r,
@@ -199,7 +218,9 @@ def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None
         unexplained=unexplained_share(c),
         heights=h,
         scores=c.scores,
-    ).picks
+    )
+    moved = c.translations if sel.layer_translations is None else sel.layer_translations
+    return Posed(sel.picks, moved[sel.picks])
 
 
 def associated_gt(c: Candidates, ctx: Context) -> Index:

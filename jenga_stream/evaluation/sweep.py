@@ -174,6 +174,12 @@ def label(cfg: SelectionConfig) -> str:
     if cfg.duplicate_overlap != SelectionConfig.duplicate_overlap:
         d = cfg.duplicate_overlap
         parts.append(f"duplicates>{d:g} thin" if d > 0.0 else "duplicates kept")
+    if (cfg.layer_window, cfg.layer_min_visibility) != (
+        SelectionConfig.layer_window,
+        SelectionConfig.layer_min_visibility,
+    ):
+        w, v = cfg.layer_window, cfg.layer_min_visibility
+        parts.append(f"layer {w:g} thin of vis>={v:g}" if w > 0.0 else "poses as estimated")
     return " ".join(parts)
 
 

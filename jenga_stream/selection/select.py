@@ -37,6 +37,12 @@ box's thinnest extent is a "duplicate_pose" and never a pick, so the top k are k
 On val the picks of one brick overlap by 50 mm and more, those of two bricks by 20 mm
 at most (brick 71 mm thick). The first pick never changes.
 
+With gravity, every pose hypothesis is also given the translation it has at its layer's
+height (:mod:`jenga_stream.selection.layers`; ``layer_window``): its pose moved along its
+viewing ray to the median height of the well-seen poses within ``layer_window`` of the
+box's thinnest extent of it. It is the pose a pick is handed out with; the ranking runs
+on the poses as estimated, so which brick is picked does not depend on it.
+
 Steps:
     ``confidence``   pose confidence (PnP inlier ratio) >= ``min_pose_conf``
     ``vision``       visibility ratio >= ``eps_vis``                  -> "occluded"
@@ -64,7 +70,7 @@ from itertools import pairwise, product
 import numpy as np
 from numpy.typing import NDArray
 
-from jenga_stream.selection import filters
+from jenga_stream.selection import filters, layers
 from jenga_stream.selection.filters import ObjectBox
 
 F64 = NDArray[np.float64]
@@ -132,6 +138,13 @@ class SelectionConfig:
     # such check. On val (top-3, OpenVINO int8) one brick's two picks overlapped by 50-200
     # mm, two bricks' by at most 20 mm: 0.5 (35.5 mm for the brick) lies between
     duplicate_overlap: float = 0.5
+    # a pick's pose is moved along its ray to its layer's height: the median height of the
+    # hypotheses at least layer_min_visibility visible within this share of the box's
+    # thinnest extent of it (selection/layers.py); 0: the poses as estimated. Chosen on the
+    # two val splits (OpenVINO int8): ours top-1 +0.009 on each, clear of 0; a window of
+    # 0.7 mixes layers (docs/benchmark.md, "Layer heights")
+    layer_window: float = 0.5
+    layer_min_visibility: float = 0.8
     k: int = 1
 
     def __post_init__(self) -> None:
@@ -150,6 +163,13 @@ class SelectionConfig:
             raise ValueError(
                 f"duplicate_overlap is a share of the box's thinnest extent in [0, 1], "
                 f"got {self.duplicate_overlap}"
+            )
+        if not self.layer_window >= 0.0:
+            raise ValueError(f"layer_window must be >= 0, got {self.layer_window}")
+        if not 0.0 <= self.layer_min_visibility <= 1.0:
+            raise ValueError(
+                f"layer_min_visibility is a visibility ratio in [0, 1], "
+                f"got {self.layer_min_visibility}"
             )
         if self.min_inliers < 0:
             raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
@@ -180,6 +200,9 @@ class Selection:
     # (N,) for a "duplicate_pose", the candidate it is a second pose of (the survivor its
     # box sinks into); -1 for every other candidate. None: not computed
     duplicate_of: Index | None = None
+    # (N, 3) metres: each candidate's translation at its layer's height (selection/layers.py;
+    # the estimated one where that does not apply). The picks' poses take it. None: off
+    layer_translations: F64 | None = None
 
     @property
     def relaxed_to(self) -> float | None:
@@ -277,6 +300,7 @@ def select(
     # an isolated pose is a last resort: at each visibility threshold, first the
     # composition without it (nobody's neighbour, never the top), and only when that
     # leaves no survivor, with it
+    hypotheses_all = ok.copy()  # isolated poses included
     rounds = [(ok, hypothesis_reasons)]
     if cfg.isolation_m > 0.0:
         lone = filters.isolated(rot, t, box, posed, cfg.isolation_m) & ok
@@ -315,6 +339,12 @@ def select(
     picks = survivors[: cfg.k]
     for i in survivors[cfg.k :]:
         reasons[i] = NOT_TOP_K
+    layer_t = None
+    if cfg.layer_window > 0.0 and have_gravity:
+        seen = hypotheses_all & filters.vision(ratios, cfg.layer_min_visibility)
+        window = cfg.layer_window * float(box.extents.min())
+        layer_h = np.where(hypotheses_all, layers.layer_heights(h, seen, window), np.nan)
+        layer_t = layers.to_layer(t, np.asarray(up_cam), layer_h)
     return Selection(
         picks=picks.astype(np.int64),
         reasons=tuple(reasons),
@@ -326,6 +356,7 @@ def select(
         config=cfg,
         eps_vis_used=eps if "vision" in cfg.steps else None,
         duplicate_of=duplicate_of,
+        layer_translations=layer_t,
     )
 
 

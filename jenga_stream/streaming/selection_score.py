@@ -32,7 +32,7 @@ class SelectionScore:
     def update(self, result: FrameResult, truth: FrameTruth) -> None:
         picks = result.selection.picks
         gt = np.asarray(truth.cam_from_obj).reshape(-1, 4, 4)[np.asarray(truth.graspable, bool)]
-        est = result.poses.cam_from_obj[picks]
+        est = np.array([pk.cam_from_obj for pk in result.picks]).reshape(-1, 4, 4)  # as handed out
         e_adds, e_mssd = protocol_errors(
             self.model, est[:, :3, :3], est[:, :3, 3], gt[:, :3, :3], gt[:, :3, 3]
         )

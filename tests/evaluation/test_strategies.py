@@ -3,6 +3,7 @@
 from dataclasses import replace
 
 import numpy as np
+import pytest
 from helpers import DIAMETER, random_truth
 
 from jenga_stream.evaluation.predictions import Candidates
@@ -10,6 +11,7 @@ from jenga_stream.evaluation.strategies import (
     STRATEGIES,
     Context,
     accepted_poses,
+    indices,
     on_accepted_poses,
     strategies_for,
 )
@@ -75,9 +77,9 @@ def test_a_given_selection_is_ours_and_the_baselines_stay_the_same() -> None:
     c = _misfit(c, [5], 0.5)  # outside the default's limit
     lenient = SelectionConfig(steps=("vision",), eps_vis=0.9, max_unexplained=1.0)
     # "ours" is the given config: vision at 0.9 leaves only row 5 (ratio 1.0)
-    assert strategies_for(lenient)["ours_top1"](c, ctx).tolist() == [5]
-    assert strategies_for(lenient)["ours_top3"](c, ctx).tolist() == [5]
-    assert 5 not in STRATEGIES["ours_top3"](c, ctx).tolist()
+    assert indices(strategies_for(lenient)["ours_top1"](c, ctx)).tolist() == [5]
+    assert indices(strategies_for(lenient)["ours_top3"](c, ctx)).tolist() == [5]
+    assert 5 not in indices(STRATEGIES["ours_top3"](c, ctx)).tolist()
     # every other row is the default's: the same reference rows for any selection
     for name in STRATEGIES:
         if not name.startswith("ours"):
@@ -142,5 +144,36 @@ def test_a_tier_by_a_missing_column_is_unavailable_and_a_tier_by_visibility_read
     c = Candidates(c.rotations, c.translations, c.scores, {**c.attrs, "visib_ratio": ratio})
     steps = ("confidence",)  # row 5 floats far above the others: no isolation rule here
     tiered = SelectionConfig(steps=steps, tier_m=1.0, isolation_m=0.0)
-    assert ours(c, ctx, cfg=tiered).tolist() == [0]
-    assert ours(c, ctx, cfg=replace(tiered, tier_m=0.0)).tolist() == [5]
+    assert ours(c, ctx, cfg=tiered).index.tolist() == [0]
+    assert ours(c, ctx, cfg=replace(tiered, tier_m=0.0)).index.tolist() == [5]
+
+
+def test_a_method_is_scored_at_the_poses_it_hands_out() -> None:
+    """Row 0 (graspable) is posed 0.4 d too far along its ray: picked as it is, it passes
+    no MSSD threshold under 0.4 d; handed out at its true translation (Posed), every
+    threshold. ``ours`` hands out its layer translations."""
+    from helpers import corner_model
+
+    from jenga_stream.evaluation.run import Evaluation
+    from jenga_stream.evaluation.strategies import Posed, ours
+
+    truth = random_truth(np.random.default_rng(3))
+    t = truth.translations.copy()
+    t[0] *= 1 + 0.4 * DIAMETER / np.linalg.norm(t[0])
+    c = Candidates(truth.rotations, t, np.linspace(1, 0.5, len(t)), {})
+    ev = Evaluation(
+        corner_model(),
+        strategies={
+            "as_is": lambda c, ctx: np.array([0]),
+            "posed": lambda c, ctx: Posed(np.array([0]), truth.translations[:1]),
+        },
+        oracle_pose={},
+    )
+    ev.update(truth, c)
+    scores = ev.compute(bootstrap=0)
+    assert scores["posed"].map == pytest.approx(1.0)
+    assert 0.0 < scores["as_is"].map < 0.5 and not any(scores["as_is"].precision_mssd[:7])
+    ctx = Context(truth, np.random.default_rng(0), DIAMETER, BOX)
+    cv = Candidates(c.rotations, c.translations, c.scores, {"visib_ratio": np.ones(len(t))})
+    got = ours(cv, ctx, k=3)
+    assert isinstance(got, Posed) and got.translations.shape == (len(got.index), 3)
