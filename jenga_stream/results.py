@@ -81,19 +81,15 @@ class FrameResult:
         return self.selection.heights
 
     def pick_pose(self, i: int) -> tuple[F64, float]:
-        """Candidate ``i``'s pose as a pick is given it, and its height: the estimated
-        pose moved along its ray to its layer's height (``Selection.layer_translations``;
-        the height scales with the distance), else the estimated one."""
+        """Candidate ``i``'s pose as a pick is given it, and its height: the pose on its
+        layer (``Selection.pick_poses``: moved along its ray, so the height scales with the
+        distance, and lying flat), else the estimated one."""
         s = self.selection
         pose, height = self.poses.cam_from_obj[i], float(s.heights[i])
-        if s.layer_translations is None:
+        if s.pick_poses is None:
             return pose, height
-        t, t_layer = pose[:3, 3], s.layer_translations[i]
-        if np.array_equal(t, t_layer):
-            return pose, height
-        moved = pose.copy()
-        moved[:3, 3] = t_layer
-        return moved, height * float(np.linalg.norm(t_layer) / np.linalg.norm(t))
+        t, moved = pose[:3, 3], s.pick_poses[i]
+        return moved, height * float(np.linalg.norm(moved[:3, 3]) / np.linalg.norm(t))
 
     @property
     def picks(self) -> tuple[Pick, ...]:

@@ -48,16 +48,15 @@ def test_frame_result_holds_every_stage_consistently(pipeline, small_dataset) ->
     assert np.median(r.unexplained_px[has] / r.visible_px[has]) < 0.1
     for stage in ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total"):
         assert r.timings_ms[stage] >= 0
-    assert r.selection.layer_translations is not None
+    assert r.selection.pick_poses is not None
     for pick in r.picks:
         assert r.selection.reasons[pick.index] == ""
         assert pick.visib_ratio >= pipeline.selection.eps_vis
-        # handed out at its layer's height: the estimated rotation, on the estimated ray
+        # handed out on its layer: on the estimated ray, turned by at most the flat limit
         est = r.poses.cam_from_obj[pick.index]
-        np.testing.assert_array_equal(pick.cam_from_obj[:3, :3], est[:3, :3])
-        np.testing.assert_allclose(
-            pick.cam_from_obj[:3, 3], r.selection.layer_translations[pick.index]
-        )
+        np.testing.assert_array_equal(pick.cam_from_obj, r.selection.pick_poses[pick.index])
+        cos_turn = (np.trace(pick.cam_from_obj[:3, :3] @ est[:3, :3].T) - 1) / 2
+        assert cos_turn >= np.cos(np.radians(pipeline.selection.flat_tilt_deg)) - 1e-9
         ray = est[:3, 3] / np.linalg.norm(est[:3, 3])
         assert np.linalg.norm(np.cross(pick.cam_from_obj[:3, 3], ray)) < 1e-9
         assert pick.height_m == pytest.approx(pick.cam_from_obj[:3, 3] @ truth.up_cam)

@@ -100,14 +100,14 @@ def pick_outcome(
     c: Candidates, picks: NDArray[np.int64] | Posed, truth: ImageTruth, model: ErrorModel
 ) -> PickOutcome:
     """What the first of ``picks`` (indices into ``c``, best first; or a strategy's
-    :class:`Posed` picks, at their own translations) is, and its credit."""
+    :class:`Posed` picks, at their own poses) is, and its credit."""
     first = indices(picks)
     if len(first) == 0:
         return PickOutcome("none", 0.0)
     i = int(first[0])
     r, t = c.rotations[i : i + 1], c.translations[i : i + 1]
     if isinstance(picks, Posed):
-        t = picks.translations[:1]
+        r, t = picks.rotations[:1], picks.translations[:1]
     if len(truth.translations) == 0:
         return PickOutcome("stray", 0.0)
     e_mssd = errors.mssd(model, r, t, truth.rotations, truth.translations)[0]

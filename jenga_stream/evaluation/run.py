@@ -80,19 +80,17 @@ class Evaluation:
         rows = np.unique(np.concatenate([*plain, np.zeros(0, np.int64)]))
         q = np.flatnonzero(truth.graspable)
 
-        def errors(idx: Index, translations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        def errors(
+            rotations: np.ndarray, translations: np.ndarray
+        ) -> tuple[np.ndarray, np.ndarray]:
             return protocol_errors(
-                self.model,
-                c.rotations[idx],
-                translations,
-                truth.rotations[q],
-                truth.translations[q],
+                self.model, rotations, translations, truth.rotations[q], truth.translations[q]
             )
 
-        e_adds, e_mssd = errors(rows, c.translations[rows])
+        e_adds, e_mssd = errors(c.rotations[rows], c.translations[rows])
         for name, v in chosen.items():
             if isinstance(v, Posed):
-                ea, em = errors(v.index, v.translations)
+                ea, em = errors(v.rotations, v.translations)
             else:
                 pos = np.searchsorted(rows, v)
                 ea, em = e_adds[pos], e_mssd[pos]

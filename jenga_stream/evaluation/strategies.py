@@ -2,8 +2,8 @@
 
 A strategy maps one image's :class:`Candidates` to the indices it selects, best
 first (the order decides top-1 success), or to :class:`Posed` when it hands its picks
-out with poses of its own (``ours``: each pick at its layer's height); :func:`indices`
-reads either. Strategies that need an attribute the predictions file lacks raise
+out with poses of its own (``ours``: each pick on its layer); :func:`indices` reads
+either. Strategies that need an attribute the predictions file lacks raise
 :class:`Unavailable`.
 
 Heights: the ``height_mm`` column when present; otherwise ``up_cam . t`` with
@@ -64,9 +64,10 @@ class Context:
 
 @dataclass(frozen=True)
 class Posed:
-    """Picks with the translations the method gives them (the rotations are the rows')."""
+    """Picks with the poses the method hands them out with."""
 
     index: Index
+    rotations: NDArray[np.float64]  # (len(index), 3, 3)
     translations: NDArray[np.float64]  # (len(index), 3) metres
 
 
@@ -156,7 +157,7 @@ def on_accepted_poses(strategy: Strategy) -> Strategy:
         keep = accepted_poses(c)
         chosen = strategy(c.take(keep), ctx)
         if isinstance(chosen, Posed):
-            return Posed(keep[chosen.index], chosen.translations)
+            return Posed(keep[chosen.index], chosen.rotations, chosen.translations)
         return keep[chosen]
 
     run.__name__ = getattr(strategy, "__name__", "strategy")
@@ -192,10 +193,10 @@ def vision_only(c: Candidates, ctx: Context, *, eps_vis: float = EPS_VIS) -> Ind
 
 def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None = None) -> Posed:
     """The pipeline's selection (default composition unless ``cfg``), top-k, each pick
-    with the translation the pipeline hands it out with (its layer's height)."""
+    with the pose the pipeline hands it out with (on its layer)."""
     cfg = replace(cfg or SelectionConfig(), k=k)
     if len(c) == 0:
-        return Posed(np.zeros(0, np.int64), np.zeros((0, 3)))
+        return Posed(np.zeros(0, np.int64), np.zeros((0, 3, 3)), np.zeros((0, 3)))
     up = up_vector(c, ctx)
     if up is None and any(s in ("top_layer", "structural", "height_topk") for s in cfg.steps):
         raise Unavailable("needs gravity: up_x/up_y/up_z columns or the dataset's IMU")
@@ -219,8 +220,10 @@ def ours(c: Candidates, ctx: Context, *, k: int = 1, cfg: SelectionConfig | None
         heights=h,
         scores=c.scores,
     )
-    moved = c.translations if sel.layer_translations is None else sel.layer_translations
-    return Posed(sel.picks, moved[sel.picks])
+    if sel.pick_poses is None:
+        return Posed(sel.picks, c.rotations[sel.picks], c.translations[sel.picks])
+    on_layer = sel.pick_poses[sel.picks]
+    return Posed(sel.picks, on_layer[:, :3, :3], on_layer[:, :3, 3])
 
 
 def associated_gt(c: Candidates, ctx: Context) -> Index:

@@ -1,4 +1,5 @@
-"""A pose moved along its viewing ray to its layer's height: the pose a pick is given.
+"""A pose put on its layer: moved along its viewing ray to the layer's height and turned
+to lie flat. The pose a pick is given.
 
 A brick's pose from its surface codes is good to a couple of millimetres across the
 viewing ray and to about 1% along it: the error of a pick's pose is mostly its distance
@@ -7,7 +8,8 @@ The bricks of one layer lie at one height along gravity, and the layer's well-se
 bricks give that height: the median height of the pose hypotheses at least
 ``min_visibility`` visible within ``window_m`` of the pose (taken twice: around the
 pose's own height, then around that median). The pose is scaled along its ray until its
-height is the layer's; its image position and rotation stay as they were.
+height is the layer's; its image position stays as it was. Its rotation is turned to lie
+flat (:func:`lie_flat`) when it is tilted by less than a limit.
 
 Heights are ``up_cam . t`` (relative to the camera, larger = higher). A pose is left as
 it is when its layer has no other well-seen pose, when its ray meets the layer at less
@@ -69,4 +71,35 @@ def to_layer(translations: np.ndarray, up_cam: np.ndarray, layer: np.ndarray) ->
     move = np.isfinite(scale) & steep & (np.abs(scale - 1.0) <= MAX_SCALE)
     out = t.copy()
     out[move] *= scale[move, None]
+    return out
+
+
+def lie_flat(rotations: np.ndarray, up_cam: np.ndarray, max_tilt_rad: float) -> F64:
+    """(N, 3, 3) the rotations turned, by the least rotation, so that the box axis nearest
+    to gravity lies along it, where that axis is less than ``max_tilt_rad`` off: a brick
+    in a stack lies flat on its layer, and a pose tilted by a few degrees is a flat
+    brick's rotation error (on val 2.6 degrees at the median, 7 at the 90th percentile,
+    for picks on bricks whose true tilt is under 1 degree). Its yaw about gravity stays."""
+    r = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
+    up = np.asarray(up_cam, dtype=np.float64)
+    up = up / np.linalg.norm(up)
+    out = r.copy()
+    along = np.einsum("nia,i->na", r, up)  # each box axis (a column) along gravity
+    finite = np.isfinite(along).all(axis=1)
+    a = np.argmax(np.abs(np.where(finite[:, None], along, 0.0)), axis=1)
+    idx = np.arange(len(r))
+    cos = np.abs(along[idx, a])
+    axis = r[idx, :, a] * np.sign(along[idx, a])[:, None]  # the box axis, pointed up
+    k = np.cross(axis, up)
+    sin = np.linalg.norm(k, axis=1)
+    turn = finite & (sin > 1e-12) & (np.arctan2(sin, cos) < max_tilt_rad)
+    if not turn.any():
+        return out
+    k = k[turn] / sin[turn, None]
+    s, c = sin[turn], cos[turn]
+    cross = np.zeros((len(k), 3, 3))  # [k]x
+    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    cross -= cross.transpose(0, 2, 1)
+    rodrigues = np.eye(3) + s[:, None, None] * cross + (1 - c)[:, None, None] * (cross @ cross)
+    out[turn] = rodrigues @ r[turn]
     return out

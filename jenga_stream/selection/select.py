@@ -37,11 +37,12 @@ box's thinnest extent is a "duplicate_pose" and never a pick, so the top k are k
 On val the picks of one brick overlap by 50 mm and more, those of two bricks by 20 mm
 at most (brick 71 mm thick). The first pick never changes.
 
-With gravity, every pose hypothesis is also given the translation it has at its layer's
-height (:mod:`jenga_stream.selection.layers`; ``layer_window``): its pose moved along its
-viewing ray to the median height of the well-seen poses within ``layer_window`` of the
-box's thinnest extent of it. It is the pose a pick is handed out with; the ranking runs
-on the poses as estimated, so which brick is picked does not depend on it.
+With gravity, every pose hypothesis is also given its pose on its layer
+(:mod:`jenga_stream.selection.layers`): moved along its viewing ray to the median height
+of the well-seen poses within ``layer_window`` of the box's thinnest extent of it, and,
+when it is tilted by less than ``flat_tilt_deg``, turned to lie flat. It is the pose a
+pick is handed out with; the ranking runs on the poses as estimated, so which brick is
+picked does not depend on it.
 
 Steps:
     ``confidence``   pose confidence (PnP inlier ratio) >= ``min_pose_conf``
@@ -145,6 +146,11 @@ class SelectionConfig:
     # 0.7 mixes layers (docs/benchmark.md, "Layer heights")
     layer_window: float = 0.5
     layer_min_visibility: float = 0.8
+    # a pick's pose tilted by less than this (degrees) from lying flat (a box axis along
+    # gravity) is handed out lying flat; 0: its rotation as estimated. Chosen on val
+    # (OpenVINO int8, with the layer heights): 6 / 10 / 15 / 20 degrees +0.009 / +0.014 /
+    # +0.016 / +0.017; 15 keeps clear of the bricks lying across a stack (20-70 degrees)
+    flat_tilt_deg: float = 15.0
     k: int = 1
 
     def __post_init__(self) -> None:
@@ -164,6 +170,8 @@ class SelectionConfig:
                 f"duplicate_overlap is a share of the box's thinnest extent in [0, 1], "
                 f"got {self.duplicate_overlap}"
             )
+        if not 0.0 <= self.flat_tilt_deg < 90.0:
+            raise ValueError(f"flat_tilt_deg must be in [0, 90) degrees, got {self.flat_tilt_deg}")
         if not self.layer_window >= 0.0:
             raise ValueError(f"layer_window must be >= 0, got {self.layer_window}")
         if not 0.0 <= self.layer_min_visibility <= 1.0:
@@ -200,9 +208,10 @@ class Selection:
     # (N,) for a "duplicate_pose", the candidate it is a second pose of (the survivor its
     # box sinks into); -1 for every other candidate. None: not computed
     duplicate_of: Index | None = None
-    # (N, 3) metres: each candidate's translation at its layer's height (selection/layers.py;
-    # the estimated one where that does not apply). The picks' poses take it. None: off
-    layer_translations: F64 | None = None
+    # (N, 4, 4) metres: each candidate's pose on its layer (selection/layers.py: at the
+    # layer's height, lying flat; the estimated pose where that does not apply), the pose a
+    # pick is handed out with. None: both off, or no gravity
+    pick_poses: F64 | None = None
 
     @property
     def relaxed_to(self) -> float | None:
@@ -339,12 +348,9 @@ def select(
     picks = survivors[: cfg.k]
     for i in survivors[cfg.k :]:
         reasons[i] = NOT_TOP_K
-    layer_t = None
-    if cfg.layer_window > 0.0 and have_gravity:
-        seen = hypotheses_all & filters.vision(ratios, cfg.layer_min_visibility)
-        window = cfg.layer_window * float(box.extents.min())
-        layer_h = np.where(hypotheses_all, layers.layer_heights(h, seen, window), np.nan)
-        layer_t = layers.to_layer(t, np.asarray(up_cam), layer_h)
+    pick_poses = None
+    if have_gravity and (cfg.layer_window > 0.0 or cfg.flat_tilt_deg > 0.0):
+        pick_poses = _on_layers(cfg, rot, t, h, ratios, np.asarray(up_cam), box, hypotheses_all)
     return Selection(
         picks=picks.astype(np.int64),
         reasons=tuple(reasons),
@@ -356,8 +362,32 @@ def select(
         config=cfg,
         eps_vis_used=eps if "vision" in cfg.steps else None,
         duplicate_of=duplicate_of,
-        layer_translations=layer_t,
+        pick_poses=pick_poses,
     )
+
+
+def _on_layers(
+    cfg: SelectionConfig,
+    rot: F64,
+    t: F64,
+    h: F64,
+    ratios: np.ndarray,
+    up_cam: np.ndarray,
+    box: ObjectBox,
+    hypotheses: NDArray[np.bool_],
+) -> F64:
+    """(N, 4, 4) the pose hypotheses on their layers (the others as estimated)."""
+    out = np.zeros((len(t), 4, 4))
+    out[:, :3, :3], out[:, :3, 3], out[:, 3, 3] = rot, t, 1.0
+    if cfg.layer_window > 0.0:
+        seen = hypotheses & filters.vision(ratios, cfg.layer_min_visibility)
+        window = cfg.layer_window * float(box.extents.min())
+        layer_h = np.where(hypotheses, layers.layer_heights(h, seen, window), np.nan)
+        out[:, :3, 3] = layers.to_layer(t, up_cam, layer_h)
+    if cfg.flat_tilt_deg > 0.0 and hypotheses.any():
+        flat = layers.lie_flat(rot[hypotheses], up_cam, float(np.radians(cfg.flat_tilt_deg)))
+        out[hypotheses, :3, :3] = flat
+    return out
 
 
 def _fixed_masks(

@@ -151,7 +151,7 @@ def test_a_tier_by_a_missing_column_is_unavailable_and_a_tier_by_visibility_read
 def test_a_method_is_scored_at_the_poses_it_hands_out() -> None:
     """Row 0 (graspable) is posed 0.4 d too far along its ray: picked as it is, it passes
     no MSSD threshold under 0.4 d; handed out at its true translation (Posed), every
-    threshold. ``ours`` hands out its layer translations."""
+    threshold. ``ours`` hands out its poses on their layers."""
     from helpers import corner_model
 
     from jenga_stream.evaluation.run import Evaluation
@@ -165,7 +165,9 @@ def test_a_method_is_scored_at_the_poses_it_hands_out() -> None:
         corner_model(),
         strategies={
             "as_is": lambda c, ctx: np.array([0]),
-            "posed": lambda c, ctx: Posed(np.array([0]), truth.translations[:1]),
+            "posed": lambda c, ctx: Posed(
+                np.array([0]), truth.rotations[:1], truth.translations[:1]
+            ),
         },
         oracle_pose={},
     )
@@ -177,3 +179,4 @@ def test_a_method_is_scored_at_the_poses_it_hands_out() -> None:
     cv = Candidates(c.rotations, c.translations, c.scores, {"visib_ratio": np.ones(len(t))})
     got = ours(cv, ctx, k=3)
     assert isinstance(got, Posed) and got.translations.shape == (len(got.index), 3)
+    assert got.rotations.shape == (len(got.index), 3, 3)

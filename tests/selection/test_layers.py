@@ -52,17 +52,60 @@ def test_the_pick_is_handed_out_at_its_layer_height_and_the_ranking_is_unchanged
         noisy[:, :3, :3], noisy[:, :3, 3], ratios, up, BOX, SelectionConfig(layer_window=0)
     )
     assert sel.picks.tolist() == off.picks.tolist() == [best]
-    assert off.layer_translations is None
-    assert sel.layer_translations is not None
+    assert (
+        select(
+            noisy[:, :3, :3],
+            noisy[:, :3, 3],
+            ratios,
+            up,
+            BOX,
+            SelectionConfig(layer_window=0, flat_tilt_deg=0),
+        ).pick_poses
+        is None
+    )
+    assert off.pick_poses is not None and sel.pick_poses is not None
+    np.testing.assert_array_equal(off.pick_poses[:, :3, 3], noisy[:, :3, 3])  # flat alone
+    moved = sel.pick_poses[:, :3, 3]
     true_h, raw_h = est[best, :3, 3] @ up, noisy[best, :3, 3] @ up
-    new_h = sel.layer_translations[best] @ up
+    new_h = moved[best] @ up
     assert abs(new_h - true_h) < 1e-9 < abs(raw_h - true_h)  # the exact top layer's height
-    err = np.linalg.norm(sel.layer_translations[best] - est[best, :3, 3])
+    err = np.linalg.norm(moved[best] - est[best, :3, 3])
     assert err < 1e-9 < np.linalg.norm(noisy[best, :3, 3] - est[best, :3, 3])
     # the hidden lower layer (ratio 0.3) gives no layer height: its poses stay
-    np.testing.assert_array_equal(sel.layer_translations[:9], noisy[:9, :3, 3])
+    np.testing.assert_array_equal(moved[:9], noisy[:9, :3, 3])
     # without gravity, no layer
     blind = select(noisy[:, :3, :3], noisy[:, :3, 3], ratios, None, BOX, cfg)
-    assert blind.layer_translations is None
+    assert blind.pick_poses is None
     with pytest.raises(ValueError, match="layer_min_visibility"):
         SelectionConfig(layer_min_visibility=1.5)
+    with pytest.raises(ValueError, match="flat_tilt_deg"):
+        SelectionConfig(flat_tilt_deg=90.0)
+
+
+def test_a_pose_tilted_by_a_few_degrees_is_handed_out_lying_flat() -> None:
+    from jenga_stream.geometry import axis_angle
+
+    est, ratios, up = _scene()
+    best = 11
+    flat = est[best, :3, :3].copy()
+    tilted = est.copy()
+    tilted[best, :3, :3] = axis_angle([1.0, 0.4, 0.2], np.radians(8.0)) @ flat
+    tilted[12, :3, :3] = axis_angle([0.2, 1.0, 0.0], np.radians(25.0)) @ est[12, :3, :3]
+    cfg = SelectionConfig(steps=("vision", "structural"))
+    sel = select(tilted[:, :3, :3], tilted[:, :3, 3], ratios, up, BOX, cfg)
+    assert sel.pick_poses is not None  # every pose hypothesis has its pose on its layer
+    got = sel.pick_poses[best, :3, :3]
+    # flat again: the same axis along gravity as the true pose, a proper rotation, the
+    # least turn (the yaw about gravity kept)
+    np.testing.assert_allclose(got[:, 2] @ up, flat[:, 2] @ up, atol=1e-9)
+    np.testing.assert_allclose(got.T @ got, np.eye(3), atol=1e-9)
+    turn = np.degrees(np.arccos(np.clip((np.trace(got @ tilted[best, :3, :3].T) - 1) / 2, -1, 1)))
+    tilt = np.degrees(np.arccos(abs(tilted[best, :3, 2] @ up)))  # 8 degrees in part yaw
+    assert 1.0 < tilt < 8.0 and turn == pytest.approx(tilt, abs=1e-6)
+    # 25 degrees is a brick lying across, not an error: kept as estimated
+    np.testing.assert_allclose(sel.pick_poses[12, :3, :3], tilted[12, :3, :3])
+    kept = select(
+        tilted[:, :3, :3], tilted[:, :3, 3], ratios, up, BOX, SelectionConfig(flat_tilt_deg=0)
+    )
+    assert kept.pick_poses is not None
+    np.testing.assert_array_equal(kept.pick_poses[best, :3, :3], tilted[best, :3, :3])
