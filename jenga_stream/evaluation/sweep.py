@@ -179,7 +179,10 @@ def label(cfg: SelectionConfig) -> str:
         SelectionConfig.layer_min_visibility,
     ):
         w, v = cfg.layer_window, cfg.layer_min_visibility
-        parts.append(f"layer {w:g} thin of vis>={v:g}" if w > 0.0 else "poses as estimated")
+        parts.append(f"layer {w:g} thin of vis>={v:g}" if w > 0.0 else "heights as estimated")
+    if cfg.flat_tilt_deg != SelectionConfig.flat_tilt_deg:
+        f = cfg.flat_tilt_deg
+        parts.append(f"flat under {f:g} deg" if f > 0.0 else "tilts as estimated")
     return " ".join(parts)
 
 

@@ -141,9 +141,9 @@ class SelectionConfig:
     duplicate_overlap: float = 0.5
     # a pick's pose is moved along its ray to its layer's height: the median height of the
     # hypotheses at least layer_min_visibility visible within this share of the box's
-    # thinnest extent of it (selection/layers.py); 0: the poses as estimated. Chosen on the
+    # thinnest extent of it (selection/layers.py); 0: the estimated translations. Chosen on the
     # two val splits (OpenVINO int8): ours top-1 +0.009 on each, clear of 0; a window of
-    # 0.7 mixes layers (docs/benchmark.md, "Layer heights")
+    # 0.7 mixes layers (docs/benchmark.md, "Picks on their layer")
     layer_window: float = 0.5
     layer_min_visibility: float = 0.8
     # a pick's pose tilted by less than this (degrees) from lying flat (a box axis along
