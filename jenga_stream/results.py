@@ -89,7 +89,9 @@ class FrameResult:
         if s.pick_poses is None:
             return pose, height
         t, moved = pose[:3, 3], s.pick_poses[i]
-        return moved, height * float(np.linalg.norm(moved[:3, 3]) / np.linalg.norm(t))
+        dist = float(np.linalg.norm(t))
+        scale = float(np.linalg.norm(moved[:3, 3])) / dist if dist > 0.0 else 1.0
+        return moved, height * scale
 
     @property
     def picks(self) -> tuple[Pick, ...]:

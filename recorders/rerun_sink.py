@@ -428,7 +428,7 @@ class RerunSink:
                 class_ids=classes[ok],
             ),
         )
-        self._log_picks(result, centres, rot, ok, rank)
+        self._log_picks(result, world)
         if frame.truth is not None:
             self._log_truth(frame.truth, world)
         else:
@@ -454,36 +454,26 @@ class RerunSink:
             ),
         )
 
-    def _log_picks(
-        self,
-        result: FrameResult,
-        centres: F64,
-        rot: F64,
-        ok: NDArray[np.int64],
-        rank: Mapping[int, int],
-    ) -> None:
-        """An arrow straight down onto each pick's top face, labelled by rank (and the
-        brick's track identity when the runner tracks)."""
-        rows = sorted((rank[int(i)], j, int(i)) for j, i in enumerate(ok) if int(i) in rank)
-        at = [j for _, j, _ in rows]
-        top = np.abs(rot[at, 2, :]) @ self._half  # half-height of each pick along z
-        tips = centres[at] + np.outer(top, [0.0, 0.0, 1.0])
-        tracks = result.track_ids
+    def _log_picks(self, result: FrameResult, world: WorldFrame) -> None:
+        """An arrow straight down onto each pick's top face, at the pose the pick is handed
+        out with (on its layer), labelled by rank, height (and the brick's track identity
+        when the runner tracks)."""
+        picks = result.picks
+        poses = np.array([pk.cam_from_obj for pk in picks]).reshape(-1, 4, 4)
+        centres, rot = world.to_world(poses)
+        top = np.abs(rot[:, 2, :]) @ self._half  # half-height of each pick along z
+        tips = centres + np.outer(top, [0.0, 0.0, 1.0])
         self.rec.log(
             PICKS,
             rr.Arrows3D(
                 origins=tips + [0.0, 0.0, PICK_ARROW_M],
-                vectors=np.tile([0.0, 0.0, -PICK_ARROW_M], (len(rows), 1)),
-                colors=[fate_colour("")] * len(rows),
+                vectors=np.tile([0.0, 0.0, -PICK_ARROW_M], (len(picks), 1)),
+                colors=[fate_colour("")] * len(picks),
                 labels=[
                     pick_label(
-                        r,
-                        i,
-                        float(result.heights[i]),
-                        -1 if tracks is None else int(tracks[i]),
-                        result.selection.relaxed_to,
+                        pk.rank, pk.index, pk.height_m, pk.track_id, result.selection.relaxed_to
                     )
-                    for r, _, i in rows
+                    for pk in picks
                 ],
                 radii=0.004,
             ),

@@ -48,7 +48,7 @@ def test_frame_result_holds_every_stage_consistently(pipeline, small_dataset) ->
     assert np.median(r.unexplained_px[has] / r.visible_px[has]) < 0.1
     for stage in ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total"):
         assert r.timings_ms[stage] >= 0
-    assert r.selection.pick_poses is not None
+    assert r.selection.pick_poses is not None and len(r.picks) >= 1
     for pick in r.picks:
         assert r.selection.reasons[pick.index] == ""
         assert pick.visib_ratio >= pipeline.selection.eps_vis

@@ -270,7 +270,10 @@ def strategies_for(cfg: SelectionConfig) -> dict[str, Strategy]:
 
 
 def oracle_pose_for(cfg: SelectionConfig) -> dict[str, Strategy]:
-    return {"oracle_pose_top1": partial(ours, k=1, cfg=cfg)}
+    """``ours`` top-1 on the GT poses, scored at them: no layer height or flattening (the
+    IMU's own misalignment would tilt an exact pose by a fraction of a degree)."""
+    exact = replace(cfg, layer_window=0.0, flat_tilt_deg=0.0)
+    return {"oracle_pose_top1": partial(ours, k=1, cfg=exact)}
 
 
 #: the methods with the pipeline's default selection

@@ -11,11 +11,12 @@ pose's own height, then around that median). The pose is scaled along its ray un
 height is the layer's; its image position stays as it was. Its rotation is turned to lie
 flat (:func:`lie_flat`) when it is tilted by less than a limit.
 
-Heights are ``up_cam . t`` (relative to the camera, larger = higher). A pose is left as
-it is when its layer has no other well-seen pose, when its ray meets the layer at less
-than asin(``MIN_RAY_SINE``) (there a move along the ray barely changes the height, and
-the scale would blow up), or when the move would change its distance by more than
-``MAX_SCALE`` (a pose that far off belongs to no layer).
+Heights are ``up_cam . t`` (relative to the camera, larger = higher). A pose's own
+height always counts in its layer (so a poorly seen pose beside one well-seen pose moves
+halfway to it). A pose is left as it is when its layer has no other well-seen pose,
+when its ray meets the layer at less than asin(``MIN_RAY_SINE``) (there a move along the
+ray barely changes the height, and the scale would blow up), or when the move would
+change its distance by more than ``MAX_SCALE`` (a pose that far off belongs to no layer).
 """
 
 from __future__ import annotations
@@ -58,12 +59,12 @@ def layer_heights(heights: np.ndarray, pool: np.ndarray, window_m: float) -> F64
     return np.asarray(np.where(finite, out, np.nan), dtype=np.float64)
 
 
-def to_layer(translations: np.ndarray, up_cam: np.ndarray, layer: np.ndarray) -> F64:
-    """(N, 3) the translations scaled along their rays to the heights ``layer`` (NaN: left
-    as they are), each within the module's gates."""
+def to_layer(translations: np.ndarray, heights: np.ndarray, layer: np.ndarray) -> F64:
+    """(N, 3) the translations scaled along their rays from their ``heights`` (``up_cam .
+    t`` with a unit ``up_cam``, the values the layers were found in) to the heights
+    ``layer`` (NaN: left as they are), each within the module's gates."""
     t = np.asarray(translations, dtype=np.float64).reshape(-1, 3)
-    up = np.asarray(up_cam, dtype=np.float64)
-    h = t @ up
+    h = np.asarray(heights, dtype=np.float64).reshape(-1)
     dist = np.linalg.norm(t, axis=1)
     with np.errstate(divide="ignore", invalid="ignore"):
         scale = np.asarray(layer, dtype=np.float64) / h

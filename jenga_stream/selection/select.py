@@ -212,6 +212,8 @@ class Selection:
     # layer's height, lying flat; the estimated pose where that does not apply), the pose a
     # pick is handed out with. None: both off, or no gravity
     pick_poses: F64 | None = None
+    # the object's box the rules measured with (the tracker's duplicate check); None: unknown
+    box: ObjectBox | None = field(default=None, repr=False, compare=False)
 
     @property
     def relaxed_to(self) -> float | None:
@@ -363,6 +365,7 @@ def select(
         eps_vis_used=eps if "vision" in cfg.steps else None,
         duplicate_of=duplicate_of,
         pick_poses=pick_poses,
+        box=box,
     )
 
 
@@ -383,7 +386,7 @@ def _on_layers(
         seen = hypotheses & filters.vision(ratios, cfg.layer_min_visibility)
         window = cfg.layer_window * float(box.extents.min())
         layer_h = np.where(hypotheses, layers.layer_heights(h, seen, window), np.nan)
-        out[:, :3, 3] = layers.to_layer(t, up_cam, layer_h)
+        out[:, :3, 3] = layers.to_layer(t, h, layer_h)
     if cfg.flat_tilt_deg > 0.0 and hypotheses.any():
         flat = layers.lie_flat(rot[hypotheses], up_cam, float(np.radians(cfg.flat_tilt_deg)))
         out[hypotheses, :3, :3] = flat

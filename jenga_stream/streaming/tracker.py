@@ -45,6 +45,7 @@ from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
 from jenga_stream.results import FrameResult
+from jenga_stream.selection import filters
 from jenga_stream.selection.select import (
     DUPLICATE,
     NOT_A_HYPOTHESIS,
@@ -179,23 +180,41 @@ class PickTracker:
         if not value[j] >= value[ref] - margin:
             return result
         k = len(sel.picks)
-        # a twin takes its brick's place: the new first pick becomes its duplicate
-        order = [j, *[int(i) for i in sel.picks if i != j and not (twin and i == best)]][:k]
         reasons = list(sel.reasons)
         for i in sel.picks:
             reasons[int(i)] = NOT_TOP_K
+        # the kept pose first; a pick that is a second pose of it (a twin's brick, or a
+        # pose below the cut that no duplicate check saw) or of another pick goes
+        order, of = self._one_pick_a_brick(result, [j, *[int(i) for i in sel.picks if i != j]])
+        order = order[:k]
+        if of is not None:
+            for i in np.flatnonzero((of >= 0) & (of != np.asarray(sel.duplicate_of))):
+                reasons[int(i)] = DUPLICATE
         for i in order:
             reasons[i] = PICKED
-        if twin and of is not None:
-            of = of.copy()
-            of[of == best] = j
-            of[[j, best]] = -1, j
-            reasons[best] = DUPLICATE
         self.stats.kept += 1
         self.stats.kept_below_cut += int(below_cut)
         picks = np.array(order, np.int64)
         kept = replace(sel, picks=picks, reasons=tuple(reasons), duplicate_of=of)
         return replace(result, selection=kept)
+
+    @staticmethod
+    def _one_pick_a_brick(result: FrameResult, cands: list[int]) -> tuple[list[int], I64 | None]:
+        """``cands`` (best first) without those whose box sinks into a better one's (the
+        selection's duplicate rule, ``filters.duplicates``), and the selection's
+        ``duplicate_of`` with them added (None when the selection has no such table)."""
+        sel = result.selection
+        of = None if sel.duplicate_of is None else sel.duplicate_of.copy()
+        if sel.box is None or sel.config.duplicate_overlap <= 0.0 or len(cands) < 2:
+            return cands, of
+        pose = result.poses.cam_from_obj[cands]
+        depth = sel.config.duplicate_overlap * float(sel.box.extents.min())
+        into = filters.duplicates(pose[:, :3, :3], pose[:, :3, 3], sel.box, depth)
+        if of is not None:
+            of[cands[0]] = -1
+            for pos in np.flatnonzero(into >= 0):
+                of[cands[pos]] = cands[int(into[pos])]
+        return [c for pos, c in enumerate(cands) if into[pos] < 0], of
 
     def _just_below_the_cut(self, result: FrameResult, j: int) -> bool:
         """Candidate ``j`` failed the vision filter only, by less than ``keep_below_cut``

@@ -10,6 +10,7 @@ from jenga_stream.evaluation.predictions import Candidates
 from jenga_stream.evaluation.strategies import (
     STRATEGIES,
     Context,
+    Posed,
     accepted_poses,
     indices,
     on_accepted_poses,
@@ -178,5 +179,37 @@ def test_a_method_is_scored_at_the_poses_it_hands_out() -> None:
     ctx = Context(truth, np.random.default_rng(0), DIAMETER, BOX)
     cv = Candidates(c.rotations, c.translations, c.scores, {"visib_ratio": np.ones(len(t))})
     got = ours(cv, ctx, k=3)
-    assert isinstance(got, Posed) and got.translations.shape == (len(got.index), 3)
-    assert got.rotations.shape == (len(got.index), 3, 3)
+    assert isinstance(got, Posed) and len(got.index) >= 1
+    # the poses on their layer, as the selection gives them
+    from jenga_stream.selection.select import select
+
+    sel = select(
+        c.rotations,
+        c.translations,
+        np.ones(len(t)),
+        truth.up_cam,
+        BOX,
+        replace(SelectionConfig(), k=3),
+    )
+    assert sel.pick_poses is not None and got.index.tolist() == sel.picks.tolist()
+    np.testing.assert_array_equal(got.rotations, sel.pick_poses[got.index, :3, :3])
+    np.testing.assert_array_equal(got.translations, sel.pick_poses[got.index, :3, 3])
+
+
+def test_the_oracle_pose_row_is_scored_at_the_exact_ground_truth() -> None:
+    """GT poses seen through an IMU 0.5 degrees off: ``ours`` would turn them flat to that
+    gravity; the oracle row keeps them as they are."""
+    from jenga_stream.evaluation.strategies import ORACLE_POSE, gt_candidates, ours
+    from jenga_stream.geometry import axis_angle
+
+    truth = random_truth(np.random.default_rng(5))
+    tilted_up = axis_angle([1.0, 0.0, 0.0], np.radians(0.5)) @ truth.up_cam
+    truth = replace(truth, up_cam=tilted_up)
+    gt = gt_candidates(truth)
+    ctx = Context(truth, np.random.default_rng(0), DIAMETER, BOX)
+    oracle = ORACLE_POSE["oracle_pose_top1"](gt, ctx)
+    assert isinstance(oracle, Posed) and len(oracle.index) == 1
+    np.testing.assert_array_equal(oracle.rotations, gt.rotations[oracle.index])
+    np.testing.assert_array_equal(oracle.translations, gt.translations[oracle.index])
+    turned = ours(gt, ctx, k=1)
+    assert not np.array_equal(turned.rotations, gt.rotations[turned.index])

@@ -286,6 +286,10 @@ def test_the_json_result_holds_the_frame_result(messages) -> None:
     assert [d["reason"] for d in dets] == list(REASONS)
     assert [d["pose_ok"] for d in dets] == [True, False, True]
     assert [d["duplicate_of"] for d in dets] == [-1, -1, -1]  # no duplicate table: none
+    sel = dataclasses.replace(want.selection, duplicate_of=np.array([2, -1, -1]))
+    twin = FrameRecord(camera_frame(0), gravity(0), dataclasses.replace(want, selection=sel), {})
+    rec_twin = mcap_sink.result_record(twin)
+    assert [d["duplicate_of"] for d in rec_twin["detections"]] == [2, -1, -1]
     assert [d["filters"] for d in dets] == [{"vision": v} for v in (False, False, True)]
     assert dets[1]["height_m"] is None and dets[1]["visib_ratio"] is None  # NaN -> null
     np.testing.assert_allclose(

@@ -27,7 +27,7 @@ def test_a_pose_moves_along_its_ray_to_the_layer_height_within_the_gates() -> No
     # steep rays but the second, which meets the layer at under 3 degrees
     t = np.array([[0.1, -0.5, 1.2], [0.3, 1.0, 1.1], [0.2, -0.5, 1.0], [0.1, -0.1, 1.0]])
     target = (t @ up) * np.array([1.02, 1.02, 1.3, np.nan])
-    moved = layers.to_layer(t, up, target)
+    moved = layers.to_layer(t, t @ up, target)
     assert moved[0] @ up == pytest.approx(target[0])
     np.testing.assert_allclose(moved[0] / moved[0, 2], t[0] / t[0, 2])  # same image point
     np.testing.assert_array_equal(moved[1:], t[1:])  # flat ray, a 30% move, no layer

@@ -233,6 +233,32 @@ def test_a_second_pose_of_the_first_pick_does_not_take_its_identity() -> None:
     assert tracker.stats.first_pick_changes == 0 and tracker.stats.kept == 1
 
 
+def test_a_pose_kept_below_the_cut_takes_the_place_of_its_second_pose() -> None:
+    """Two picks. Frame 2 sees the first pick's brick A just below the visibility cut and
+    a second pose of A, 8 mm aside, above it: the selection picks the second pose. The
+    tracker keeps A first; the second pose, a pose of the same brick, does not stay the
+    second pick: top-2 still names two bricks."""
+    wc = camera(0)
+    up = up_of(wc)
+    est = in_camera(wc, TOP)
+    est[1:, :3, 3] -= up * 0.03
+    cfg = SelectionConfig(steps=("vision",), eps_vis=0.9, k=2, tier_m=0.0)
+    tracker = PickTracker()
+    first = tracker(make_result(est, up, cfg=cfg))
+    assert int(first.selection.picks[0]) == 0
+    twin = est[:1].copy()
+    twin[0, :3, 3] += up * 0.004 + np.cross(up, [0.0, 0.0, 1.0]) * 0.008
+    ratios = np.append(np.full(9, 0.95), 0.95)
+    ratios[0] = 0.87
+    r = make_result(np.concatenate([est, twin]), up, ratios, cfg)
+    assert r.selection.picks[0] == 9 and r.selection.reasons[0] == "occluded"
+    sel = tracker(r).selection
+    assert sel.picks[0] == 0 and 9 not in sel.picks.tolist() and len(sel.picks) == 2
+    assert sel.reasons[9] == "duplicate_pose"
+    assert sel.duplicate_of is not None and sel.duplicate_of[9] == 0
+    assert sum(x == "" for x in sel.reasons) == 2
+
+
 def test_after_a_reset_the_same_bricks_get_new_identities() -> None:
     wc = camera(0)
     frames = [make_result(in_camera(wc, TOP), up_of(wc)) for _ in range(2)]
