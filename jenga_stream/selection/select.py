@@ -161,24 +161,11 @@ class SelectionConfig:
             raise ValueError("k and prefilter_k must be at least 1")
         if self.tier_key not in TIER_KEYS:
             raise ValueError(f"unknown tier_key {self.tier_key!r}; choose from {TIER_KEYS}")
-        if not self.tier_m >= 0.0:
-            raise ValueError(f"tier_m must be >= 0 metres, got {self.tier_m}")
-        if not self.isolation_m >= 0.0:
-            raise ValueError(f"isolation_m must be >= 0 metres, got {self.isolation_m}")
-        if not 0.0 <= self.duplicate_overlap <= 1.0:
-            raise ValueError(
-                f"duplicate_overlap is a share of the box's thinnest extent in [0, 1], "
-                f"got {self.duplicate_overlap}"
-            )
+        for name in ("tier_m", "isolation_m", "layer_window"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.flat_tilt_deg < 90.0:
             raise ValueError(f"flat_tilt_deg must be in [0, 90) degrees, got {self.flat_tilt_deg}")
-        if not self.layer_window >= 0.0:
-            raise ValueError(f"layer_window must be >= 0, got {self.layer_window}")
-        if not 0.0 <= self.layer_min_visibility <= 1.0:
-            raise ValueError(
-                f"layer_min_visibility is a visibility ratio in [0, 1], "
-                f"got {self.layer_min_visibility}"
-            )
         if self.min_inliers < 0:
             raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
         ladder = (self.eps_vis, *self.eps_vis_fallback)
@@ -187,7 +174,13 @@ class SelectionConfig:
                 f"eps_vis_fallback must descend below eps_vis {self.eps_vis}, "
                 f"got {self.eps_vis_fallback}"
             )
-        for name in ("max_contradicted", "max_unexplained"):
+        shares = (
+            "max_contradicted",
+            "max_unexplained",
+            "duplicate_overlap",
+            "layer_min_visibility",
+        )
+        for name in shares:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
@@ -311,7 +304,6 @@ def select(
     # an isolated pose is a last resort: at each visibility threshold, first the
     # composition without it (nobody's neighbour, never the top), and only when that
     # leaves no survivor, with it
-    hypotheses_all = ok.copy()  # isolated poses included
     rounds = [(ok, hypothesis_reasons)]
     if cfg.isolation_m > 0.0:
         lone = filters.isolated(rot, t, box, posed, cfg.isolation_m) & ok
@@ -339,20 +331,19 @@ def select(
         key = _tier_values(cfg.tier_key, ratios, scores, n_inliers, t)
         survivors = top_tier_first(survivors, h, key, cfg.tier_m)
     duplicate_of = np.full(n, -1, np.int64)
-    if cfg.duplicate_overlap > 0.0:
-        depth = cfg.duplicate_overlap * float(box.extents.min())
-        into = filters.duplicates(rot[survivors], t[survivors], box, depth)
-        twin = into >= 0
-        duplicate_of[survivors[twin]] = survivors[into[twin]]
-        for i in survivors[twin]:
-            reasons[i] = DUPLICATE
-        survivors = survivors[~twin]
+    into = second_poses(cfg, box, rot[survivors], t[survivors])
+    twin = into >= 0
+    duplicate_of[survivors[twin]] = survivors[into[twin]]
+    for i in survivors[twin]:
+        reasons[i] = DUPLICATE
+    survivors = survivors[~twin]
     picks = survivors[: cfg.k]
     for i in survivors[cfg.k :]:
         reasons[i] = NOT_TOP_K
     pick_poses = None
     if have_gravity and (cfg.layer_window > 0.0 or cfg.flat_tilt_deg > 0.0):
-        pick_poses = _on_layers(cfg, rot, t, h, ratios, np.asarray(up_cam), box, hypotheses_all)
+        # every hypothesis (isolated poses too): the tracker may hand out any of them
+        pick_poses = _on_layers(cfg, rot, t, h, ratios, np.asarray(up_cam), box, ok)
     return Selection(
         picks=picks.astype(np.int64),
         reasons=tuple(reasons),
@@ -367,6 +358,15 @@ def select(
         pick_poses=pick_poses,
         box=box,
     )
+
+
+def second_poses(cfg: SelectionConfig, box: ObjectBox, rot: np.ndarray, t: np.ndarray) -> Index:
+    """The duplicate rule over poses in rank order: for each, the position of the better
+    kept pose it is a second pose of (``filters.duplicates`` at ``duplicate_overlap`` of the
+    box's thinnest extent), -1 for a kept pose; all -1 when the rule is off."""
+    if cfg.duplicate_overlap <= 0.0:
+        return np.full(len(t), -1, np.int64)
+    return filters.duplicates(rot, t, box, cfg.duplicate_overlap * float(box.extents.min()))
 
 
 def _on_layers(

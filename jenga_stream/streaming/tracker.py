@@ -45,13 +45,13 @@ from numpy.typing import NDArray
 from scipy.optimize import linear_sum_assignment
 
 from jenga_stream.results import FrameResult
-from jenga_stream.selection import filters
 from jenga_stream.selection.select import (
     DUPLICATE,
     NOT_A_HYPOTHESIS,
     NOT_TOP_K,
     PICKED,
     REASONS,
+    second_poses,
 )
 
 F64 = NDArray[np.float64]
@@ -186,10 +186,10 @@ class PickTracker:
         # the kept pose first; a pick that is a second pose of it (a twin's brick, or a
         # pose below the cut that no duplicate check saw) or of another pick goes
         order, of = self._one_pick_a_brick(result, [j, *[int(i) for i in sel.picks if i != j]])
+        for i in set(sel.picks.tolist()) - set(order):
+            if of is not None and of[i] >= 0:
+                reasons[i] = DUPLICATE
         order = order[:k]
-        if of is not None:
-            for i in np.flatnonzero((of >= 0) & (of != np.asarray(sel.duplicate_of))):
-                reasons[int(i)] = DUPLICATE
         for i in order:
             reasons[i] = PICKED
         self.stats.kept += 1
@@ -205,11 +205,10 @@ class PickTracker:
         ``duplicate_of`` with them added (None when the selection has no such table)."""
         sel = result.selection
         of = None if sel.duplicate_of is None else sel.duplicate_of.copy()
-        if sel.box is None or sel.config.duplicate_overlap <= 0.0 or len(cands) < 2:
+        if sel.box is None or len(cands) < 2:
             return cands, of
         pose = result.poses.cam_from_obj[cands]
-        depth = sel.config.duplicate_overlap * float(sel.box.extents.min())
-        into = filters.duplicates(pose[:, :3, :3], pose[:, :3, 3], sel.box, depth)
+        into = second_poses(sel.config, sel.box, pose[:, :3, :3], pose[:, :3, 3])
         if of is not None:
             of[cands[0]] = -1
             for pos in np.flatnonzero(into >= 0):
