@@ -101,9 +101,10 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
             export(pose.model, b, height=size, width=size),
         ]
         if args.int8 and split is not None:
+            from jenga_stream.runtime.onnx_export import INT8_7BIT
             from jenga_stream.runtime.quantize import (
                 KEEP_HEAD,
-                REDUCE_RANGE,
+                SEVEN_BIT,
                 calibration_inputs,
                 quantize,
             )
@@ -122,26 +123,27 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
                 (a, det.weights_id, cal.detector, "detector"),
                 (b, pose.weights_id, cal.pose, "pose"),
             ):
-                q = quantize(
-                    fp32,
-                    q_out / graph_name(weights_id, "int8"),
-                    inputs,
-                    reduce_range=REDUCE_RANGE[role],
-                    keep_head=KEEP_HEAD[role],
-                )
-                q.with_suffix(".json").write_text(
-                    json.dumps(
-                        {
-                            "weights": weights_id,
-                            "calibration": {**record, "inputs": sum(len(x) for x in inputs)},
-                            "reduce_range": REDUCE_RANGE[role],
-                            "fp32_output_conv": KEEP_HEAD[role],
-                        },
-                        indent=1,
+                # (label, 7-bit weights, the CPUs it runs on)
+                variants = [("int8", False, "any" if not SEVEN_BIT[role] else "VNNI")]
+                if SEVEN_BIT[role]:
+                    variants.append((INT8_7BIT, True, "without VNNI"))
+                for label, seven_bit, cpus in variants:
+                    q = quantize(
+                        fp32,
+                        q_out / graph_name(weights_id, label),
+                        inputs,
+                        reduce_range=seven_bit,
+                        keep_head=KEEP_HEAD[role],
                     )
-                    + "\n"
-                )
-                written.append(q)
+                    meta = {
+                        "weights": weights_id,
+                        "calibration": {**record, "inputs": sum(len(x) for x in inputs)},
+                        "reduce_range": seven_bit,
+                        "cpus": cpus,
+                        "fp32_output_conv": KEEP_HEAD[role],
+                    }
+                    q.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")
+                    written.append(q)
     except OSError as exc:
         raise error(f"cannot write the graphs: {exc}") from None
     except ValueError as exc:  # no bricks to calibrate on

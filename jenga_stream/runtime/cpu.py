@@ -4,6 +4,11 @@ bf16 counts as native only where the CPU has bf16 instructions (AVX512-BF16 or A
 *and* oneDNN is allowed to use them: ``ONEDNN_MAX_CPU_ISA`` (oneDNN's documented cap, also
 spelled ``DNNL_MAX_CPU_ISA``) set below ``AVX512_CORE_BF16`` makes oneDNN emulate bf16 on
 such a machine as on an AVX2-only one, so it counts as not native.
+
+VNNI (AVX-VNNI, AVX512-VNNI, AMX-INT8) sums int8 products in 32 bits. Without it the
+u8 x s8 kernels pair products in 16-bit sums that can saturate, so a network whose int8
+graph suffers from that runs a 7-bit-weight graph there (runtime/quantize.py). The same
+oneDNN cap counts: capped below a VNNI ISA, the CPU is treated as one without it.
 """
 
 from __future__ import annotations
@@ -41,6 +46,12 @@ ONEDNN_ISAS = (
     "ALL",
 )
 BF16_ISA = ONEDNN_ISAS.index("AVX512_CORE_BF16")
+#: each VNNI flag and the oneDNN ISA that first uses it
+VNNI_ISAS = {
+    "avx_vnni": "AVX2_VNNI",
+    "avx512_vnni": "AVX512_CORE_VNNI",
+    "amx_int8": "AVX512_CORE_AMX",
+}
 #: torch.cpu's queries of the hardware (cpuinfo); either one means native bf16
 BF16_QUERIES = ("_is_avx512_bf16_supported", "_is_amx_tile_supported")
 
@@ -64,6 +75,11 @@ class CpuCapability:
             return "amx" if self.has("amx_bf16") else "avx512-bf16"
         return "avx512" if self.has("avx512f") and self._isa_allows("AVX512_CORE") else "avx2"
 
+    @property
+    def vnni(self) -> bool:
+        """int8 dot products in 32-bit sums, as the oneDNN cap allows."""
+        return any(self.has(f) and self._isa_allows(isa) for f, isa in VNNI_ISAS.items())
+
     def _isa_allows(self, isa: str) -> bool:
         return onednn_cap_allows(self.onednn_max_isa, isa)
 
@@ -71,10 +87,11 @@ class CpuCapability:
         cap = f", ONEDNN_MAX_CPU_ISA={self.onednn_max_isa}" if self.onednn_max_isa else ""
         flags = " ".join(self.flags) or "none of " + " ".join(FLAGS)
         bf16 = "native" if self.native_bf16 else "emulated"
-        return f"{self.model} ({self.cores} cores; {flags}; bf16 {bf16}{cap})"
+        vnni = "int8 VNNI" if self.vnni else "int8 without VNNI"
+        return f"{self.model} ({self.cores} cores; {flags}; bf16 {bf16}; {vnni}{cap})"
 
     def to_dict(self) -> dict[str, Any]:
-        return {**asdict(self), "kind": self.kind}
+        return {**asdict(self), "kind": self.kind, "vnni": self.vnni}
 
 
 def onednn_cap_allows(cap: str | None, isa: str) -> bool:

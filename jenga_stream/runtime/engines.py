@@ -4,7 +4,8 @@ backend and precision of the runtime choice (choice.py).
 torch engines wrap the eager fp32 module or the bf16 fast variant each network defines
 (detector/infer.py, pose/infer.py); the ONNX Runtime and OpenVINO engines run the graph
 exported from the same weights (onnx_export.py): fp32 from the cache (exported there at
-first use), int8 as shipped beside the weights (quantize.py).
+first use), int8 as shipped beside the weights (quantize.py), with 7-bit weights on a CPU
+without VNNI where the network has such a graph.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ import numpy as np
 from torch import nn
 
 from jenga_stream.runtime.choice import Runtime, RuntimeChoiceError
-from jenga_stream.runtime.onnx_export import cache_dir, export, graph_name
+from jenga_stream.runtime.onnx_export import INT8_7BIT, cache_dir, export, graph_name
 
 WEIGHTS_DIR = Path(__file__).resolve().parent.parent / "weights"
 
@@ -156,12 +157,16 @@ class RuntimeFallback(UserWarning):
     """A network runs on another precision than the runtime's auto pick (no int8 graph)."""
 
 
-def int8_graph(weights_id: str) -> Path | None:
-    """The int8 graph of these weights: shipped beside them, or made into the cache."""
-    name = graph_name(weights_id, "int8")
-    for folder in (WEIGHTS_DIR, cache_dir()):
-        if (folder / name).is_file():
-            return folder / name
+def int8_graph(weights_id: str, *, vnni: bool) -> Path | None:
+    """The int8 graph of these weights for a CPU with or without VNNI, shipped beside them
+    or made into the cache: without VNNI the 7-bit-weight graph where the weights have one
+    (quantize.py), else the 8-bit one; with VNNI the 8-bit one (the 7-bit one if that is
+    all there is: it runs correctly anywhere)."""
+    labels = ("int8", INT8_7BIT) if vnni else (INT8_7BIT, "int8")
+    for label in labels:
+        for folder in (WEIGHTS_DIR, cache_dir()):
+            if (folder / graph_name(weights_id, label)).is_file():
+                return folder / graph_name(weights_id, label)
     return None
 
 
@@ -173,13 +178,15 @@ def onnx_graph(
     height: int,
     width: int,
     outputs: Sequence[str] | None = None,
+    vnni: bool = True,
 ) -> Path:
     """The ONNX graph of these weights at ``precision``: fp32 from the cache (exported
     there on first use); int8 as shipped beside the weights (calibrated on training
-    crops by ``jenga-stream export --int8``; it cannot be made without the data)."""
+    crops by ``jenga-stream export --int8``; it cannot be made without the data), the one
+    for a CPU with or without ``vnni`` (:func:`int8_graph`)."""
     name = graph_name(weights_id, precision)
     if precision == "int8":
-        found = int8_graph(weights_id)
+        found = int8_graph(weights_id, vnni=vnni)
         if found is not None:
             return found
         raise RuntimeChoiceError(
@@ -213,8 +220,8 @@ def graph_engine(
     outputs: Sequence[str] | None = None,
 ) -> OrtEngine | OpenVinoEngine:
     """The ONNX Runtime or OpenVINO engine of these weights (``runtime.backend``)."""
-    precision = runtime.precision
-    if precision == "int8" and runtime.auto_precision and int8_graph(weights_id) is None:
+    precision, vnni = runtime.precision, runtime.cpu.vnni
+    if precision == "int8" and runtime.auto_precision and int8_graph(weights_id, vnni=vnni) is None:
         warnings.warn(
             f"no int8 graph for {weights_id}: it runs fp32 on {runtime.backend} "
             "(jenga-stream export --int8 --data DIR, given these weights, makes one)",
@@ -224,7 +231,9 @@ def graph_engine(
         precision = "fp32"
 
     def graph() -> Path:
-        return onnx_graph(model, weights_id, precision, height=height, width=width, outputs=outputs)
+        return onnx_graph(
+            model, weights_id, precision, height=height, width=width, outputs=outputs, vnni=vnni
+        )
 
     make = OpenVinoEngine if runtime.backend == "openvino" else OrtEngine
     path = graph()

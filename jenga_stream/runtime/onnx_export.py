@@ -37,6 +37,11 @@ def cache_dir() -> Path:
     return Path(base) / "jenga-stream"
 
 
+#: the precision label of an int8 graph with 7-bit weights, for CPUs without VNNI
+#: (runtime/quantize.py); ``int8`` names the 8-bit-weight graph
+INT8_7BIT = "int8w7"
+
+
 def graph_name(weights_id: str, precision: str) -> str:
     """``<weights stem>-<content hash>.<precision>.v<export version>.onnx``."""
     return f"{weights_id}.{precision}.v{EXPORT_VERSION}.onnx"

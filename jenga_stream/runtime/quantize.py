@@ -2,10 +2,12 @@
 
 Activation ranges come from real inputs the networks see: the detector's resized frames
 and the pose stage's RoI crops around the bricks of a training split (``Calibration``).
-Without VNNI (AVX2-only CPUs) ONNX Runtime's u8 x s8 kernels can saturate their 16-bit
-intermediate sums; ``reduce_range`` (7-bit weights) avoids it, at a small cost in
-resolution. Whether int8 pays is measured (bench/backends.py, docs/runtime.md): it
-becomes a CPU kind's default only if it keeps the accuracy within 0.005 of fp32 on val.
+Each network's graph has 8-bit weights. On CPUs without VNNI the u8 x s8 kernels of ONNX
+Runtime and OpenVINO sum pairs of products in 16 bits, which can saturate; a network that
+loses accuracy to it (``SEVEN_BIT``) gets a second graph with 7-bit weights
+(``reduce_range``), run on such CPUs (runtime/engines.py::int8_graph). Whether int8 pays is
+measured (bench/backends.py, docs/runtime.md): it becomes a CPU kind's default only if it
+keeps the accuracy within 0.005 of fp32 on val.
 """
 
 from __future__ import annotations
@@ -21,9 +23,11 @@ from jenga_stream.detector.data import load_rgb, resize_for_network
 from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.samples import crop
 
-#: per network, as measured on val (docs/runtime.md): 7-bit weights (``reduce_range``),
-#: and the output conv kept in fp32 (``keep_head``)
-REDUCE_RANGE = {"detector": False, "pose": True}
+#: per network, as measured on val (docs/runtime.md): a 7-bit-weight graph too, for CPUs
+#: without VNNI (the pose network's 8-bit graph saturates there; on a VNNI CPU the 7-bit one
+#: moves its poses: ours top-1 int8 - fp32 +0.0054 against +0.0008 with 8 bits), and the
+#: output conv kept in fp32 (``keep_head``)
+SEVEN_BIT = {"detector": False, "pose": True}
 KEEP_HEAD = {"detector": True, "pose": True}
 
 

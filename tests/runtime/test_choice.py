@@ -112,3 +112,24 @@ def test_cpu_kinds() -> None:
     assert cpu.onednn_cap_allows(None, "AVX512_CORE_AMX")
     assert not cpu.onednn_cap_allows("AVX2", "AVX512_CORE")
     assert cpu.onednn_cap_allows("not-an-isa", "AVX512_CORE")  # oneDNN ignores it too
+
+
+def test_vnni_is_read_from_the_flags_and_honours_the_onednn_cap() -> None:
+    zen4 = CpuCapability(
+        "AMD EPYC",
+        ("avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16"),
+        2,
+        "AVX512",
+        None,
+        True,
+    )
+    alder = CpuCapability("Intel Core", ("avx2", "fma", "avx_vnni"), 2, "AVX2", None, False)
+    assert zen4.vnni and alder.vnni and AMX.vnni
+    assert not AVX2.vnni and not SKYLAKE.vnni  # AVX-512 without VNNI saturates too
+    # capped below the ISA that first uses each VNNI flag: treated as a CPU without it
+    assert not dataclasses.replace(zen4, onednn_max_isa="AVX512_CORE").vnni
+    assert dataclasses.replace(zen4, onednn_max_isa="AVX512_CORE_VNNI").vnni
+    assert not dataclasses.replace(alder, onednn_max_isa="AVX2").vnni
+    assert not dataclasses.replace(AMX, onednn_max_isa="AVX2").vnni
+    assert "int8 VNNI" in zen4.describe() and "int8 without VNNI" in AVX2.describe()
+    assert choose(cpu=zen4).to_dict()["cpu"]["vnni"] is True

@@ -12,7 +12,7 @@ from jenga_stream.cli import main
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.runtime.choice import choose
 from jenga_stream.runtime.engines import OpenVinoEngine, OrtEngine
-from jenga_stream.runtime.onnx_export import graph_name
+from jenga_stream.runtime.onnx_export import INT8_7BIT, graph_name
 
 
 def test_export_writes_fp32_and_calibrated_int8_graphs(
@@ -23,22 +23,27 @@ def test_export_writes_fp32_and_calibrated_int8_graphs(
     assert main([*args, "--calibration-images", "6"]) == 0
     pose = PoseEstimator(runtime=choose("torch", "fp32"))
     names = {p.name for p in out.iterdir()}
-    for precision in ("fp32", "int8"):
+    for precision in ("fp32", "int8", INT8_7BIT):
         assert graph_name(pose.weights_id, precision) in names
-    record = json.loads(
-        (out / graph_name(pose.weights_id, "int8")).with_suffix(".json").read_text()
-    )
-    assert record["weights"] == pose.weights_id and record["calibration"]["used"] == 6
-    assert record["calibration"]["inputs"] > 6  # crops: several bricks an image
+    det_id = next(n for n in names if n.startswith("detector-")).split(".")[0]
+    assert graph_name(det_id, "int8") in names and graph_name(det_id, INT8_7BIT) not in names
+    for label, seven_bit in (("int8", False), (INT8_7BIT, True)):
+        record = json.loads(
+            (out / graph_name(pose.weights_id, label)).with_suffix(".json").read_text()
+        )
+        assert record["weights"] == pose.weights_id and record["calibration"]["used"] == 6
+        assert record["calibration"]["inputs"] > 6  # crops: several bricks an image
+        assert record["reduce_range"] is seven_bit
     assert "wrote" in capsys.readouterr().out
     crops = np.random.default_rng(0).integers(0, 256, (3, 128, 128, 3), dtype=np.uint8)
     (want,) = pose.engine(crops)
     for engine in (OrtEngine, OpenVinoEngine):
         (fp32,) = engine(out / graph_name(pose.weights_id, "fp32"), 1)(crops)
         np.testing.assert_allclose(fp32, want, atol=1e-3, rtol=1e-4)
-        (int8,) = engine(out / graph_name(pose.weights_id, "int8"), 1)(crops)
-        assert int8.shape == want.shape and np.isfinite(int8).all()
-        assert np.corrcoef(int8.ravel(), want.ravel())[0, 1] > 0.95
+        for label in ("int8", INT8_7BIT):
+            (int8,) = engine(out / graph_name(pose.weights_id, label), 1)(crops)
+            assert int8.shape == want.shape and np.isfinite(int8).all()
+            assert np.corrcoef(int8.ravel(), want.ravel())[0, 1] > 0.95
 
 
 def test_int8_export_needs_training_data(tmp_path: Path, capsys) -> None:
