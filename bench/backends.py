@@ -11,7 +11,9 @@ and the whole pipeline per 640x480 frame at 30-40 visible bricks (detect, pose n
 PnP and masks, visibility, select; each frame warmed up once). ``--rounds``: the
 runtimes take turns, round by round, so that a busy spell of the machine falls on all
 of them; p50 / p90 are over every timed call. bf16 where the CPU only emulates it is
-left out unless ``--emulated`` (it is 5-10x slower there).
+left out unless ``--emulated`` (it is 5-10x slower there). An int8 runtime's row names
+the pose graph it runs (``w8`` / ``w7``: 8- or 7-bit weights, runtime/quantize.py); the
+pose graph it does not run is timed beside it, on the same crops (``other pose graph``).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import crop
 from jenga_stream.runtime.choice import SUPPORTED, Runtime, available, choose
 from jenga_stream.runtime.cpu import probe
+from jenga_stream.runtime.engines import Engine, OpenVinoEngine, OrtEngine, int8_graph
 
 REPORTED_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_int8")
 STAGES = ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total")
@@ -61,6 +64,26 @@ def runtimes(emulated: bool, only: str | None) -> list[Runtime]:
                 continue
             out.append(rt)
     return out
+
+
+def other_pose_graph(rt: Runtime, pose: PoseEstimator) -> Engine | None:
+    """The engine of the int8 pose graph ``rt`` does not run (8- or 7-bit weights), if the
+    weights have one."""
+    seven = int8_graph(pose.weights_id, seven_bit=True)
+    eight = int8_graph(pose.weights_id, seven_bit=False)
+    if rt.precision != "int8" or seven is None or eight is None or seven == eight:
+        return None
+    other = eight if ".int8w7." in pose.engine.label else seven
+    make = OpenVinoEngine if rt.backend == "openvino" else OrtEngine
+    return make(other, rt.threads)
+
+
+def label(rt: Runtime, pose: PoseEstimator) -> str:
+    """``backend precision``, and for int8 which pose graph ran: w8 or w7 weights."""
+    name = f"{rt.backend} {rt.precision}"
+    if rt.precision != "int8":
+        return name
+    return name + (" w7" if ".int8w7." in pose.engine.label else " w8")
 
 
 def main() -> None:
@@ -89,7 +112,7 @@ def main() -> None:
     built = []
     for rt in chosen:
         det, pose = Detector(runtime=rt), PoseEstimator(runtime=rt)
-        built.append((rt, det, pose, Pipeline(det, pose)))
+        built.append((rt, det, pose, Pipeline(det, pose), other_pose_graph(rt, pose)))
     # the pose network's input: crops around the detections of the first frame, repeated
     det0 = built[0][1]
     first = frames[0].rgb
@@ -102,15 +125,17 @@ def main() -> None:
     ]
     times: dict[str, dict[str, list[float]]] = {}
     dets: dict[str, list[int]] = {}
-    for _rt, det, pose, pipe in built:  # warm-up: every shape once
+    for _rt, det, pose, pipe, other in built:  # warm-up: every shape once
         for x in net_frames[:2]:
             det.engine(x)
         pose.engine(crops)
+        if other is not None:
+            other(crops)
         for f in frames:
             pipe(f.rgb, f.camera_matrix, GravityEstimate.from_up(f.up_cam))
     for _ in range(max(1, args.rounds)):
-        for rt, det, pose, pipe in built:
-            name = f"{rt.backend} {rt.precision}"
+        for rt, det, pose, pipe, other in built:
+            name = label(rt, pose)
             t = times.setdefault(name, {k: [] for k in ("detector_net", "pose_net", *STAGES)})
             for x in net_frames:
                 t0 = time.perf_counter()
@@ -120,6 +145,10 @@ def main() -> None:
                 t0 = time.perf_counter()
                 pose.engine(crops)
                 t["pose_net"].append(1000 * (time.perf_counter() - t0))
+                if other is not None:
+                    t0 = time.perf_counter()
+                    other(crops)
+                    t.setdefault("other_pose_net", []).append(1000 * (time.perf_counter() - t0))
             for f in frames:
                 r = pipe(f.rgb, f.camera_matrix, GravityEstimate.from_up(f.up_cam))
                 for s in STAGES:
@@ -137,6 +166,14 @@ def main() -> None:
             f"{tot[0]:6.1f} / {tot[1]:6.1f}   {stages}; {np.mean(dets[name]):.1f} detections"
         )
     print("(each cell: p50 / p90 ms)")
+    for name, t in times.items():
+        if "other_pose_net" in t:
+            o, pn = p50_p90(t["other_pose_net"]), p50_p90(t["pose_net"])
+            w = "w8" if name.endswith("w7") else "w7"
+            print(
+                f"{name}: other pose graph ({w}) {o[0]:.1f} / {o[1]:.1f} ms at {args.rois} RoIs, "
+                f"against {pn[0]:.1f} / {pn[1]:.1f} for its own, taking turns"
+            )
 
 
 if __name__ == "__main__":

@@ -27,6 +27,13 @@ def add_runtime_options(p: argparse.ArgumentParser) -> None:
         help="network precision (default auto: bf16 only where the CPU runs it natively)",
     )
     g.add_argument("--threads", type=int, default=None, help="network threads (default: cores)")
+    g.add_argument(
+        "--int8-weights",
+        choices=("auto", "8", "7"),
+        default="auto",
+        help="int8: the graph with 8- or 7-bit weights where a network ships both (the pose "
+        "network; default auto: 7 for onnxruntime on a CPU without VNNI, else 8)",
+    )
 
 
 def runtime_from(args: argparse.Namespace, error: type[Exception]) -> Runtime:
@@ -35,7 +42,7 @@ def runtime_from(args: argparse.Namespace, error: type[Exception]) -> Runtime:
     from jenga_stream.runtime.choice import RuntimeChoiceError, choose
 
     try:
-        rt = choose(args.backend, args.precision, args.threads)
+        rt = choose(args.backend, args.precision, args.threads, int8_weights=args.int8_weights)
     except RuntimeChoiceError as exc:
         raise error(str(exc)) from None
     rt.apply_threads()
@@ -123,11 +130,13 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
                 (a, det.weights_id, cal.detector, "detector"),
                 (b, pose.weights_id, cal.pose, "pose"),
             ):
-                # (label, 7-bit weights, the CPUs it runs on)
-                variants = [("int8", False, "any" if not SEVEN_BIT[role] else "VNNI")]
+                # (label, 7-bit weights, what runs it)
+                variants = [
+                    ("int8", False, "openvino; onnxruntime" + " with VNNI" * SEVEN_BIT[role])
+                ]
                 if SEVEN_BIT[role]:
-                    variants.append((INT8_7BIT, True, "without VNNI"))
-                for label, seven_bit, cpus in variants:
+                    variants.append((INT8_7BIT, True, "onnxruntime without VNNI"))
+                for label, seven_bit, runs_on in variants:
                     q = quantize(
                         fp32,
                         q_out / graph_name(weights_id, label),
@@ -139,7 +148,7 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
                         "weights": weights_id,
                         "calibration": {**record, "inputs": sum(len(x) for x in inputs)},
                         "reduce_range": seven_bit,
-                        "cpus": cpus,
+                        "runs_on": runs_on,
                         "fp32_output_conv": KEEP_HEAD[role],
                     }
                     q.with_suffix(".json").write_text(json.dumps(meta, indent=1) + "\n")

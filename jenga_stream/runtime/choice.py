@@ -10,13 +10,18 @@ from __future__ import annotations
 
 import importlib.util
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from jenga_stream.runtime.cpu import CpuCapability, probe
 
 BACKENDS = ("torch", "onnxruntime", "openvino")
 PRECISIONS = ("fp32", "bf16", "int8")
+#: which int8 graph runs where a network has two (runtime/quantize.py): ``auto`` takes
+#: 7-bit weights for ONNX Runtime on a CPU without VNNI (its u8 x s8 sums saturate there)
+#: and 8-bit weights elsewhere; OpenVINO's 8-bit pose graph gives the same outputs on real
+#: crops with its kernels capped to AVX2 as with VNNI (docs/runtime.md)
+INT8_WEIGHTS = ("auto", "8", "7")
 
 #: the fastest correct (backend, precision) per CPU kind, measured side by side with
 #: bench/backends.py (docs/runtime.md); int8 is a default only where it kept the
@@ -51,6 +56,15 @@ class Runtime:
     #: the precision is auto's pick: a network without an int8 graph (weights other than
     #: the shipped ones) then runs fp32 on the same backend, with a warning
     auto_precision: bool = field(default=False, compare=False)
+    #: which int8 graph a network with two runs (``INT8_WEIGHTS``)
+    int8_weights: str = "auto"
+
+    @property
+    def seven_bit_weights(self) -> bool:
+        """Whether a network's 7-bit-weight int8 graph runs, where it has one."""
+        if self.int8_weights != "auto":
+            return self.int8_weights == "7"
+        return self.backend == "onnxruntime" and not self.cpu.vnni
 
     @property
     def emulated(self) -> bool:
@@ -58,6 +72,8 @@ class Runtime:
 
     def describe(self) -> str:
         warn = " (bf16 EMULATED on this CPU: slow)" if self.emulated else ""
+        if self.precision == "int8" and self.seven_bit_weights:
+            warn += " (7-bit weights where a network has them)"
         return (
             f"runtime: {self.backend} {self.precision}, {self.threads} threads{warn} "
             f"[{self.reason}] on {self.cpu.describe()}"
@@ -70,6 +86,7 @@ class Runtime:
             "threads": self.threads,
             "reason": self.reason,
             "emulated": self.emulated,
+            "int8_weights": "7" if self.seven_bit_weights else "8",
             "cpu": self.cpu.to_dict(),
         }
 
@@ -91,11 +108,20 @@ def choose(
     precision: str = "auto",
     threads: int | None = None,
     cpu: CpuCapability | None = None,
+    int8_weights: str = "auto",
 ) -> Runtime:
     """The runtime for this process. ``cpu``: the capability to choose for (default: this
     machine's, ``probe()``). What ``auto`` leaves open is filled from ``DEFAULTS`` for the
-    CPU's kind; a request that cannot run here is a RuntimeChoiceError saying why."""
-    cpu = probe() if cpu is None else cpu
+    CPU's kind; a request that cannot run here is a RuntimeChoiceError saying why.
+    ``int8_weights``: which int8 graph a network with two runs (``INT8_WEIGHTS``)."""
+    if int8_weights not in INT8_WEIGHTS:
+        known = ", ".join(INT8_WEIGHTS)
+        raise RuntimeChoiceError(f"unknown int8 weights {int8_weights!r} (choose from {known})")
+    rt = _choose(backend, precision, threads, probe() if cpu is None else cpu)
+    return replace(rt, int8_weights=int8_weights)
+
+
+def _choose(backend: str, precision: str, threads: int | None, cpu: CpuCapability) -> Runtime:
     if backend != "auto" and backend not in BACKENDS:
         known = ", ".join(BACKENDS)
         raise RuntimeChoiceError(f"unknown backend {backend!r} (choose from auto, {known})")

@@ -6,9 +6,10 @@ spelled ``DNNL_MAX_CPU_ISA``) set below ``AVX512_CORE_BF16`` makes oneDNN emulat
 such a machine as on an AVX2-only one, so it counts as not native.
 
 VNNI (AVX-VNNI, AVX512-VNNI, AMX-INT8) sums int8 products in 32 bits. Without it the
-u8 x s8 kernels pair products in 16-bit sums that can saturate, so a network whose int8
-graph suffers from that runs a 7-bit-weight graph there (runtime/quantize.py). The same
-oneDNN cap counts: capped below a VNNI ISA, the CPU is treated as one without it.
+u8 x s8 kernels pair products in 16-bit sums that can saturate, so ONNX Runtime runs the
+7-bit-weight int8 graphs there (runtime/quantize.py). The same oneDNN cap counts: capped
+below a VNNI ISA, the CPU is treated as one without it (OpenVINO's int8 kernels follow
+the cap too).
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ backend and precision of the runtime choice (choice.py).
 torch engines wrap the eager fp32 module or the bf16 fast variant each network defines
 (detector/infer.py, pose/infer.py); the ONNX Runtime and OpenVINO engines run the graph
 exported from the same weights (onnx_export.py): fp32 from the cache (exported there at
-first use), int8 as shipped beside the weights (quantize.py), with 7-bit weights on a CPU
-without VNNI where the network has such a graph.
+first use), int8 as shipped beside the weights (quantize.py), with 7-bit weights for ONNX
+Runtime on a CPU without VNNI where the network has such a graph.
 """
 
 from __future__ import annotations
@@ -157,12 +157,11 @@ class RuntimeFallback(UserWarning):
     """A network runs on another precision than the runtime's auto pick (no int8 graph)."""
 
 
-def int8_graph(weights_id: str, *, vnni: bool) -> Path | None:
-    """The int8 graph of these weights for a CPU with or without VNNI, shipped beside them
-    or made into the cache: without VNNI the 7-bit-weight graph where the weights have one
-    (quantize.py), else the 8-bit one; with VNNI the 8-bit one (the 7-bit one if that is
-    all there is: it runs correctly anywhere)."""
-    labels = ("int8", INT8_7BIT) if vnni else (INT8_7BIT, "int8")
+def int8_graph(weights_id: str, *, seven_bit: bool = False) -> Path | None:
+    """The int8 graph of these weights, shipped beside them or made into the cache: the
+    8-bit-weight one, or with ``seven_bit`` the 7-bit one where the weights have one
+    (either is used when it is the only one: both run correctly anywhere)."""
+    labels = (INT8_7BIT, "int8") if seven_bit else ("int8", INT8_7BIT)
     for label in labels:
         for folder in (WEIGHTS_DIR, cache_dir()):
             if (folder / graph_name(weights_id, label)).is_file():
@@ -178,15 +177,15 @@ def onnx_graph(
     height: int,
     width: int,
     outputs: Sequence[str] | None = None,
-    vnni: bool = True,
+    seven_bit: bool = False,
 ) -> Path:
     """The ONNX graph of these weights at ``precision``: fp32 from the cache (exported
     there on first use); int8 as shipped beside the weights (calibrated on training
-    crops by ``jenga-stream export --int8``; it cannot be made without the data), the one
-    for a CPU with or without ``vnni`` (:func:`int8_graph`)."""
+    crops by ``jenga-stream export --int8``; it cannot be made without the data), with
+    7-bit weights if ``seven_bit`` and the weights have such a graph (:func:`int8_graph`)."""
     name = graph_name(weights_id, precision)
     if precision == "int8":
-        found = int8_graph(weights_id, vnni=vnni)
+        found = int8_graph(weights_id, seven_bit=seven_bit)
         if found is not None:
             return found
         raise RuntimeChoiceError(
@@ -220,8 +219,12 @@ def graph_engine(
     outputs: Sequence[str] | None = None,
 ) -> OrtEngine | OpenVinoEngine:
     """The ONNX Runtime or OpenVINO engine of these weights (``runtime.backend``)."""
-    precision, vnni = runtime.precision, runtime.cpu.vnni
-    if precision == "int8" and runtime.auto_precision and int8_graph(weights_id, vnni=vnni) is None:
+    precision, seven_bit = runtime.precision, runtime.seven_bit_weights
+    if (
+        precision == "int8"
+        and runtime.auto_precision
+        and int8_graph(weights_id, seven_bit=seven_bit) is None
+    ):
         warnings.warn(
             f"no int8 graph for {weights_id}: it runs fp32 on {runtime.backend} "
             "(jenga-stream export --int8 --data DIR, given these weights, makes one)",
@@ -232,7 +235,13 @@ def graph_engine(
 
     def graph() -> Path:
         return onnx_graph(
-            model, weights_id, precision, height=height, width=width, outputs=outputs, vnni=vnni
+            model,
+            weights_id,
+            precision,
+            height=height,
+            width=width,
+            outputs=outputs,
+            seven_bit=seven_bit,
         )
 
     make = OpenVinoEngine if runtime.backend == "openvino" else OrtEngine

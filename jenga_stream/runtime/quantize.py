@@ -2,12 +2,14 @@
 
 Activation ranges come from real inputs the networks see: the detector's resized frames
 and the pose stage's RoI crops around the bricks of a training split (``Calibration``).
-Each network's graph has 8-bit weights. On CPUs without VNNI the u8 x s8 kernels of ONNX
-Runtime and OpenVINO sum pairs of products in 16 bits, which can saturate; a network that
-loses accuracy to it (``SEVEN_BIT``) gets a second graph with 7-bit weights
-(``reduce_range``), run on such CPUs (runtime/engines.py::int8_graph). Whether int8 pays is
-measured (bench/backends.py, docs/runtime.md): it becomes a CPU kind's default only if it
-keeps the accuracy within 0.005 of fp32 on val.
+Each network's graph has 8-bit weights. Without VNNI the u8 x s8 kernels sum pairs of
+products in 16 bits, which can saturate; ONNX Runtime's guidance for such CPUs is 7-bit
+weights (``reduce_range``), so a network listed in ``SEVEN_BIT`` gets a second graph with
+them, which ONNX Runtime runs there (choice.py::Runtime.seven_bit_weights). OpenVINO
+runs the 8-bit graphs on every CPU (measured with its kernels capped to AVX2,
+docs/runtime.md).
+Whether int8 pays is measured (bench/backends.py, docs/runtime.md): it becomes a CPU
+kind's default only if it keeps the accuracy within 0.005 of fp32 on val.
 """
 
 from __future__ import annotations
@@ -23,9 +25,9 @@ from jenga_stream.detector.data import load_rgb, resize_for_network
 from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.samples import crop
 
-#: per network, as measured on val (docs/runtime.md): a 7-bit-weight graph too, for CPUs
-#: without VNNI (the pose network's 8-bit graph saturates there; on a VNNI CPU the 7-bit one
-#: moves its poses: ours top-1 int8 - fp32 +0.0054 against +0.0008 with 8 bits), and the
+#: per network: a 7-bit-weight graph too, for ONNX Runtime on CPUs without VNNI (the pose
+#: network; 7 bits cost it fidelity: its bit logits 0.117 RMS off fp32 against 0.083 with
+#: 8, and ours top-1 on val +0.0054 from fp32 against +0.0008; docs/runtime.md), and the
 #: output conv kept in fp32 (``keep_head``)
 SEVEN_BIT = {"detector": False, "pose": True}
 KEEP_HEAD = {"detector": True, "pose": True}

@@ -133,3 +133,27 @@ def test_vnni_is_read_from_the_flags_and_honours_the_onednn_cap() -> None:
     assert not dataclasses.replace(AMX, onednn_max_isa="AVX2").vnni
     assert "int8 VNNI" in zen4.describe() and "int8 without VNNI" in AVX2.describe()
     assert choose(cpu=zen4).to_dict()["cpu"]["vnni"] is True
+
+
+def test_the_int8_weights_choice() -> None:
+    zen4 = CpuCapability(
+        "AMD EPYC",
+        ("avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16"),
+        2,
+        "AVX512",
+        None,
+        True,
+    )
+    # auto: 7-bit weights only for ONNX Runtime on a CPU without VNNI
+    assert choose("onnxruntime", "int8", cpu=AVX2).seven_bit_weights
+    assert not choose("onnxruntime", "int8", cpu=zen4).seven_bit_weights
+    assert not choose("openvino", "int8", cpu=AVX2).seven_bit_weights
+    assert not choose(cpu=AVX2).seven_bit_weights  # auto there: OpenVINO int8
+    # asked for: either way on any backend, recorded and named at start-up
+    rt = choose("openvino", "int8", cpu=zen4, int8_weights="7")
+    assert rt.seven_bit_weights and rt.to_dict()["int8_weights"] == "7"
+    assert "7-bit weights" in rt.describe()
+    assert not choose("onnxruntime", "int8", cpu=AVX2, int8_weights="8").seven_bit_weights
+    assert "7-bit" not in choose("openvino", "int8", cpu=zen4).describe()
+    with pytest.raises(RuntimeChoiceError, match="unknown int8 weights '6'"):
+        choose(cpu=AVX2, int8_weights="6")

@@ -16,7 +16,6 @@ from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import by_image, crop, read_instances
 from jenga_stream.runtime.choice import RuntimeChoiceError, available, choose
-from jenga_stream.runtime.cpu import probe
 from jenga_stream.runtime.engines import WEIGHTS_DIR, OpenVinoEngine, int8_graph
 from jenga_stream.runtime.onnx_export import INT8_7BIT, graph_name
 
@@ -53,37 +52,43 @@ def test_graph_backends_equal_torch_fp32_on_real_inputs(real_inputs, backend) ->
             np.testing.assert_allclose(b, a, atol=1e-3, rtol=1e-4)
 
 
+@pytest.mark.parametrize("backend", GRAPH_BACKENDS)
 @pytest.mark.parametrize("vnni", [True, False])
-def test_int8_graphs_keep_the_masks_and_the_first_bits(real_inputs, vnni: bool) -> None:
+def test_int8_graphs_keep_the_masks_and_the_first_bits(real_inputs, backend, vnni) -> None:
     _, crops = real_inputs
     pose = PoseEstimator(runtime=TORCH)
-    for label in ("int8", INT8_7BIT):  # shipped: 8-bit weights, and 7-bit for no VNNI
+    for label in ("int8", INT8_7BIT):  # shipped: 8-bit weights, and 7-bit for ORT
         assert (WEIGHTS_DIR / graph_name(pose.weights_id, label)).is_file()
-    rt = choose(GRAPH_BACKENDS[0], "int8")
+    rt = choose(backend, "int8")
     cpu = dataclasses.replace(rt.cpu, flags=("avx2", "fma", *(("avx512_vnni",) * vnni)))
     q = PoseEstimator(runtime=dataclasses.replace(rt, cpu=cpu))
-    want = graph_name(pose.weights_id, "int8" if vnni else INT8_7BIT)
+    # 7-bit weights only for ONNX Runtime without VNNI, where its u8 x s8 sums saturate
+    seven_bit = backend == "onnxruntime" and not vnni
+    want = graph_name(pose.weights_id, INT8_7BIT if seven_bit else "int8")
     assert q.engine.label.endswith(f"({want})")
+    asked = dataclasses.replace(rt, cpu=cpu, int8_weights="8" if seven_bit else "7")
+    other = graph_name(pose.weights_id, "int8" if seven_bit else INT8_7BIT)
+    assert PoseEstimator(runtime=asked).engine.label.endswith(f"({other})")
     (a,), (b,) = pose.engine(crops), q.engine(crops)
     assert ((a[:, 0] > 0) == (b[:, 0] > 0)).mean() > 0.98  # the visible mask
     assert ((a[:, 1:4] > 0) == (b[:, 1:4] > 0)).mean() > 0.95  # the first three bits
 
 
-def test_the_int8_graph_for_a_cpu_with_or_without_vnni() -> None:
+def test_the_int8_graph_with_8_or_7_bit_weights() -> None:
     pose, det = PoseEstimator(runtime=TORCH), Detector(runtime=TORCH)
-    with_vnni = int8_graph(pose.weights_id, vnni=True)
-    without = int8_graph(pose.weights_id, vnni=False)
-    assert with_vnni is not None and with_vnni.name == graph_name(pose.weights_id, "int8")
-    assert without is not None and without.name == graph_name(pose.weights_id, INT8_7BIT)
+    eight = int8_graph(pose.weights_id)
+    seven = int8_graph(pose.weights_id, seven_bit=True)
+    assert eight is not None and eight.name == graph_name(pose.weights_id, "int8")
+    assert seven is not None and seven.name == graph_name(pose.weights_id, INT8_7BIT)
     # the detector has one graph (8-bit weights, measured on both kinds of CPU)
-    for vnni in (True, False):
-        found = int8_graph(det.weights_id, vnni=vnni)
+    for seven_bit in (True, False):
+        found = int8_graph(det.weights_id, seven_bit=seven_bit)
         assert found is not None and found.name == graph_name(det.weights_id, "int8")
-    assert int8_graph("pose-000000000000", vnni=True) is None
+    assert int8_graph("pose-000000000000") is None
 
 
-@pytest.mark.skipif(not probe().vnni, reason="8-bit weights saturate without VNNI")
-def test_on_a_vnni_cpu_8_bit_weights_are_nearer_fp32_than_7_bit(real_inputs) -> None:
+@pytest.mark.skipif(not available("openvino"), reason="OpenVINO not installed")
+def test_8_bit_pose_weights_are_nearer_fp32_than_7_bit(real_inputs) -> None:
     _, crops = real_inputs
     pose = PoseEstimator(runtime=TORCH)
     (want,) = pose.engine(crops)
@@ -93,7 +98,8 @@ def test_on_a_vnni_cpu_8_bit_weights_are_nearer_fp32_than_7_bit(real_inputs) -> 
         (got,) = OpenVinoEngine(WEIGHTS_DIR / graph_name(pose.weights_id, label), 1)(crops)
         return float(np.sqrt(((got - want)[:, 1:18][visible] ** 2).mean()))
 
-    # bit logits on the visible cells; measured on 607 crops of data/bricks_s2: 0.083 / 0.117
+    # bit logits on the visible cells; 607 crops of data/bricks_s2: 0.083 against 0.117,
+    # the same with OpenVINO's kernels capped to AVX2 (ONEDNN_MAX_CPU_ISA=AVX2)
     assert rmse("int8") < 0.9 * rmse(INT8_7BIT)
 
 
