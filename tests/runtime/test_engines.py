@@ -60,7 +60,8 @@ def test_int8_graphs_keep_the_masks_and_the_first_bits(real_inputs, backend, vnn
     for label in ("int8", INT8_7BIT):  # shipped: 8-bit weights, and 7-bit for ORT
         assert (WEIGHTS_DIR / graph_name(pose.weights_id, label)).is_file()
     rt = choose(backend, "int8")
-    cpu = dataclasses.replace(rt.cpu, flags=("avx2", "fma", *(("avx512_vnni",) * vnni)))
+    flags = ("avx2", "fma", *(("avx512_vnni",) * vnni))
+    cpu = dataclasses.replace(rt.cpu, flags=flags, onednn_max_isa=None)
     q = PoseEstimator(runtime=dataclasses.replace(rt, cpu=cpu))
     # 7-bit weights only for ONNX Runtime without VNNI, where its u8 x s8 sums saturate
     seven_bit = backend == "onnxruntime" and not vnni
