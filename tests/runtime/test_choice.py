@@ -22,6 +22,10 @@ AMX = CpuCapability(
 )
 # AVX-512 but no bf16 instructions: oneDNN would emulate bf16 there too
 SKYLAKE = CpuCapability("Intel Xeon", ("avx2", "fma", "avx512f"), 2, "AVX512", None, False)
+# AMD EPYC Zen 4: native bf16 and VNNI, no AMX
+ZEN4 = CpuCapability(
+    "AMD EPYC", ("avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16"), 2, "AVX512", None, True
+)
 
 
 def test_auto_takes_bf16_only_where_it_is_native() -> None:
@@ -115,45 +119,29 @@ def test_cpu_kinds() -> None:
 
 
 def test_vnni_is_read_from_the_flags_and_honours_the_onednn_cap() -> None:
-    zen4 = CpuCapability(
-        "AMD EPYC",
-        ("avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16"),
-        2,
-        "AVX512",
-        None,
-        True,
-    )
     alder = CpuCapability("Intel Core", ("avx2", "fma", "avx_vnni"), 2, "AVX2", None, False)
-    assert zen4.vnni and alder.vnni and AMX.vnni
+    assert ZEN4.vnni and alder.vnni and AMX.vnni
     assert not AVX2.vnni and not SKYLAKE.vnni  # AVX-512 without VNNI saturates too
     # capped below the ISA that first uses each VNNI flag: treated as a CPU without it
-    assert not dataclasses.replace(zen4, onednn_max_isa="AVX512_CORE").vnni
-    assert dataclasses.replace(zen4, onednn_max_isa="AVX512_CORE_VNNI").vnni
+    assert not dataclasses.replace(ZEN4, onednn_max_isa="AVX512_CORE").vnni
+    assert dataclasses.replace(ZEN4, onednn_max_isa="AVX512_CORE_VNNI").vnni
     assert not dataclasses.replace(alder, onednn_max_isa="AVX2").vnni
     assert not dataclasses.replace(AMX, onednn_max_isa="AVX2").vnni
-    assert "int8 VNNI" in zen4.describe() and "int8 without VNNI" in AVX2.describe()
-    assert choose(cpu=zen4).to_dict()["cpu"]["vnni"] is True
+    assert "int8 VNNI" in ZEN4.describe() and "int8 without VNNI" in AVX2.describe()
+    assert choose(cpu=ZEN4).to_dict()["cpu"]["vnni"] is True
 
 
 def test_the_int8_weights_choice() -> None:
-    zen4 = CpuCapability(
-        "AMD EPYC",
-        ("avx2", "fma", "avx512f", "avx512_vnni", "avx512_bf16"),
-        2,
-        "AVX512",
-        None,
-        True,
-    )
     # auto: 7-bit weights only for ONNX Runtime on a CPU without VNNI
     assert choose("onnxruntime", "int8", cpu=AVX2).seven_bit_weights
-    assert not choose("onnxruntime", "int8", cpu=zen4).seven_bit_weights
+    assert not choose("onnxruntime", "int8", cpu=ZEN4).seven_bit_weights
     assert not choose("openvino", "int8", cpu=AVX2).seven_bit_weights
     assert not choose(cpu=AVX2).seven_bit_weights  # auto there: OpenVINO int8
     # asked for: either way on any backend, recorded and named at start-up
-    rt = choose("openvino", "int8", cpu=zen4, int8_weights="7")
+    rt = choose("openvino", "int8", cpu=ZEN4, int8_weights="7")
     assert rt.seven_bit_weights and rt.to_dict()["int8_weights"] == "7"
     assert "7-bit weights" in rt.describe()
     assert not choose("onnxruntime", "int8", cpu=AVX2, int8_weights="8").seven_bit_weights
-    assert "7-bit" not in choose("openvino", "int8", cpu=zen4).describe()
+    assert "7-bit" not in choose("openvino", "int8", cpu=ZEN4).describe()
     with pytest.raises(RuntimeChoiceError, match="unknown int8 weights '6'"):
         choose(cpu=AVX2, int8_weights="6")
