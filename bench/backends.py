@@ -40,6 +40,7 @@ from jenga_stream.pose.samples import crop
 from jenga_stream.runtime.choice import SUPPORTED, Runtime, available, choose
 from jenga_stream.runtime.cpu import probe
 from jenga_stream.runtime.engines import Engine, OpenVinoEngine, OrtEngine, int8_graph
+from jenga_stream.runtime.onnx_export import INT8_7BIT
 
 REPORTED_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_int8")
 STAGES = ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total")
@@ -73,7 +74,7 @@ def other_pose_graph(rt: Runtime, pose: PoseEstimator) -> Engine | None:
     eight = int8_graph(pose.weights_id, seven_bit=False)
     if rt.precision != "int8" or seven is None or eight is None or seven == eight:
         return None
-    other = eight if ".int8w7." in pose.engine.label else seven
+    other = eight if f".{INT8_7BIT}." in pose.engine.label else seven
     make = OpenVinoEngine if rt.backend == "openvino" else OrtEngine
     return make(other, rt.threads)
 
@@ -83,7 +84,7 @@ def label(rt: Runtime, pose: PoseEstimator) -> str:
     name = f"{rt.backend} {rt.precision}"
     if rt.precision != "int8":
         return name
-    return name + (" w7" if ".int8w7." in pose.engine.label else " w8")
+    return name + (" w7" if f".{INT8_7BIT}." in pose.engine.label else " w8")
 
 
 def main() -> None:

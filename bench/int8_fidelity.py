@@ -62,6 +62,10 @@ def main() -> None:
         f"{'backend':<12} {'graph':<8} {'bit-logit RMS':>14} {'bit flips':>10} {'mask flips':>11}"
     )
     for backend in args.backends.split(","):
+        if backend not in ("openvino", "onnxruntime"):
+            raise SystemExit(
+                f"--backends: {backend!r} is not a graph backend (openvino, onnxruntime)"
+            )
         if not available(backend):
             print(f"# {backend}: not installed")
             continue

@@ -1,5 +1,6 @@
 """The runtime options every network-running command shares (``--backend``,
-``--precision``, ``--threads``), and ``jenga-stream export`` (the ONNX graphs)."""
+``--precision``, ``--threads``, ``--int8-weights``), and ``jenga-stream export`` (the ONNX
+graphs)."""
 
 from __future__ import annotations
 
@@ -131,11 +132,13 @@ def cmd_export(args: argparse.Namespace, error: type[Exception]) -> int:
                 (b, pose.weights_id, cal.pose, "pose"),
             ):
                 # (label, 7-bit weights, what runs it)
-                variants = [
-                    ("int8", False, "openvino; onnxruntime" + " with VNNI" * SEVEN_BIT[role])
-                ]
                 if SEVEN_BIT[role]:
-                    variants.append((INT8_7BIT, True, "onnxruntime without VNNI"))
+                    variants = [
+                        ("int8", False, "openvino; onnxruntime with VNNI"),
+                        (INT8_7BIT, True, "onnxruntime without VNNI"),
+                    ]
+                else:
+                    variants = [("int8", False, "openvino; onnxruntime")]
                 for label, seven_bit, runs_on in variants:
                     q = quantize(
                         fp32,

@@ -59,6 +59,13 @@ class Runtime:
     #: which int8 graph a network with two runs (``INT8_WEIGHTS``)
     int8_weights: str = "auto"
 
+    def __post_init__(self) -> None:
+        if self.int8_weights not in INT8_WEIGHTS:
+            known = ", ".join(INT8_WEIGHTS)
+            raise RuntimeChoiceError(
+                f"unknown int8 weights {self.int8_weights!r} (choose from {known})"
+            )
+
     @property
     def seven_bit_weights(self) -> bool:
         """Whether a network's 7-bit-weight int8 graph runs, where it has one."""
@@ -86,7 +93,12 @@ class Runtime:
             "threads": self.threads,
             "reason": self.reason,
             "emulated": self.emulated,
-            "int8_weights": "7" if self.seven_bit_weights else "8",
+            # int8 only: the weights of the graph each network with two runs
+            **(
+                {"int8_weights": "7" if self.seven_bit_weights else "8"}
+                if self.precision == "int8"
+                else {}
+            ),
             "cpu": self.cpu.to_dict(),
         }
 
@@ -118,6 +130,11 @@ def choose(
         known = ", ".join(INT8_WEIGHTS)
         raise RuntimeChoiceError(f"unknown int8 weights {int8_weights!r} (choose from {known})")
     rt = _choose(backend, precision, threads, probe() if cpu is None else cpu)
+    if int8_weights != "auto" and rt.precision != "int8":
+        raise RuntimeChoiceError(
+            f"--int8-weights {int8_weights} needs int8; this runtime is {rt.backend} "
+            f"{rt.precision} (add --precision int8)"
+        )
     return replace(rt, int8_weights=int8_weights)
 
 

@@ -11,6 +11,7 @@ Runtime on a CPU without VNNI where the network has such a graph.
 from __future__ import annotations
 
 import ctypes
+import json
 import sys
 import warnings
 from collections.abc import Callable, Iterator, Sequence
@@ -157,16 +158,28 @@ class RuntimeFallback(UserWarning):
     """A network runs on another precision than the runtime's auto pick (no int8 graph)."""
 
 
+def weight_bits(graph: Path) -> int:
+    """7 or 8: the weights of an int8 graph, as its JSON records (``reduce_range``), else
+    as its file name says (``INT8_7BIT``)."""
+    record = graph.with_suffix(".json")
+    try:
+        return 7 if json.loads(record.read_text()).get("reduce_range") else 8
+    except (OSError, ValueError, AttributeError):
+        return 7 if f".{INT8_7BIT}." in graph.name else 8
+
+
 def int8_graph(weights_id: str, *, seven_bit: bool = False) -> Path | None:
-    """The int8 graph of these weights, shipped beside them or made into the cache: the
-    8-bit-weight one, or with ``seven_bit`` the 7-bit one where the weights have one
-    (either is used when it is the only one: both run correctly anywhere)."""
-    labels = (INT8_7BIT, "int8") if seven_bit else ("int8", INT8_7BIT)
-    for label in labels:
-        for folder in (WEIGHTS_DIR, cache_dir()):
-            if (folder / graph_name(weights_id, label)).is_file():
-                return folder / graph_name(weights_id, label)
-    return None
+    """The int8 graph of these weights, shipped beside them or made into the cache: one
+    with 8-bit weights, or with ``seven_bit`` one with 7-bit weights where the weights have
+    it (a network with one graph runs that one)."""
+    found = [
+        folder / graph_name(weights_id, label)
+        for label in ("int8", INT8_7BIT)
+        for folder in (WEIGHTS_DIR, cache_dir())
+        if (folder / graph_name(weights_id, label)).is_file()
+    ]
+    want = 7 if seven_bit else 8
+    return next((g for g in found if weight_bits(g) == want), found[0] if found else None)
 
 
 def onnx_graph(

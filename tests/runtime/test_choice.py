@@ -145,3 +145,8 @@ def test_the_int8_weights_choice() -> None:
     assert "7-bit" not in choose("openvino", "int8", cpu=ZEN4).describe()
     with pytest.raises(RuntimeChoiceError, match="unknown int8 weights '6'"):
         choose(cpu=AVX2, int8_weights="6")
+    with pytest.raises(RuntimeChoiceError, match="unknown int8 weights"):
+        dataclasses.replace(rt, int8_weights="6")
+    with pytest.raises(RuntimeChoiceError, match="needs int8; this runtime is torch bf16"):
+        choose(cpu=AMX, int8_weights="7")  # auto on AMX: torch bf16
+    assert "int8_weights" not in choose("torch", "fp32", cpu=ZEN4).to_dict()

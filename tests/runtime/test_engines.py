@@ -16,7 +16,8 @@ from jenga_stream.pose.decoding import RoI
 from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import by_image, crop, read_instances
 from jenga_stream.runtime.choice import RuntimeChoiceError, available, choose
-from jenga_stream.runtime.engines import WEIGHTS_DIR, OpenVinoEngine, int8_graph
+from jenga_stream.runtime.cpu import probe
+from jenga_stream.runtime.engines import WEIGHTS_DIR, OpenVinoEngine, int8_graph, weight_bits
 from jenga_stream.runtime.onnx_export import INT8_7BIT, graph_name
 
 RECORDING = Path(__file__).resolve().parents[2] / "recordings" / "sample.mcap"
@@ -70,6 +71,8 @@ def test_int8_graphs_keep_the_masks_and_the_first_bits(real_inputs, backend, vnn
     asked = dataclasses.replace(rt, cpu=cpu, int8_weights="8" if seven_bit else "7")
     other = graph_name(pose.weights_id, "int8" if seven_bit else INT8_7BIT)
     assert PoseEstimator(runtime=asked).engine.label.endswith(f"({other})")
+    if backend == "onnxruntime" and vnni and not probe().vnni:
+        return  # 8-bit weights on ONNX Runtime's saturating kernels: the case it avoids
     (a,), (b,) = pose.engine(crops), q.engine(crops)
     assert ((a[:, 0] > 0) == (b[:, 0] > 0)).mean() > 0.98  # the visible mask
     assert ((a[:, 1:4] > 0) == (b[:, 1:4] > 0)).mean() > 0.95  # the first three bits
@@ -86,6 +89,22 @@ def test_the_int8_graph_with_8_or_7_bit_weights() -> None:
         found = int8_graph(det.weights_id, seven_bit=seven_bit)
         assert found is not None and found.name == graph_name(det.weights_id, "int8")
     assert int8_graph("pose-000000000000") is None
+
+
+def test_a_graph_s_json_says_its_weights(onnx_cache: Path) -> None:
+    # a graph named int8 whose record says 7-bit weights (an older export) counts as 7-bit
+    graph = onnx_cache / graph_name("pose-000000000001", "int8")
+    graph.write_bytes(b"graph")
+    graph.with_suffix(".json").write_text('{"reduce_range": true}')
+    assert weight_bits(graph) == 7
+    assert int8_graph("pose-000000000001", seven_bit=True) == graph
+    assert int8_graph("pose-000000000001") == graph  # its only graph
+    eight = onnx_cache / graph_name("pose-000000000001", INT8_7BIT)
+    eight.write_bytes(b"graph")
+    eight.with_suffix(".json").write_text('{"reduce_range": false}')
+    assert int8_graph("pose-000000000001") == eight
+    assert int8_graph("pose-000000000001", seven_bit=True) == graph
+    assert weight_bits(onnx_cache / "pose-x.int8w7.v2.onnx") == 7  # no record: the name
 
 
 @pytest.mark.skipif(not available("openvino"), reason="OpenVINO not installed")

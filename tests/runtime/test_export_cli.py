@@ -7,6 +7,9 @@ import json
 from pathlib import Path
 
 import numpy as np
+import onnx
+import pytest
+from onnx import numpy_helper
 
 from jenga_stream.cli import main
 from jenga_stream.pose.infer import PoseEstimator
@@ -34,6 +37,13 @@ def test_export_writes_fp32_and_calibrated_int8_graphs(
         assert record["weights"] == pose.weights_id and record["calibration"]["used"] == 6
         assert record["calibration"]["inputs"] > 6  # crops: several bricks an image
         assert record["reduce_range"] is seven_bit
+        # the graph's int8 weights: within +-64 when 7-bit, up to +-127 when 8-bit
+        largest = max(
+            int(np.abs(numpy_helper.to_array(w).astype(np.int32)).max())
+            for w in onnx.load(str(out / graph_name(pose.weights_id, label))).graph.initializer
+            if w.data_type == onnx.TensorProto.INT8
+        )
+        assert largest <= 64 if seven_bit else largest > 64
     assert "wrote" in capsys.readouterr().out
     crops = np.random.default_rng(0).integers(0, 256, (3, 128, 128, 3), dtype=np.uint8)
     (want,) = pose.engine(crops)
@@ -72,3 +82,24 @@ def test_the_evaluate_json_records_the_runtime(small_dataset: Path, tmp_path: Pa
         rt = json.loads(out.read_text())["runtime"]
         assert (rt["backend"], rt["precision"]) == (want.backend, want.precision)
         assert rt["cpu"]["model"] == want.cpu.model and not rt["emulated"]
+
+
+def test_the_int8_weights_option_reaches_the_runtime(capsys) -> None:
+    import argparse
+
+    from jenga_stream.cli.runtime import add_runtime_options, runtime_from
+
+    p = argparse.ArgumentParser()
+    add_runtime_options(p)
+    rt = runtime_from(
+        p.parse_args(["--backend", "openvino", "--precision", "int8", "--int8-weights", "7"]),
+        ValueError,
+    )
+    assert rt.seven_bit_weights and rt.to_dict()["int8_weights"] == "7"
+    assert "7-bit weights" in capsys.readouterr().err
+    pose = PoseEstimator(runtime=rt)
+    assert pose.engine.label.endswith(f"({graph_name(pose.weights_id, INT8_7BIT)})")
+    # int8 weights without int8: one error naming the option
+    args = p.parse_args(["--backend", "torch", "--precision", "fp32", "--int8-weights", "7"])
+    with pytest.raises(ValueError, match="--int8-weights 7 needs int8"):
+        runtime_from(args, ValueError)
