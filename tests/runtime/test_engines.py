@@ -188,6 +188,7 @@ def test_the_pipeline_gives_the_same_picks_on_a_recording(backend) -> None:
             # moves a pose by 11 mm, its visibility 0.996 -> 0.987 against the other
             # pick's 0.992 (AMD EPYC Zen 4, frame 0, no gravity yet); the other's pick
             # survived every filter under torch too
+            assert len(b.selection.picks) and len(a.selection.picks)
             assert a.selection.reasons[int(b.selection.picks[0])] == "not_top_k"
     # same bricks, same order, same place, in all frames but one at most
     assert same_frames >= len(want) - 1
