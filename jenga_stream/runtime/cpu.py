@@ -8,8 +8,9 @@ such a machine as on an AVX2-only one, so it counts as not native.
 VNNI (AVX-VNNI, AVX512-VNNI, AMX-INT8) sums int8 products in 32 bits. Without it the
 u8 x s8 kernels pair products in 16-bit sums that can saturate, so ONNX Runtime runs the
 7-bit-weight int8 graphs there (runtime/quantize.py). The same oneDNN cap counts: capped
-below a VNNI ISA, the CPU is treated as one without it (OpenVINO's int8 kernels follow
-the cap too).
+below a VNNI ISA, the CPU is treated as one without it. OpenVINO's int8 kernels follow
+the cap too; ONNX Runtime's do not, so under such a cap it runs the 7-bit graph it would
+not need (safe: 7-bit weights run correctly anywhere).
 """
 
 from __future__ import annotations
