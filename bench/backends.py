@@ -39,8 +39,14 @@ from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import crop
 from jenga_stream.runtime.choice import SUPPORTED, Runtime, available, choose
 from jenga_stream.runtime.cpu import probe
-from jenga_stream.runtime.engines import Engine, OpenVinoEngine, OrtEngine, int8_graph
-from jenga_stream.runtime.onnx_export import INT8_7BIT
+from jenga_stream.runtime.engines import (
+    GRAPH_ENGINES,
+    Engine,
+    OpenVinoEngine,
+    OrtEngine,
+    int8_graph,
+    weight_bits,
+)
 
 REPORTED_FLAGS = ("avx2", "avx512f", "avx512_bf16", "amx_bf16", "amx_int8")
 STAGES = ("detect", "pose_network", "pnp_and_masks", "visibility", "select", "total")
@@ -67,24 +73,28 @@ def runtimes(emulated: bool, only: str | None) -> list[Runtime]:
     return out
 
 
+def pose_weight_bits(pose: PoseEstimator) -> int | None:
+    """7 or 8: the weights of the int8 graph the pose network runs; None for no int8 graph."""
+    engine = pose.engine
+    if not isinstance(engine, (OrtEngine, OpenVinoEngine)) or ".int8" not in engine.graph.name:
+        return None
+    return weight_bits(engine.graph)
+
+
 def other_pose_graph(rt: Runtime, pose: PoseEstimator) -> Engine | None:
     """The engine of the int8 pose graph ``rt`` does not run (8- or 7-bit weights), if the
     weights have one."""
-    seven = int8_graph(pose.weights_id, seven_bit=True)
-    eight = int8_graph(pose.weights_id, seven_bit=False)
-    if rt.precision != "int8" or seven is None or eight is None or seven == eight:
+    bits = pose_weight_bits(pose)
+    other = None if bits is None else int8_graph(pose.weights_id, seven_bit=bits == 8)
+    if other is None or weight_bits(other) == bits:
         return None
-    other = eight if f".{INT8_7BIT}." in pose.engine.label else seven
-    make = OpenVinoEngine if rt.backend == "openvino" else OrtEngine
-    return make(other, rt.threads)
+    return GRAPH_ENGINES[rt.backend](other, rt.threads)
 
 
 def label(rt: Runtime, pose: PoseEstimator) -> str:
     """``backend precision``, and for int8 which pose graph ran: w8 or w7 weights."""
-    name = f"{rt.backend} {rt.precision}"
-    if rt.precision != "int8":
-        return name
-    return name + (" w7" if f".{INT8_7BIT}." in pose.engine.label else " w8")
+    bits = pose_weight_bits(pose)
+    return f"{rt.backend} {rt.precision}" + ("" if bits is None else f" w{bits}")
 
 
 def main() -> None:

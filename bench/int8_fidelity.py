@@ -28,7 +28,7 @@ from jenga_stream.pose.infer import PoseEstimator
 from jenga_stream.pose.samples import by_image, crop, read_instances
 from jenga_stream.runtime.choice import available, choose
 from jenga_stream.runtime.cpu import probe
-from jenga_stream.runtime.engines import WEIGHTS_DIR, OpenVinoEngine, OrtEngine
+from jenga_stream.runtime.engines import GRAPH_ENGINES, WEIGHTS_DIR
 from jenga_stream.runtime.onnx_export import INT8_7BIT, graph_name
 
 
@@ -69,7 +69,7 @@ def main() -> None:
         if not available(backend):
             print(f"# {backend}: not installed")
             continue
-        make = OpenVinoEngine if backend == "openvino" else OrtEngine
+        make = GRAPH_ENGINES[backend]
         for label in ("int8", INT8_7BIT):
             path = WEIGHTS_DIR / graph_name(pose.weights_id, label)
             if not path.is_file():

@@ -114,6 +114,13 @@ class OpenVinoEngine:
         return [np.asarray(res[o]) for o in self.compiled.outputs]
 
 
+#: the engine class of each graph backend (``GRAPH_BACKENDS``)
+GRAPH_ENGINES: dict[str, type[OrtEngine] | type[OpenVinoEngine]] = {
+    "onnxruntime": OrtEngine,
+    "openvino": OpenVinoEngine,
+}
+
+
 class _StackT(ctypes.Structure):
     _fields_ = (
         ("ss_sp", ctypes.c_void_p),
@@ -257,7 +264,7 @@ def graph_engine(
             seven_bit=seven_bit,
         )
 
-    make = OpenVinoEngine if runtime.backend == "openvino" else OrtEngine
+    make = GRAPH_ENGINES[runtime.backend]
     path = graph()
     try:
         return make(path, runtime.threads)
