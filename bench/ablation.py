@@ -3,11 +3,13 @@ ordering random < confidence < inertial only, vision only < ours top-1, per spli
 pooled over the splits, with 95% intervals that resample whole scenes together.
 
     python bench/ablation.py data/bricks_s1:test:P1.csv data/bricks_s2:test:P2.csv ...
-        [--bootstrap 2000] [--selection NAME|FILE]
+        [--bootstrap 2000] [--selection NAME|FILE] [--pose-gate NAME|FILE]
 
 Each argument is DATA:SPLIT:PREDICTIONS (a ``jenga-stream predict`` file). A paired
 difference resamples the same scenes on both sides, so it is much tighter than the two
-methods' own intervals; pooled, each split's scenes stay its own clusters.
+methods' own intervals; pooled, each split's scenes stay its own clusters. The ablation
+rows choose from the poses ``--pose-gate`` passes (as ``evaluate --pose-gate``: default, the
+gate of the preset ``--selection`` names).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from jenga_stream.config_file import ConfigError
 from jenga_stream.dataset.reader import iter_split
 from jenga_stream.evaluation.errors import load_error_model
+from jenga_stream.evaluation.gates import gate_for, load_gate
 from jenga_stream.evaluation.predictions import read_predictions
 from jenga_stream.evaluation.run import Evaluation
 from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
@@ -56,9 +59,13 @@ def main() -> None:
     ap.add_argument(
         "--selection", default="default", help="the selection ours runs (as `evaluate --selection`)"
     )
+    ap.add_argument(
+        "--pose-gate", default=None, help="the ablation rows' pose gate (as `evaluate --pose-gate`)"
+    )
     args = ap.parse_args()
     try:
-        strategies = strategies_for(load_selection(args.selection))
+        gate = load_gate(args.pose_gate) if args.pose_gate else gate_for(args.selection)
+        strategies = strategies_for(load_selection(args.selection), gate)
     except ConfigError as exc:
         raise SystemExit(f"bench/ablation.py: {exc}") from None
     parts: list[dict[str, MethodAccumulator]] = []

@@ -9,7 +9,12 @@ from typing import TYPE_CHECKING
 
 from jenga_stream.cli.errors import UserError
 from jenga_stream.cli.runtime import add_runtime_options, runtime_from
-from jenga_stream.cli.selection import add_selection_option, selection_from_args
+from jenga_stream.cli.selection import (
+    add_pose_gate_option,
+    add_selection_option,
+    pose_gate_from_args,
+    selection_from_args,
+)
 
 if TYPE_CHECKING:
     from jenga_stream.pose.infer import PoseEstimator
@@ -29,6 +34,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, help="random strategy and bootstrap seed")
     p.add_argument("--bootstrap", type=int, default=1000, help="resamples for the 95%% intervals")
     add_selection_option(p, 'the selection the "ours" rows run (the baselines stay)')
+    add_pose_gate_option(p)
     p.set_defaults(func=_cmd_evaluate)
 
 
@@ -41,6 +47,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.bootstrap < 0:
         raise UserError("--bootstrap must be >= 0")
     selection = selection_from_args(args, UserError)
+    gate = pose_gate_from_args(args, UserError)
     try:
         scores, unavailable, meta = evaluate_split(
             args.data,
@@ -49,6 +56,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             seed=args.seed,
             bootstrap=args.bootstrap,
             selection=selection,
+            gate=gate,
         )
     except ValueError as exc:
         raise UserError(str(exc)) from None

@@ -1,4 +1,5 @@
-"""``--selection NAME|FILE``: the selection config a command runs (selection/files.py)."""
+"""``--selection NAME|FILE``: the selection config a command runs (selection/files.py);
+``--pose-gate NAME|FILE``: the poses the ablation rows choose from (evaluation/gates.py)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import argparse
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    from jenga_stream.evaluation.gates import PoseGate
     from jenga_stream.selection.select import SelectionConfig
 
 
@@ -27,5 +29,29 @@ def selection_from_args(args: argparse.Namespace, error: type[Exception]) -> Sel
 
     try:
         return load_selection(args.selection)
+    except ConfigError as exc:
+        raise error(str(exc)) from None
+
+
+def add_pose_gate_option(p: argparse.ArgumentParser) -> None:
+    from jenga_stream.evaluation.gates import NAMED
+
+    p.add_argument(
+        "--pose-gate",
+        default=None,
+        metavar="NAME|FILE",
+        help="the poses inertial only, vision only, the oracle selection and the *_accepted "
+        f"rows choose from: {', '.join(NAMED)}, or a YAML / JSON file of PoseGate fields "
+        "(min_inliers, max_contradicted, max_unexplained); default: the gate of the preset "
+        "--selection names, else the default (docs/evaluation.md)",
+    )
+
+
+def pose_gate_from_args(args: argparse.Namespace, error: type[Exception]) -> PoseGate:
+    from jenga_stream.config_file import ConfigError
+    from jenga_stream.evaluation.gates import gate_for, load_gate
+
+    try:
+        return load_gate(args.pose_gate) if args.pose_gate else gate_for(args.selection)
     except ConfigError as exc:
         raise error(str(exc)) from None

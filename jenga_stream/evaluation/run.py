@@ -17,6 +17,7 @@ import numpy as np
 
 from jenga_stream.dataset.reader import ImageTruth, iter_split
 from jenga_stream.evaluation.errors import DEFAULT_POINTS, ErrorModel, load_error_model
+from jenga_stream.evaluation.gates import PoseGate
 from jenga_stream.evaluation.matching import (
     THRESHOLDS,
     TOP1_THRESHOLD,
@@ -118,12 +119,14 @@ def evaluate_images(
     seed: int = 0,
     bootstrap: int = 1000,
     selection: SelectionConfig | None = None,
+    gate: PoseGate | None = None,
 ) -> tuple[dict[str, MethodScores], dict[str, str]]:
     """Every method over ``images``; ``selection``: "ours" and its pose rules (default:
-    the pipeline's :class:`SelectionConfig`)."""
+    the pipeline's :class:`SelectionConfig`); ``gate``: the poses the ablation rows
+    choose from (default: the default gate)."""
     cfg = selection or SelectionConfig()
     ev = Evaluation(
-        model, seed=seed, strategies=strategies_for(cfg), oracle_pose=oracle_pose_for(cfg)
+        model, seed=seed, strategies=strategies_for(cfg, gate), oracle_pose=oracle_pose_for(cfg)
     )
     for truth, candidates in images:
         ev.update(truth, candidates)
@@ -131,11 +134,16 @@ def evaluate_images(
 
 
 def protocol(
-    seed: int, n_points: int, bootstrap: int, selection: SelectionConfig | None = None
+    seed: int,
+    n_points: int,
+    bootstrap: int,
+    selection: SelectionConfig | None = None,
+    gate: PoseGate | None = None,
 ) -> dict[str, Any]:
     """Every choice the numbers depend on, for the report."""
     default = SelectionConfig()
     cfg = selection or default
+    gate = gate or PoseGate()
     return {
         "thresholds_x_diameter": [float(t) for t in THRESHOLDS],
         "precision": "micro over the split: sum TP / sum selected; 0 if nothing is selected",
@@ -150,13 +158,10 @@ def protocol(
         "adds_points": f"{n_points} surface samples closed under the symmetries (seeded)",
         "mssd": "max over mesh vertices, min over models_info symmetries",
         "eps_vis": EPS_VIS,
-        "pose_hypotheses": "the rows the default selection accepts as poses: n_inliers >= "
-        f"{default.min_inliers} (every row when the file has no n_inliers column) "
-        f"contradicted_px / amodal_px <= {default.max_contradicted} and "
-        f"unexplained_px / visible_px <= {default.max_unexplained} (1: off; not "
-        "applied when the file lacks the columns); inertial_only, vision_only, the oracle "
-        "selection and the *_accepted rows choose among them, whichever selection ours "
-        "runs; ours applies its own config's rules (the default's: these)",
+        "pose_hypotheses": f"the rows the pose gate passes: {gate.describe()}; "
+        "inertial_only, vision_only, the oracle selection and the *_accepted rows choose "
+        "among them, whichever selection ours runs; ours applies its own config's rules",
+        "pose_gate": asdict(gate),
         "all_detections": "all_poses, random and confidence choose among every row (every "
         "detection with a pose), as the paper defines them",
         "ours": "the pipeline's selection (jenga_stream.selection.select), "
@@ -185,9 +190,11 @@ def evaluate_split(
     bootstrap: int = 1000,
     n_points: int = DEFAULT_POINTS,
     selection: SelectionConfig | None = None,
+    gate: PoseGate | None = None,
 ) -> tuple[dict[str, MethodScores], dict[str, str], dict[str, Any]]:
     """Score a predictions CSV (or ``"gt"``: every GT pose as a prediction) on a BOP split;
-    ``selection``: the config "ours" runs (default: the pipeline's).
+    ``selection``: the config "ours" runs (default: the pipeline's); ``gate``: the poses
+    the ablation rows choose from (default: the default gate).
 
     Returns the scores, the methods that could not run (with why), and the
     report metadata (protocol, counts, inputs).
@@ -207,7 +214,7 @@ def evaluate_split(
             )
         images = [(t, pred.get(t.key)) for t in truths]
     scores, unavailable = evaluate_images(
-        model, images, seed=seed, bootstrap=bootstrap, selection=selection
+        model, images, seed=seed, bootstrap=bootstrap, selection=selection, gate=gate
     )
     stray = 0 if pred is None else len(set(pred.by_image) - {t.key for t in truths})
     meta = {
@@ -225,5 +232,5 @@ def evaluate_split(
             "images_not_in_split": stray,
         },
     }
-    meta["protocol"] = protocol(seed, len(model.points), bootstrap, selection)
+    meta["protocol"] = protocol(seed, len(model.points), bootstrap, selection, gate)
     return scores, unavailable, meta

@@ -20,15 +20,12 @@ What each method chooses from:
   pose (every row of the predictions file), as the paper defines them ("random
   selection from all detections", "top confidence detection").
 - ``inertial_only``, ``vision_only``, the oracle selection and the ``*_accepted``
-  variants of the three above choose from the poses the pipeline accepts (the pose
-  hypotheses the default selection works on, whichever selection ``ours`` runs): at
-  least ``SelectionConfig.min_inliers`` PnP inliers
-  (``n_inliers`` column; a file without it: every row), at most
-  ``SelectionConfig.max_contradicted`` of the silhouette on a farther brick's mask
-  (``contradicted_px / amodal_px``) and at most ``SelectionConfig.max_unexplained`` of
-  the mask outside the silhouette (``unexplained_px / visible_px``); a file without
-  those columns: no such check (:func:`on_accepted_poses`). ``ours`` applies its own
-  config's rules inside ``select``.
+  variants of the three above choose from the poses a :class:`PoseGate` passes
+  (:mod:`jenga_stream.evaluation.gates`: PnP inliers and the two mask checks; a file
+  without those columns: no such check; :func:`on_accepted_poses`). The gate is the
+  preset's (the default selection's pose rules unless :func:`strategies_for` is given
+  another), whichever selection ``ours`` runs; ``ours`` applies its own config's rules
+  inside ``select``.
 """
 
 from __future__ import annotations
@@ -41,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from jenga_stream.dataset.reader import ImageTruth
+from jenga_stream.evaluation.gates import PoseGate
 from jenga_stream.evaluation.predictions import Candidates
 from jenga_stream.selection.filters import ObjectBox, at_most, pose_support
 from jenga_stream.selection.select import SelectionConfig, rank, select
@@ -126,35 +124,27 @@ def unexplained_share(c: Candidates) -> np.ndarray | None:
     return _share(c, "unexplained_px", "visible_px")
 
 
-def accepted_poses(
-    c: Candidates,
-    min_inliers: int | None = None,
-    max_contradicted: float | None = None,
-    max_unexplained: float | None = None,
-) -> Index:
-    """Rows with at least ``min_inliers`` PnP inliers, at most ``max_contradicted`` of
-    the silhouette contradicted and at most ``max_unexplained`` of the mask unexplained
-    (defaults: the pipeline's); a rule whose columns the file lacks is not applied."""
-    default = SelectionConfig()
+def accepted_poses(c: Candidates, gate: PoseGate | None = None) -> Index:
+    """Rows ``gate`` passes (default: the default selection's pose rules); a rule whose
+    columns the file lacks is not applied."""
+    gate = gate or PoseGate()
     keep = np.ones(len(c), dtype=bool)
     if "n_inliers" in c.attrs:
-        minimum = default.min_inliers if min_inliers is None else min_inliers
-        keep &= pose_support(c.attrs["n_inliers"], minimum)
-    for share, asked, limit in (
-        (contradicted_share(c), max_contradicted, default.max_contradicted),
-        (unexplained_share(c), max_unexplained, default.max_unexplained),
+        keep &= pose_support(c.attrs["n_inliers"], gate.min_inliers)
+    for share, limit in (
+        (contradicted_share(c), gate.max_contradicted),
+        (unexplained_share(c), gate.max_unexplained),
     ):
-        limit = limit if asked is None else asked
         if share is not None and limit < 1.0:
             keep &= at_most(share, limit)
     return np.flatnonzero(keep).astype(np.int64)
 
 
-def on_accepted_poses(strategy: Strategy) -> Strategy:
-    """``strategy`` run on the accepted poses only; indices into the full set."""
+def on_accepted_poses(strategy: Strategy, gate: PoseGate | None = None) -> Strategy:
+    """``strategy`` run on the poses ``gate`` passes only; indices into the full set."""
 
     def run(c: Candidates, ctx: Context) -> Index | Posed:
-        keep = accepted_poses(c)
+        keep = accepted_poses(c, gate)
         chosen = strategy(c.take(keep), ctx)
         if isinstance(chosen, Posed):
             return Posed(keep[chosen.index], chosen.rotations, chosen.translations)
@@ -247,25 +237,30 @@ def oracle_selection(c: Candidates, ctx: Context) -> Index:
     return order[keep] if len(order) else order
 
 
-def strategies_for(cfg: SelectionConfig) -> dict[str, Strategy]:
-    """The report's methods, in the paper's table order, with ``cfg`` as "ours". The
-    baselines do not depend on it: every report on the same predictions has the same
-    reference rows, whichever selection it scores. ``oracle_pose_*``
+def strategies_for(cfg: SelectionConfig, gate: PoseGate | None = None) -> dict[str, Strategy]:
+    """The report's methods, in the paper's table order, with ``cfg`` as "ours" and the
+    ablation rows on the poses ``gate`` passes (default: the default gate). The baselines
+    do not depend on ``cfg``: every report on the same predictions with the same gate has
+    the same reference rows, whichever selection it scores. ``oracle_pose_*``
     (:func:`oracle_pose_for`) run the same selection on GT poses (see
     :func:`gt_candidates`)."""
+
+    def gated(strategy: Strategy) -> Strategy:
+        return on_accepted_poses(strategy, gate)
+
     return {
         "all_poses": all_poses,
         "random": random_choice,
         "confidence": confidence,
-        "inertial_only": on_accepted_poses(inertial_only),
-        "vision_only": on_accepted_poses(vision_only),
+        "inertial_only": gated(inertial_only),
+        "vision_only": gated(vision_only),
         "ours_top1": partial(ours, k=1, cfg=cfg),
         "ours_top2": partial(ours, k=2, cfg=cfg),
         "ours_top3": partial(ours, k=3, cfg=cfg),
-        "oracle_selection": on_accepted_poses(oracle_selection),
-        "all_poses_accepted": on_accepted_poses(all_poses),
-        "random_accepted": on_accepted_poses(random_choice),
-        "confidence_accepted": on_accepted_poses(confidence),
+        "oracle_selection": gated(oracle_selection),
+        "all_poses_accepted": gated(all_poses),
+        "random_accepted": gated(random_choice),
+        "confidence_accepted": gated(confidence),
     }
 
 

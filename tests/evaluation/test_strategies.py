@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from helpers import DIAMETER, random_truth
 
+from jenga_stream.evaluation.gates import PoseGate
 from jenga_stream.evaluation.predictions import Candidates
 from jenga_stream.evaluation.strategies import (
     STRATEGIES,
@@ -94,9 +95,9 @@ def test_an_inlier_minimum_rejects_weak_poses() -> None:
     inliers = np.full(12, 300)
     inliers[5] = 199
     c, _ = _candidates(inliers)
-    assert 5 not in accepted_poses(c, min_inliers=200).tolist()
-    assert len(accepted_poses(c, min_inliers=200)) == 11
-    assert len(accepted_poses(c, min_inliers=199)) == 12  # at least
+    assert 5 not in accepted_poses(c, PoseGate(min_inliers=200)).tolist()
+    assert len(accepted_poses(c, PoseGate(min_inliers=200))) == 11
+    assert len(accepted_poses(c, PoseGate(min_inliers=199))) == 12  # at least
 
 
 def test_contradicted_poses_are_no_baseline_s_choice() -> None:
@@ -105,14 +106,14 @@ def test_contradicted_poses_are_no_baseline_s_choice() -> None:
     share[5] = 0.5
     attrs = {**c.attrs, "contradicted_px": share * 1000.0, "amodal_px": np.full(12, 1000.0)}
     c = Candidates(c.rotations, c.translations, c.scores, attrs)
-    assert accepted_poses(c, max_contradicted=1.0).tolist() == list(range(12))
-    assert 5 not in accepted_poses(c, max_contradicted=0.3).tolist()
-    assert len(accepted_poses(c, max_contradicted=0.3)) == 11
-    assert accepted_poses(c, max_contradicted=0.5).tolist() == list(range(12))  # at most
+    assert accepted_poses(c, PoseGate(max_contradicted=1.0)).tolist() == list(range(12))
+    assert 5 not in accepted_poses(c, PoseGate(max_contradicted=0.3)).tolist()
+    assert len(accepted_poses(c, PoseGate(max_contradicted=0.3))) == 11
+    assert accepted_poses(c, PoseGate(max_contradicted=0.5)).tolist() == list(range(12))  # at most
     attrs = {**c.attrs, "unexplained_px": share * 500.0, "visible_px": np.full(12, 500.0)}
     c = Candidates(c.rotations, c.translations, c.scores, attrs)
-    assert 5 not in accepted_poses(c, max_contradicted=1.0, max_unexplained=0.2).tolist()
-    assert len(accepted_poses(c, max_contradicted=1.0, max_unexplained=1.0)) == 12
+    assert 5 not in accepted_poses(c, PoseGate(max_contradicted=1.0, max_unexplained=0.2)).tolist()
+    assert len(accepted_poses(c, PoseGate(max_contradicted=1.0, max_unexplained=1.0))) == 12
 
 
 def test_without_an_inlier_column_every_row_is_a_hypothesis() -> None:

@@ -1,0 +1,123 @@
+"""Choose a preset's pose gate (jenga_stream/evaluation/gates.py) on its val split.
+
+    python bench/baseline_gate.py DATA:SPLIT:PREDICTIONS [--incumbent NAME|FILE]
+        [--bootstrap 2000] [--show 15]
+
+Every gate of a grid (PnP inliers x contradicted share x unexplained share) runs inertial
+only and vision only over one pass of the split. The choice is inertial only's best val
+mAP among the gates whose coverage covers enough images (the sweep's rule: a 95% Wilson
+lower bound of at least 0.95), and it replaces the incumbent gate (default: the default
+gate) only when the paired 95% interval of the mAP difference, scenes resampled, is clear
+of 0 (``sweep_verdict.RULE``). Vision only is printed beside it: the gate is one for all
+the ablation rows. Run it on a val split; score the choice on test with
+``bench/ablation.py --pose-gate``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+from pathlib import Path
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from jenga_stream.config_file import ConfigError
+from jenga_stream.dataset.reader import iter_split
+from jenga_stream.evaluation.errors import load_error_model
+from jenga_stream.evaluation.gates import PoseGate, load_gate
+from jenga_stream.evaluation.predictions import read_predictions
+from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.scores import paired_map_difference
+from jenga_stream.evaluation.strategies import (
+    Strategy,
+    confidence,
+    inertial_only,
+    on_accepted_poses,
+    vision_only,
+)
+from jenga_stream.evaluation.sweep import MIN_COVERAGE, coverage_lower_bound
+from jenga_stream.evaluation.sweep_verdict import RULE, replaces
+
+INLIERS = (100, 200, 250, 300, 350)
+CONTRADICTED = (1.0, 0.2, 0.05, 0.03, 0.02)
+UNEXPLAINED = (1.0, 0.15, 0.05, 0.03, 0.02)
+
+
+def grid(incumbent: PoseGate) -> list[PoseGate]:
+    gates = [PoseGate(*g) for g in itertools.product(INLIERS, CONTRADICTED, UNEXPLAINED)]
+    return gates if incumbent in gates else [incumbent, *gates]
+
+
+def tag(g: PoseGate) -> str:
+    return (
+        f"inliers>={g.min_inliers} contradicted<={g.max_contradicted} "
+        f"unexplained<={g.max_unexplained}"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("split", help="DATA:SPLIT:PREDICTIONS (a val split)")
+    ap.add_argument("--incumbent", default="default", help="the gate to beat (a name or file)")
+    ap.add_argument("--bootstrap", type=int, default=2000)
+    ap.add_argument("--show", type=int, default=15, help="print the best N gates")
+    args = ap.parse_args()
+    try:
+        data, split, pred = args.split.split(":")
+        incumbent = load_gate(args.incumbent)
+    except ValueError as exc:  # a ConfigError, or a spec without two colons
+        if not isinstance(exc, ConfigError):
+            raise SystemExit(
+                f"bench/baseline_gate.py: {args.split!r} is not DATA:SPLIT:PREDICTIONS"
+            ) from None
+        raise SystemExit(f"bench/baseline_gate.py: {exc}") from None
+    gates = grid(incumbent)
+    strategies: dict[str, Strategy] = {"confidence": confidence}
+    for i, g in enumerate(gates):
+        strategies[f"inertial{i}"] = on_accepted_poses(inertial_only, g)
+        strategies[f"vision{i}"] = on_accepted_poses(vision_only, g)
+    ev = Evaluation(load_error_model(Path(data) / "models"), strategies=strategies, oracle_pose={})
+    predictions = read_predictions(Path(pred))
+    for truth in iter_split(Path(data) / split):
+        ev.update(truth, predictions.get(truth.key))
+    acc = ev.accumulators
+    scores = {name: a.compute(bootstrap=0) for name, a in acc.items()}
+    covers = [
+        coverage_lower_bound(scores[f"inertial{i}"]) >= MIN_COVERAGE for i in range(len(gates))
+    ]
+    ranked = sorted(range(len(gates)), key=lambda i: -scores[f"inertial{i}"].map)
+    print(f"{data}/{split} {Path(pred).name}: {len(gates)} gates, {len(acc['confidence'])} images")
+    print(f"confidence {scores['confidence'].map:.4f} (no gate)")
+    print("inertial only mAP / coverage, vision only mAP / coverage, gate:")
+    inc = gates.index(incumbent)
+    for i in [*ranked[: args.show], inc]:
+        s, v = scores[f"inertial{i}"], scores[f"vision{i}"]
+        mark = " (incumbent)" if i == inc else ("" if covers[i] else " (covers too few)")
+        print(
+            f"  {s.map:.4f} / {s.coverage:.3f}   {v.map:.4f} / {v.coverage:.3f}   "
+            f"{tag(gates[i])}{mark}"
+        )
+    covering = [i for i in ranked if covers[i]]
+    if not covering:
+        raise SystemExit(
+            "bench/baseline_gate.py: no gate covers enough images; the incumbent stays"
+        )
+    best = covering[0]
+    d, lo, hi = paired_map_difference(
+        acc[f"inertial{best}"], acc[f"inertial{inc}"], bootstrap=args.bootstrap
+    )
+    chosen = best if replaces((lo, hi), covers[inc], True) else inc
+    print(f"best covering gate: {tag(gates[best])}")
+    print(f"  inertial only, best - incumbent: {d:+.4f} ({lo:+.4f}..{hi:+.4f})")
+    for name, i in (("best", best), ("incumbent", inc)):
+        d, lo, hi = paired_map_difference(
+            acc[f"inertial{i}"], acc["confidence"], bootstrap=args.bootstrap
+        )
+        print(f"  inertial only - confidence, {name} gate: {d:+.4f} ({lo:+.4f}..{hi:+.4f})")
+    print(f"rule: {RULE}")
+    print(f"choice: {tag(gates[chosen])}" + (" (the incumbent stays)" if chosen == inc else ""))
+
+
+if __name__ == "__main__":
+    main()

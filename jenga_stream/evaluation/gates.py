@@ -1,0 +1,87 @@
+"""The pose gate: which pose hypotheses the ablation rows choose from.
+
+``inertial_only``, ``vision_only``, the oracle selection and the ``*_accepted`` rows choose
+among the poses a :class:`PoseGate` passes: at least ``min_inliers`` PnP inliers, at most
+``max_contradicted`` of the silhouette on a farther brick's mask and at most
+``max_unexplained`` of the mask outside the silhouette (1: no such check). The paper's own
+rows (all poses, random, confidence) choose among every detection, and ``ours`` applies
+its own config's rules, so neither depends on the gate.
+
+Each generator preset has its gate (:data:`NAMED`), chosen on that preset's val split for
+inertial only, the ablation that has no other parameter (``bench/baseline_gate.py``: the
+best val mAP of a grid of gates at coverage >= 0.95, taken only where its paired interval
+against the default gate is clear of 0; docs/benchmark.md, "The ablation's pose gate").
+The default gate is the default selection's pose rules.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from jenga_stream.config_file import ConfigError, apply_fields, load_mapping
+from jenga_stream.selection.select import SelectionConfig
+
+
+@dataclass(frozen=True)
+class PoseGate:
+    min_inliers: int = SelectionConfig.min_inliers
+    max_contradicted: float = SelectionConfig.max_contradicted
+    max_unexplained: float = SelectionConfig.max_unexplained
+
+    def __post_init__(self) -> None:
+        if self.min_inliers < 0:
+            raise ValueError(f"min_inliers must be >= 0, got {self.min_inliers}")
+        for name in ("max_contradicted", "max_unexplained"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+
+    def describe(self) -> str:
+        return (
+            f"n_inliers >= {self.min_inliers}, contradicted_px / amodal_px <= "
+            f"{self.max_contradicted}, unexplained_px / visible_px <= {self.max_unexplained} "
+            "(1: off; a rule whose columns the file lacks is not applied)"
+        )
+
+
+#: Each preset's gate, by the name its selection has in ``selection.files.NAMED``.
+NAMED: dict[str, PoseGate] = {
+    "default": PoseGate(),
+    # `bench/baseline_gate.py data/paper:val:P.csv` (500 images, OpenVINO int8 on AVX-512
+    # BF16): inertial only 0.660 at coverage 0.984 against 0.588 with the default gate,
+    # paired +0.072 (docs/benchmark.md)
+    "paper": PoseGate(min_inliers=300, max_contradicted=0.03, max_unexplained=0.03),
+}
+
+
+def load_gate(spec: str | Path) -> PoseGate:
+    """A name of :data:`NAMED`, or a YAML / JSON file of :class:`PoseGate` fields (a field
+    left out takes the default gate's value); ConfigError naming what is wrong."""
+    if str(spec) in NAMED:
+        return NAMED[str(spec)]
+    path = Path(spec)
+    if not path.exists() and path.suffix == "":
+        raise ConfigError(
+            f"unknown pose gate {str(spec)!r}: name one of {', '.join(NAMED)} or give a "
+            ".yaml / .json file"
+        )
+    return gate_from(load_mapping(path), str(path))
+
+
+def gate_from(fields: Mapping[str, Any], where: str = "the pose gate") -> PoseGate:
+    try:
+        gate: PoseGate = apply_fields(PoseGate(), fields)
+    except ValueError as exc:  # a ConfigError, or one of PoseGate's own rules
+        raise ConfigError(f"{where}: {exc}") from None
+    return gate
+
+
+def gate_for(selection: str | Path) -> PoseGate:
+    """The gate that goes with a ``--selection``: a named preset's own, else the default."""
+    return NAMED.get(str(selection), NAMED["default"])
+
+
+def gate_fields(gate: PoseGate) -> dict[str, Any]:
+    return asdict(gate)
