@@ -191,3 +191,47 @@ def test_evaluate_runs_the_selection_it_is_given(
     assert evaluate(small_dataset, str(pred), tmp_path / "c", *args, "--selection", str(sel)) == 2
     assert "eps_vis is a visibility ratio" in capsys.readouterr().err
     assert not (tmp_path / "c").exists()
+
+
+def test_the_pose_gate_follows_the_selection_and_can_be_given(
+    small_dataset: Path, tmp_path: Path, capsys
+) -> None:
+    split = small_dataset / "test"
+    rng = np.random.default_rng(5)
+    rows = []
+    for t in iter_split(split):
+        keep = np.flatnonzero(t.visib_fract > 0.1)
+        attrs = {
+            "visib_ratio": t.visib_fract[keep].copy(),
+            "n_inliers": rng.integers(50, 400, len(keep)).astype(np.float64),
+        }
+        c = Candidates(t.rotations[keep], t.translations[keep], rng.uniform(0, 1, len(keep)), attrs)
+        rows.append(((t.scene_id, t.im_id), c, 0.1))
+    pred = tmp_path / "p.csv"
+    write_predictions(pred, rows, columns=("visib_ratio", "n_inliers"))
+    args = ("--split", "test", "--bootstrap", "0")
+    gate = tmp_path / "gate.yaml"
+    gate.write_text("min_inliers: 395\n")  # almost no pose passes
+    assert evaluate(small_dataset, str(pred), tmp_path / "a", *args) == 0
+    assert evaluate(small_dataset, str(pred), tmp_path / "b", *args, "--selection", "paper") == 0
+    assert evaluate(small_dataset, str(pred), tmp_path / "c", *args, "--pose-gate", str(gate)) == 0
+    a, b, c = (json.loads((tmp_path / d / "report.json").read_text()) for d in "abc")
+    assert a["protocol"]["pose_gate"] == {
+        "min_inliers": 350,
+        "max_contradicted": 0.03,
+        "max_unexplained": 1.0,
+    }
+    assert b["protocol"]["pose_gate"]["min_inliers"] == 300  # the paper preset's gate
+    assert c["protocol"]["pose_gate"]["min_inliers"] == 395
+    assert "n_inliers >= 395" in c["protocol"]["pose_hypotheses"]
+    # the gate moves the ablation rows, not the paper's own baselines nor ours
+    assert c["methods"]["inertial_only"]["coverage"] < a["methods"]["inertial_only"]["coverage"]
+    assert c["methods"]["confidence"] == a["methods"]["confidence"]
+    assert c["methods"]["ours_top1"] == a["methods"]["ours_top1"]
+    capsys.readouterr()
+    gate.write_text("min_inlier: 300\n")
+    assert evaluate(small_dataset, str(pred), tmp_path / "d", *args, "--pose-gate", str(gate)) == 2
+    assert "unknown config key 'min_inlier'" in capsys.readouterr().err
+    assert evaluate(small_dataset, str(pred), tmp_path / "e", *args, "--pose-gate", "papr") == 2
+    assert "unknown pose gate 'papr'" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists() and not (tmp_path / "e").exists()

@@ -1,4 +1,5 @@
-"""The baselines choose among the poses the pipeline accepts (the default's pose checks)."""
+"""The ablation rows choose among the poses the pose gate passes; the paper's baselines
+and ours do not go through it."""
 
 from dataclasses import replace
 
@@ -52,11 +53,23 @@ def _misfit(c: Candidates, rows: slice | list[int], share: float) -> Candidates:
     return Candidates(c.rotations, c.translations, c.scores, attrs)
 
 
-def test_poses_the_default_rejects_are_no_baseline_s_choice() -> None:
-    limit = SelectionConfig().max_unexplained
-    assert limit < 1.0  # the default checks the masks
+def _contradicted(c: Candidates, rows: slice | list[int], share: float) -> Candidates:
+    """``c`` with ``share`` of the silhouettes of ``rows`` on a farther brick's mask."""
+    contradicted = np.zeros(len(c))
+    contradicted[rows] = share
+    attrs = {
+        **c.attrs,
+        "contradicted_px": contradicted * 1000.0,
+        "amodal_px": np.full(len(c), 1000.0),
+    }
+    return Candidates(c.rotations, c.translations, c.scores, attrs)
+
+
+def test_poses_the_default_gate_rejects_are_no_baseline_s_choice() -> None:
+    limit = PoseGate().max_contradicted
+    assert limit < 1.0  # the default gate checks the masks
     c, ctx = _candidates(np.full(12, 400))
-    c = _misfit(c, [5], min(1.0, limit + 0.1))
+    c = _contradicted(c, [5], min(1.0, limit + 0.1))
     assert 5 not in accepted_poses(c).tolist() and len(accepted_poses(c)) == 11
     for name in ("confidence_accepted", "inertial_only", "vision_only"):
         picked = STRATEGIES[name](c, ctx)
@@ -69,15 +82,15 @@ def test_poses_the_default_rejects_are_no_baseline_s_choice() -> None:
     assert STRATEGIES["confidence"](c, ctx).tolist() == [int(np.argmax(c.scores))]
     # the same pose within the limit wins all three
     c2, ctx2 = _candidates(np.full(12, 400))
-    c2 = _misfit(c2, [5], limit)
+    c2 = _contradicted(c2, [5], limit)
     for name in ("confidence_accepted", "inertial_only", "vision_only"):
         assert STRATEGIES[name](c2, ctx2).tolist() == [5], name
 
 
 def test_a_given_selection_is_ours_and_the_baselines_stay_the_same() -> None:
     c, ctx = _candidates(np.full(12, 400))
-    c = _misfit(c, [5], 0.5)  # outside the default's limit
-    lenient = SelectionConfig(steps=("vision",), eps_vis=0.9, max_unexplained=1.0)
+    c = _contradicted(c, [5], 0.5)  # outside the default's and the default gate's limits
+    lenient = SelectionConfig(steps=("vision",), eps_vis=0.9, max_contradicted=1.0)
     # "ours" is the given config: vision at 0.9 leaves only row 5 (ratio 1.0)
     assert indices(strategies_for(lenient)["ours_top1"](c, ctx)).tolist() == [5]
     assert indices(strategies_for(lenient)["ours_top3"](c, ctx)).tolist() == [5]
@@ -127,7 +140,7 @@ def test_indices_map_back_to_the_full_set() -> None:
         return np.array([len(c) - 1, 0])
 
     c, ctx = _candidates(np.full(12, 400))
-    c = _misfit(c, slice(0, 6), 1.0)  # only rows 6.. are accepted
+    c = _contradicted(c, slice(0, 6), 1.0)  # only rows 6.. are accepted
     assert on_accepted_poses(last)(c, ctx).tolist() == [11, 6]
 
 
