@@ -6,8 +6,8 @@
 Every gate of a grid (PnP inliers x contradicted share x unexplained share) runs inertial
 only and vision only over one pass of the split. The choice is inertial only's best val
 mAP among the gates whose coverage covers enough images (the sweep's rule: a 95% Wilson
-lower bound of at least 0.95), and it replaces the incumbent gate (default: the default
-selection's pose rules, as ``ours`` applies them) only when the paired 95% interval of the
+lower bound of at least 0.95), and it replaces the incumbent gate (default: the default gate,
+the default selection's pose rules) only when the paired 95% interval of the
 mAP difference, scenes resampled, is clear of 0 (``sweep_verdict.RULE``). Vision only is
 printed beside it: the gate is one for all the ablation rows. Run it on a val split; score
 the choice on test with ``bench/ablation.py --pose-gate``.
@@ -38,12 +38,7 @@ from jenga_stream.evaluation.strategies import (
 )
 from jenga_stream.evaluation.sweep import MIN_COVERAGE, coverage_lower_bound
 from jenga_stream.evaluation.sweep_verdict import RULE, replaces
-from jenga_stream.selection.select import SelectionConfig
 
-_DEFAULT = SelectionConfig()
-SELECTION_RULES = PoseGate(
-    _DEFAULT.min_inliers, _DEFAULT.max_contradicted, _DEFAULT.max_unexplained
-)
 INLIERS = (100, 200, 250, 300, 350)
 CONTRADICTED = (1.0, 0.2, 0.05, 0.03, 0.02)
 UNEXPLAINED = (1.0, 0.15, 0.05, 0.03, 0.02)
@@ -64,17 +59,13 @@ def tag(g: PoseGate) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("split", help="DATA:SPLIT:PREDICTIONS (a val split)")
-    ap.add_argument(
-        "--incumbent",
-        default=None,
-        help="the gate to beat, a name or file (default: the default selection's pose rules)",
-    )
+    ap.add_argument("--incumbent", default="default", help="the gate to beat, a name or file")
     ap.add_argument("--bootstrap", type=int, default=2000)
     ap.add_argument("--show", type=int, default=15, help="print the best N gates")
     args = ap.parse_args()
     try:
         data, split, pred = args.split.split(":")
-        incumbent = load_gate(args.incumbent) if args.incumbent else SELECTION_RULES
+        incumbent = load_gate(args.incumbent)
     except ValueError as exc:  # a ConfigError, or a spec without two colons
         if not isinstance(exc, ConfigError):
             raise SystemExit(

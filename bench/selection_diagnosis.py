@@ -2,9 +2,11 @@
 
     python bench/selection_diagnosis.py --data data/bricks --split val \
         --predictions out/eval/pred_val.csv [--fractions 0,0.5,1] [--occluded-below 0.85]
+        [--pose-gate NAME|FILE]
 
 Prints, for the predictions file of a split (`jenga-stream predict`):
-1. the relative distance error of the accepted poses by the GT brick's visible fraction;
+1. the relative distance error of the poses the pose gate passes (``--pose-gate``, as
+   ``evaluate``'s; default: the default gate), by the GT brick's visible fraction;
 2. per strategy, where its first pick lands (graspable / not graspable / stray / none),
    with the mean top-1 credit of each kind (the credit averages to mAP);
 3. the "what if": every strategy's mAP after the candidates' distances are moved part of
@@ -24,6 +26,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np
 
+from jenga_stream.config_file import ConfigError
 from jenga_stream.dataset.reader import iter_split
 from jenga_stream.evaluation.diagnosis import (
     KINDS,
@@ -33,10 +36,12 @@ from jenga_stream.evaluation.diagnosis import (
     ray_match,
 )
 from jenga_stream.evaluation.errors import load_error_model
+from jenga_stream.evaluation.gates import load_gate
 from jenga_stream.evaluation.predictions import read_predictions
 from jenga_stream.evaluation.run import Evaluation
-from jenga_stream.evaluation.strategies import STRATEGIES, Context, accepted_poses
+from jenga_stream.evaluation.strategies import Context, accepted_poses, strategies_for
 from jenga_stream.selection.filters import ObjectBox
+from jenga_stream.selection.select import SelectionConfig
 
 METHODS = ("random", "confidence", "inertial_only", "vision_only", "ours_top1")
 VISIB_BINS = ((0.0, 0.5), (0.5, 0.85), (0.85, 1.01))
@@ -51,7 +56,13 @@ def main() -> None:
         "--fractions", default="0,0.5,1", help="what-if shares of the depth error removed"
     )
     p.add_argument("--occluded-below", type=float, default=0.85)
+    p.add_argument("--pose-gate", default="default", help="the ablation rows' pose gate")
     args = p.parse_args()
+    try:
+        gate = load_gate(args.pose_gate)
+    except ConfigError as exc:
+        raise SystemExit(f"bench/selection_diagnosis.py: {exc}") from None
+    strategies = strategies_for(SelectionConfig(), gate)
     fractions = [float(f) for f in args.fractions.split(",")]
     model = load_error_model(args.data / "models")
     box = ObjectBox.from_vertices(model.vertices)
@@ -60,7 +71,7 @@ def main() -> None:
     tallies = {m: OutcomeTally() for m in METHODS}
     variants = {
         (f, where): Evaluation(
-            model, strategies={m: STRATEGIES[m] for m in METHODS}, oracle_pose={}
+            model, strategies={m: strategies[m] for m in METHODS}, oracle_pose={}
         )
         for f in fractions
         for where in (("all",) if f == 0 else ("all", "occluded"))  # nothing moves at 0
@@ -71,8 +82,8 @@ def main() -> None:
         rng = np.random.default_rng([0, truth.scene_id, truth.im_id])
         ctx = Context(truth=truth, rng=rng, diameter=model.diameter, box=box)
         for m in METHODS:
-            tallies[m].add(pick_outcome(c, STRATEGIES[m](c, ctx), truth, model))
-        match = ray_match(c.take(accepted_poses(c)), truth)
+            tallies[m].add(pick_outcome(c, strategies[m](c, ctx), truth, model))
+        match = ray_match(c.take(accepted_poses(c, gate)), truth)
         on = match.gt >= 0
         depth_rows += zip(
             truth.visib_fract[match.gt[on]], match.relative_depth_error[on], strict=True
@@ -82,7 +93,7 @@ def main() -> None:
             ev.update(truth, depth_toward_truth(c, truth, f, below_visib=below))
     print(f"{args.predictions} on {args.data / args.split}: {len(truths)} images")
     a = np.array(depth_rows)
-    print("\nrelative distance error of the accepted poses, by GT visible fraction")
+    print("\nrelative distance error of the gated poses, by GT visible fraction")
     for lo, hi in VISIB_BINS:
         e = a[(a[:, 0] >= lo) & (a[:, 0] < hi), 1]
         if len(e):

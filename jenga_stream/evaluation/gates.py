@@ -7,12 +7,11 @@ among the poses a :class:`PoseGate` passes: at least ``min_inliers`` PnP inliers
 rows (all poses, random, confidence) choose among every detection, and ``ours`` applies
 its own config's rules, so neither depends on the gate.
 
-Each generator preset has its gate (:data:`NAMED`), chosen on that preset's val split for
-inertial only, the ablation that has no other parameter (``bench/baseline_gate.py``: the
+The default gate is the default selection's pose rules (chosen with it on the default
+val split). A preset can carry its own gate (:data:`NAMED`), chosen on its val split for
+inertial only, the ablation with no parameter of its own (``bench/baseline_gate.py``: the
 best val mAP of a grid of gates at coverage >= 0.95, taken only where its paired interval
-against the incumbent is clear of 0; docs/benchmark.md, "The ablation's pose gate").
-Each gate is measured against the default selection's pose rules (200 inliers, 0.2
-contradicted, 0.15 unexplained: the rules ``ours`` applies).
+against the default gate is clear of 0; docs/benchmark.md, "The ablation's pose gate").
 """
 
 from __future__ import annotations
@@ -23,18 +22,16 @@ from pathlib import Path
 from typing import Any
 
 from jenga_stream.config_file import ConfigError, apply_fields, load_mapping
+from jenga_stream.selection.select import SelectionConfig
 
 
 @dataclass(frozen=True)
 class PoseGate:
-    """The default preset's gate: `bench/baseline_gate.py data/bricks:val:P.csv` (1000
-    images, OpenVINO int8 on AVX-512 BF16): inertial only 0.720 at coverage 0.994 against
-    0.697 with the default selection's pose rules, paired +0.023 (+0.008..+0.039); on the
-    second val split (`data/bricks_v10`) the same gate reads 0.721 against 0.703."""
+    """The default: the default selection's pose rules."""
 
-    min_inliers: int = 350
-    max_contradicted: float = 0.03
-    max_unexplained: float = 1.0
+    min_inliers: int = SelectionConfig.min_inliers
+    max_contradicted: float = SelectionConfig.max_contradicted
+    max_unexplained: float = SelectionConfig.max_unexplained
 
     def __post_init__(self) -> None:
         if self.min_inliers < 0:
@@ -53,10 +50,14 @@ class PoseGate:
 
 #: Each preset's gate, by the name its selection has in ``selection.files.NAMED``.
 NAMED: dict[str, PoseGate] = {
+    # the tool's choice on `data/bricks` val (350 inliers, 0.03 contradicted) reads +0.023
+    # (+0.008..+0.039) there but does not carry to the test splits (pooled -0.001; s4
+    # -0.024, clear of 0), so the default keeps its selection's rules (docs/benchmark.md)
     "default": PoseGate(),
     # `bench/baseline_gate.py data/paper:val:P.csv` (500 images, OpenVINO int8 on AVX-512
-    # BF16): inertial only 0.660 at coverage 0.984 against 0.588 with the default
-    # selection's pose rules, paired +0.072 (+0.041..+0.106) (docs/benchmark.md)
+    # BF16): inertial only 0.660 at coverage 0.984 against 0.588 with the default gate,
+    # paired +0.072 (+0.041..+0.106); on the preset's two test splits +0.054 and +0.031,
+    # each clear of 0 (docs/benchmark.md)
     "paper": PoseGate(min_inliers=300, max_contradicted=0.03, max_unexplained=0.03),
 }
 

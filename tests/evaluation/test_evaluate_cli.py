@@ -217,9 +217,9 @@ def test_the_pose_gate_follows_the_selection_and_can_be_given(
     assert evaluate(small_dataset, str(pred), tmp_path / "c", *args, "--pose-gate", str(gate)) == 0
     a, b, c = (json.loads((tmp_path / d / "report.json").read_text()) for d in "abc")
     assert a["protocol"]["pose_gate"] == {
-        "min_inliers": 350,
-        "max_contradicted": 0.03,
-        "max_unexplained": 1.0,
+        "min_inliers": 200,
+        "max_contradicted": 0.2,
+        "max_unexplained": 0.15,
     }
     assert b["protocol"]["pose_gate"]["min_inliers"] == 300  # the paper preset's gate
     assert c["protocol"]["pose_gate"]["min_inliers"] == 395

@@ -13,9 +13,10 @@ from jenga_stream.selection.files import NAMED as SELECTIONS
 from jenga_stream.selection.select import SelectionConfig
 
 
-def test_every_preset_s_selection_has_its_gate() -> None:
-    assert set(NAMED) == set(SELECTIONS)
-    assert NAMED["default"] == PoseGate()
+def test_the_default_gate_is_the_default_selection_s_pose_rules() -> None:
+    cfg = SelectionConfig()
+    assert NAMED["default"] == PoseGate(cfg.min_inliers, cfg.max_contradicted, cfg.max_unexplained)
+    assert set(NAMED) <= set(SELECTIONS)  # every gate belongs to a preset's selection
 
 
 @pytest.mark.parametrize(
@@ -47,7 +48,7 @@ def test_gate_files_and_names(tmp_path: Path) -> None:
 
 def test_a_stricter_gate_keeps_a_misfit_pose_from_the_ablation_rows() -> None:
     c, ctx = _candidates(np.full(12, 400))
-    c = _misfit(c, [5], 0.1)  # the default gate does not check the unexplained share
+    c = _misfit(c, [5], 0.1)  # within the default gate's 0.15
     assert STRATEGIES["inertial_only"](c, ctx).tolist() == [5]
     strict = strategies_for(SelectionConfig(), PoseGate(max_unexplained=0.05))
     for name in ("inertial_only", "vision_only", "confidence_accepted"):
