@@ -97,9 +97,8 @@ def choose(spec: str, incumbent: PoseGate, show: int, bootstrap: int) -> None:
         )
     covering = [i for i in ranked if covers[i]]
     if not covering:
-        raise SystemExit(
-            "bench/baseline_gate.py: no gate covers enough images; the incumbent stays"
-        )
+        print(f"choice: {tag(incumbent)} (the incumbent stays: no gate covers enough images)")
+        return
     best = covering[0]
     d, lo, hi = paired_map_difference(
         acc[f"inertial{best}"], acc[f"inertial{inc}"], bootstrap=bootstrap
