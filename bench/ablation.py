@@ -9,7 +9,7 @@ Each argument is DATA:SPLIT:PREDICTIONS (a ``jenga-stream predict`` file). A pai
 difference resamples the same scenes on both sides, so it is much tighter than the two
 methods' own intervals; pooled, each split's scenes stay its own clusters. The ablation
 rows choose from the poses ``--pose-gate`` passes (as ``evaluate --pose-gate``: default, the
-gate of the preset ``--selection`` names).
+gate of the preset each split was generated with).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from jenga_stream.config_file import ConfigError
 from jenga_stream.dataset.reader import iter_split
 from jenga_stream.evaluation.errors import load_error_model
-from jenga_stream.evaluation.gates import gate_for, load_gate
+from jenga_stream.evaluation.gates import resolve_gate
 from jenga_stream.evaluation.predictions import read_predictions
 from jenga_stream.evaluation.run import Evaluation
 from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
@@ -60,12 +60,17 @@ def main() -> None:
         "--selection", default="default", help="the selection ours runs (as `evaluate --selection`)"
     )
     ap.add_argument(
-        "--pose-gate", default=None, help="the ablation rows' pose gate (as `evaluate --pose-gate`)"
+        "--pose-gate",
+        default=None,
+        metavar="NAME|FILE",
+        help="the ablation rows' pose gate (as `evaluate --pose-gate`; default: the gate of "
+        "each split's preset)",
     )
     args = ap.parse_args()
+    if args.bootstrap < 1:
+        raise SystemExit("bench/ablation.py: --bootstrap must be at least 1")
     try:
-        gate = load_gate(args.pose_gate) if args.pose_gate else gate_for(args.selection)
-        strategies = strategies_for(load_selection(args.selection), gate)
+        selection = load_selection(args.selection)
     except ConfigError as exc:
         raise SystemExit(f"bench/ablation.py: {exc}") from None
     parts: list[dict[str, MethodAccumulator]] = []
@@ -74,6 +79,11 @@ def main() -> None:
             data, split, pred = spec.split(":")
         except ValueError:
             raise SystemExit(f"bench/ablation.py: {spec!r} is not DATA:SPLIT:PREDICTIONS") from None
+        try:
+            gate, source = resolve_gate(args.pose_gate, Path(data) / split)
+        except ConfigError as exc:
+            raise SystemExit(f"bench/ablation.py: {exc}") from None
+        strategies = strategies_for(selection, gate)
         ev = Evaluation(
             load_error_model(Path(data) / "models"),
             strategies={m: strategies[m] for m in METHODS},
@@ -83,7 +93,9 @@ def main() -> None:
         for truth in iter_split(Path(data) / split):
             ev.update(truth, predictions.get(truth.key))
         parts.append(ev.accumulators)
-        report(f"{data}/{split} {Path(pred).name}", ev.accumulators, args.bootstrap)
+        report(
+            f"{data}/{split} {Path(pred).name}, pose gate {source}", ev.accumulators, args.bootstrap
+        )
     if len(parts) > 1:
         report("pooled", {m: pooled([p[m] for p in parts]) for m in METHODS}, args.bootstrap)
 

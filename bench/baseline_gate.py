@@ -88,7 +88,7 @@ def choose(spec: str, incumbent: PoseGate, show: int, bootstrap: int) -> None:
     print(f"confidence {scores['confidence'].map:.4f} (no gate)")
     print("inertial only mAP / coverage, vision only mAP / coverage, gate:")
     inc = gates.index(incumbent)
-    for i in [*ranked[:show], inc]:
+    for i in dict.fromkeys([*ranked[:show], inc]):  # the incumbent last, once
         s, v = scores[f"inertial{i}"], scores[f"vision{i}"]
         mark = " (incumbent)" if i == inc else ("" if covers[i] else " (covers too few)")
         print(
@@ -156,6 +156,8 @@ def main() -> None:
     ap.add_argument("--bootstrap", type=int, default=2000)
     ap.add_argument("--show", type=int, default=15, help="print the best N gates")
     args = ap.parse_args()
+    if args.bootstrap < 1:
+        raise SystemExit("bench/baseline_gate.py: --bootstrap must be at least 1")
     bad = [s for s in args.splits if s.count(":") != 2]
     if bad:
         raise SystemExit(f"bench/baseline_gate.py: {bad[0]!r} is not DATA:SPLIT:PREDICTIONS")

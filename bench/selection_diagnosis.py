@@ -6,14 +6,16 @@
 
 Prints, for the predictions file of a split (`jenga-stream predict`):
 1. the relative distance error of the poses the pose gate passes (``--pose-gate``, as
-   ``evaluate``'s; default: the default gate), by the GT brick's visible fraction;
+   ``evaluate``'s; default: the gate of the split's preset), by the GT brick's visible
+   fraction;
 2. per strategy, where its first pick lands (graspable / not graspable / stray / none),
    with the mean top-1 credit of each kind (the credit averages to mAP);
 3. the "what if": every strategy's mAP after the candidates' distances are moved part of
    the way to the truth (`evaluation/diagnosis.py::depth_toward_truth`), for all bricks
    and for the partly hidden ones only (GT visible fraction below --occluded-below).
 
-A diagnosis, not a result: the "what if" rows use the ground truth.
+A diagnosis, not a result: the "what if" rows use the ground truth. "ours" is the default
+selection.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from jenga_stream.evaluation.diagnosis import (
     ray_match,
 )
 from jenga_stream.evaluation.errors import load_error_model
-from jenga_stream.evaluation.gates import load_gate
+from jenga_stream.evaluation.gates import resolve_gate
 from jenga_stream.evaluation.predictions import read_predictions
 from jenga_stream.evaluation.run import Evaluation
 from jenga_stream.evaluation.strategies import Context, accepted_poses, strategies_for
@@ -56,10 +58,16 @@ def main() -> None:
         "--fractions", default="0,0.5,1", help="what-if shares of the depth error removed"
     )
     p.add_argument("--occluded-below", type=float, default=0.85)
-    p.add_argument("--pose-gate", default="default", help="the ablation rows' pose gate")
+    p.add_argument(
+        "--pose-gate",
+        default=None,
+        metavar="NAME|FILE",
+        help="the ablation rows' pose gate (as `evaluate --pose-gate`; default: the split's "
+        "preset's); ours runs the default selection",
+    )
     args = p.parse_args()
     try:
-        gate = load_gate(args.pose_gate)
+        gate, _ = resolve_gate(args.pose_gate, args.data / args.split)
     except ConfigError as exc:
         raise SystemExit(f"bench/selection_diagnosis.py: {exc}") from None
     strategies = strategies_for(SelectionConfig(), gate)

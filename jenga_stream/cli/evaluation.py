@@ -33,7 +33,7 @@ def _add_evaluate(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", type=Path, required=True, help="report directory")
     p.add_argument("--seed", type=int, default=0, help="random strategy and bootstrap seed")
     p.add_argument("--bootstrap", type=int, default=1000, help="resamples for the 95%% intervals")
-    add_selection_option(p, 'the selection the "ours" rows run (the baselines stay)')
+    add_selection_option(p, 'the selection the "ours" rows run (no other row depends on it)')
     add_pose_gate_option(p)
     p.set_defaults(func=_cmd_evaluate)
 
@@ -47,7 +47,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     if args.bootstrap < 0:
         raise UserError("--bootstrap must be >= 0")
     selection = selection_from_args(args, UserError)
-    gate = pose_gate_from_args(args, UserError)
+    gate, gate_source = pose_gate_from_args(args, args.data / args.split, UserError)
     try:
         scores, unavailable, meta = evaluate_split(
             args.data,
@@ -61,7 +61,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(str(exc)) from None
     text = tables(scores, unavailable)
-    report = report_dict(scores, unavailable, protocol=meta.pop("protocol"), meta=meta)
+    text += f"\nThe ablation rows' pose gate ({gate_source}): {gate.describe()}\n"
+    protocol = {**meta.pop("protocol"), "pose_gate_from": gate_source}
+    report = report_dict(scores, unavailable, protocol=protocol, meta=meta)
     write_report(args.out, report, text, scores)
     print(text)
     print(f"report: {args.out / 'report.json'}")

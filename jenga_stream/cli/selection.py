@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -43,15 +44,18 @@ def add_pose_gate_option(p: argparse.ArgumentParser) -> None:
         help="the poses inertial only, vision only, the oracle selection and the *_accepted "
         f"rows choose from: {', '.join(NAMED)}, or a YAML / JSON file of PoseGate fields "
         "(min_inliers, max_contradicted, max_unexplained); default: the gate of the preset "
-        "--selection names, else the default (docs/evaluation.md)",
+        "the split was generated with (docs/evaluation.md)",
     )
 
 
-def pose_gate_from_args(args: argparse.Namespace, error: type[Exception]) -> PoseGate:
+def pose_gate_from_args(
+    args: argparse.Namespace, split_dir: Path, error: type[Exception]
+) -> tuple[PoseGate, str]:
+    """The gate and where it comes from (``gates.resolve_gate``)."""
     from jenga_stream.config_file import ConfigError
-    from jenga_stream.evaluation.gates import gate_for, load_gate
+    from jenga_stream.evaluation.gates import resolve_gate
 
     try:
-        return load_gate(args.pose_gate) if args.pose_gate else gate_for(args.selection)
+        return resolve_gate(args.pose_gate, split_dir)
     except ConfigError as exc:
         raise error(str(exc)) from None

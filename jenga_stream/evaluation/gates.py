@@ -10,14 +10,17 @@ its own config's rules, so neither depends on the gate.
 The default gate is the default selection's pose rules (chosen with it on the default
 val split). A preset can carry its own gate (:data:`NAMED`), chosen on its val split for
 inertial only, the ablation with no parameter of its own (``bench/baseline_gate.py``: the
-best val mAP of a grid of gates at coverage >= 0.95, taken only where its paired interval
-against the default gate is clear of 0; docs/benchmark.md, "The ablation's pose gate").
+best val mAP of a grid of gates whose coverage has a 95% Wilson lower bound >= 0.95,
+taken only where its paired interval against the default gate is clear of 0;
+docs/benchmark.md, "The ablation's pose gate"). A report takes the gate of the preset its
+split was generated with (:func:`resolve_gate`), whatever selection ``ours`` runs.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +30,8 @@ from jenga_stream.selection.select import SelectionConfig
 
 @dataclass(frozen=True)
 class PoseGate:
-    """The default: the default selection's pose rules."""
+    """Which pose hypotheses the ablation rows choose from; the defaults are the default
+    selection's pose rules."""
 
     min_inliers: int = SelectionConfig.min_inliers
     max_contradicted: float = SelectionConfig.max_contradicted
@@ -40,6 +44,11 @@ class PoseGate:
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
+    @classmethod
+    def of(cls, cfg: SelectionConfig) -> PoseGate:
+        """A selection's own pose rules as a gate."""
+        return cls(cfg.min_inliers, cfg.max_contradicted, cfg.max_unexplained)
+
     def describe(self) -> str:
         return (
             f"n_inliers >= {self.min_inliers}, contradicted_px / amodal_px <= "
@@ -48,11 +57,11 @@ class PoseGate:
         )
 
 
-#: Each preset's gate, by the name its selection has in ``selection.files.NAMED``.
+#: Each preset's gate, by the preset's name (``generate --preset``).
 NAMED: dict[str, PoseGate] = {
     # the tool's choice on `data/bricks` val (350 inliers, 0.03 contradicted) reads +0.023
     # (+0.008..+0.039) there but does not carry to the test splits (pooled -0.001; s4
-    # -0.024, clear of 0), so the default keeps its selection's rules (docs/benchmark.md)
+    # -0.024, clear of 0), so the default gate is the selection's rules (docs/benchmark.md)
     "default": PoseGate(),
     # `bench/baseline_gate.py data/paper:val:P.csv` (500 images, OpenVINO int8 on AVX-512
     # BF16): inertial only 0.660 at coverage 0.984 against 0.588 with the default gate,
@@ -84,10 +93,26 @@ def gate_from(fields: Mapping[str, Any], where: str = "the pose gate") -> PoseGa
     return gate
 
 
-def gate_for(selection: str | Path) -> PoseGate:
-    """The gate that goes with a ``--selection``: a named preset's own, else the default."""
-    return NAMED.get(str(selection), NAMED["default"])
+#: what a generated split records its preset in (``dataset.generate.CONFIG_FILE``)
+SPLIT_RECORD = "generation_config.json"
 
 
-def gate_fields(gate: PoseGate) -> dict[str, Any]:
-    return asdict(gate)
+def split_preset(split_dir: Path) -> str | None:
+    """The generator preset a split records (None: not generated here, or unreadable)."""
+    try:
+        preset = json.loads((Path(split_dir) / SPLIT_RECORD).read_text()).get("preset")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return preset if isinstance(preset, str) else None
+
+
+def resolve_gate(spec: str | Path | None, split_dir: Path) -> tuple[PoseGate, str]:
+    """The gate a report uses, and where it comes from: ``spec`` (a name or file) when
+    given, else the gate of the preset the split was generated with (the default gate
+    for a preset without one, or a split that records none)."""
+    if spec is not None:
+        return load_gate(spec), f"--pose-gate {spec}"
+    preset = split_preset(split_dir)
+    if preset in NAMED:
+        return NAMED[preset], f"the split's preset {preset!r}"
+    return NAMED["default"], "default" + ("" if preset else " (the split records no preset)")

@@ -17,7 +17,7 @@ import numpy as np
 
 from jenga_stream.dataset.reader import ImageTruth, iter_split
 from jenga_stream.evaluation.errors import DEFAULT_POINTS, ErrorModel, load_error_model
-from jenga_stream.evaluation.gates import PoseGate
+from jenga_stream.evaluation.gates import PoseGate, resolve_gate
 from jenga_stream.evaluation.matching import (
     THRESHOLDS,
     TOP1_THRESHOLD,
@@ -194,12 +194,15 @@ def evaluate_split(
 ) -> tuple[dict[str, MethodScores], dict[str, str], dict[str, Any]]:
     """Score a predictions CSV (or ``"gt"``: every GT pose as a prediction) on a BOP split;
     ``selection``: the config "ours" runs (default: the pipeline's); ``gate``: the poses
-    the ablation rows choose from (default: the default gate).
+    the ablation rows choose from (default: the gate of the split's preset,
+    :func:`jenga_stream.evaluation.gates.resolve_gate`).
 
     Returns the scores, the methods that could not run (with why), and the
     report metadata (protocol, counts, inputs).
     """
     model = load_error_model(data / "models", n_points=n_points)
+    if gate is None:
+        gate = resolve_gate(None, data / split)[0]
     truths = list(iter_split(data / split))
     if predictions == "gt":
         pred = None

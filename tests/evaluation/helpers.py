@@ -9,7 +9,9 @@ import numpy as np
 from jenga_stream.dataset.reader import ImageTruth
 from jenga_stream.evaluation.errors import ErrorModel, symmetric_points
 from jenga_stream.evaluation.predictions import Candidates
+from jenga_stream.evaluation.strategies import Context
 from jenga_stream.geometry import axis_angle
+from jenga_stream.selection.filters import ObjectBox
 
 L, W, H = 0.240, 0.115, 0.071
 CORNERS = np.array(list(itertools.product((-L / 2, L / 2), (-W / 2, W / 2), (-H / 2, H / 2))))
@@ -17,6 +19,7 @@ SYMS = np.stack(
     [np.eye(4), np.diag([1.0, -1, -1, 1]), np.diag([-1.0, 1, -1, 1]), np.diag([-1.0, -1, 1, 1])]
 )
 DIAMETER = float(np.linalg.norm([L, W, H]))
+BOX = ObjectBox.from_vertices(np.array([[-L / 2, -W / 2, -H / 2], [L / 2, W / 2, H / 2]]))
 
 
 def corner_model() -> ErrorModel:
@@ -71,3 +74,45 @@ def noisy_candidates(
         rng.uniform(0.2, 1.0, n),
         {"visib_ratio": np.clip(truth.visib_fract + rng.normal(0, 0.05, n), 0, 1)},
     )
+
+
+def gated_candidates(n_inliers: np.ndarray | None) -> tuple[Candidates, Context]:
+    """12 bricks with row 5 far above the others, the best detector score and a full
+    visibility ratio: the pick of inertial only, confidence and vision only alike."""
+    rng = np.random.default_rng(3)
+    truth = random_truth(rng)
+    n = len(truth.graspable)
+    t = truth.translations.copy()
+    up = truth.up_cam
+    assert up is not None
+    t[5] += 0.3 * up  # row 5: a pose far above the others ...
+    scores = np.linspace(0.5, 0.9, n)
+    scores[5] = 0.99  # ... with the best detector score and a full visibility ratio
+    ratio = np.full(n, 0.85)
+    ratio[5] = 1.0
+    attrs = {"visib_ratio": ratio}
+    if n_inliers is not None:
+        attrs["n_inliers"] = n_inliers.astype(np.float64)
+    c = Candidates(truth.rotations.copy(), t, scores, attrs)
+    ctx = Context(truth=truth, rng=rng, diameter=DIAMETER, box=BOX)
+    return c, ctx
+
+
+def with_unexplained(c: Candidates, rows: slice | list[int], share: float) -> Candidates:
+    """``c`` with ``share`` of the masks of ``rows`` outside their silhouettes."""
+    unexplained = np.zeros(len(c))
+    unexplained[rows] = share
+    attrs = {**c.attrs, "unexplained_px": unexplained * 500.0, "visible_px": np.full(len(c), 500.0)}
+    return Candidates(c.rotations, c.translations, c.scores, attrs)
+
+
+def with_contradicted(c: Candidates, rows: slice | list[int], share: float) -> Candidates:
+    """``c`` with ``share`` of the silhouettes of ``rows`` on a farther brick's mask."""
+    contradicted = np.zeros(len(c))
+    contradicted[rows] = share
+    attrs = {
+        **c.attrs,
+        "contradicted_px": contradicted * 1000.0,
+        "amodal_px": np.full(len(c), 1000.0),
+    }
+    return Candidates(c.rotations, c.translations, c.scores, attrs)

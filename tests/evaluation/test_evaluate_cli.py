@@ -212,10 +212,30 @@ def test_the_pose_gate_follows_the_selection_and_can_be_given(
     args = ("--split", "test", "--bootstrap", "0")
     gate = tmp_path / "gate.yaml"
     gate.write_text("min_inliers: 395\n")  # almost no pose passes
+    # the same images as a split generated with the paper preset
+    paper = tmp_path / "paper"
+    (paper / "test").mkdir(parents=True)
+    (paper / "models").symlink_to(small_dataset / "models")
+    for scene in (p for p in split.iterdir() if p.is_dir()):
+        (paper / "test" / scene.name).symlink_to(scene)
+    record = json.loads((split / "generation_config.json").read_text())
+    (paper / "test" / "generation_config.json").write_text(
+        json.dumps({**record, "preset": "paper"})
+    )
     assert evaluate(small_dataset, str(pred), tmp_path / "a", *args) == 0
-    assert evaluate(small_dataset, str(pred), tmp_path / "b", *args, "--selection", "paper") == 0
+    assert evaluate(paper, str(pred), tmp_path / "b", *args) == 0
     assert evaluate(small_dataset, str(pred), tmp_path / "c", *args, "--pose-gate", str(gate)) == 0
-    a, b, c = (json.loads((tmp_path / d / "report.json").read_text()) for d in "abc")
+    # the gate follows the scenes, not the selection; --pose-gate overrides
+    assert evaluate(small_dataset, str(pred), tmp_path / "s", *args, "--selection", "paper") == 0
+    assert evaluate(paper, str(pred), tmp_path / "o", *args, "--pose-gate", "default") == 0
+    a, b, c, s, o = (json.loads((tmp_path / d / "report.json").read_text()) for d in "abcso")
+    assert s["protocol"]["pose_gate"] == a["protocol"]["pose_gate"]
+    assert o["protocol"]["pose_gate"] == a["protocol"]["pose_gate"]
+    assert b["protocol"]["pose_gate_from"] == "the split's preset 'paper'"
+    assert (
+        "pose gate (the split's preset 'paper'): n_inliers >= 300"
+        in (tmp_path / "b" / "tables.txt").read_text()
+    )
     assert a["protocol"]["pose_gate"] == {
         "min_inliers": 200,
         "max_contradicted": 0.2,
@@ -232,6 +252,9 @@ def test_the_pose_gate_follows_the_selection_and_can_be_given(
     gate.write_text("min_inlier: 300\n")
     assert evaluate(small_dataset, str(pred), tmp_path / "d", *args, "--pose-gate", str(gate)) == 2
     assert "unknown config key 'min_inlier'" in capsys.readouterr().err
+    gate.write_text("max_unexplained: 2\n")
+    assert evaluate(small_dataset, str(pred), tmp_path / "f", *args, "--pose-gate", str(gate)) == 2
+    assert "max_unexplained must be in [0, 1]" in capsys.readouterr().err
     assert evaluate(small_dataset, str(pred), tmp_path / "e", *args, "--pose-gate", "papr") == 2
     assert "unknown pose gate 'papr'" in capsys.readouterr().err
-    assert not (tmp_path / "d").exists() and not (tmp_path / "e").exists()
+    assert not any((tmp_path / d).exists() for d in "def")

@@ -5,7 +5,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from helpers import DIAMETER, random_truth
+from helpers import (
+    BOX,
+    DIAMETER,
+    gated_candidates,
+    random_truth,
+    with_contradicted,
+    with_unexplained,
+)
 
 from jenga_stream.evaluation.gates import PoseGate
 from jenga_stream.evaluation.predictions import Candidates
@@ -18,58 +25,14 @@ from jenga_stream.evaluation.strategies import (
     on_accepted_poses,
     strategies_for,
 )
-from jenga_stream.selection.filters import ObjectBox
 from jenga_stream.selection.select import SelectionConfig
-
-L, W, H = 0.240, 0.115, 0.071
-BOX = ObjectBox.from_vertices(np.array([[-L / 2, -W / 2, -H / 2], [L / 2, W / 2, H / 2]]))
-
-
-def _candidates(n_inliers: np.ndarray | None) -> tuple[Candidates, Context]:
-    rng = np.random.default_rng(3)
-    truth = random_truth(rng)
-    n = len(truth.graspable)
-    t = truth.translations.copy()
-    up = truth.up_cam
-    assert up is not None
-    t[5] += 0.3 * up  # row 5: a pose far above the others ...
-    scores = np.linspace(0.5, 0.9, n)
-    scores[5] = 0.99  # ... with the best detector score and a full visibility ratio
-    ratio = np.full(n, 0.85)
-    ratio[5] = 1.0
-    attrs = {"visib_ratio": ratio}
-    if n_inliers is not None:
-        attrs["n_inliers"] = n_inliers.astype(np.float64)
-    c = Candidates(truth.rotations.copy(), t, scores, attrs)
-    ctx = Context(truth=truth, rng=rng, diameter=DIAMETER, box=BOX)
-    return c, ctx
-
-
-def _misfit(c: Candidates, rows: slice | list[int], share: float) -> Candidates:
-    """``c`` with ``share`` of the masks of ``rows`` outside their silhouettes."""
-    unexplained = np.zeros(len(c))
-    unexplained[rows] = share
-    attrs = {**c.attrs, "unexplained_px": unexplained * 500.0, "visible_px": np.full(len(c), 500.0)}
-    return Candidates(c.rotations, c.translations, c.scores, attrs)
-
-
-def _contradicted(c: Candidates, rows: slice | list[int], share: float) -> Candidates:
-    """``c`` with ``share`` of the silhouettes of ``rows`` on a farther brick's mask."""
-    contradicted = np.zeros(len(c))
-    contradicted[rows] = share
-    attrs = {
-        **c.attrs,
-        "contradicted_px": contradicted * 1000.0,
-        "amodal_px": np.full(len(c), 1000.0),
-    }
-    return Candidates(c.rotations, c.translations, c.scores, attrs)
 
 
 def test_poses_the_default_gate_rejects_are_no_baseline_s_choice() -> None:
     limit = PoseGate().max_contradicted
     assert limit < 1.0  # the default gate checks the masks
-    c, ctx = _candidates(np.full(12, 400))
-    c = _contradicted(c, [5], min(1.0, limit + 0.1))
+    c, ctx = gated_candidates(np.full(12, 400))
+    c = with_contradicted(c, [5], min(1.0, limit + 0.1))
     assert 5 not in accepted_poses(c).tolist() and len(accepted_poses(c)) == 11
     for name in ("confidence_accepted", "inertial_only", "vision_only"):
         picked = STRATEGIES[name](c, ctx)
@@ -81,15 +44,25 @@ def test_poses_the_default_gate_rejects_are_no_baseline_s_choice() -> None:
     assert len(STRATEGIES["all_poses"](c, ctx)) == 12
     assert STRATEGIES["confidence"](c, ctx).tolist() == [int(np.argmax(c.scores))]
     # the same pose within the limit wins all three
-    c2, ctx2 = _candidates(np.full(12, 400))
-    c2 = _contradicted(c2, [5], limit)
+    c2, ctx2 = gated_candidates(np.full(12, 400))
+    c2 = with_contradicted(c2, [5], limit)
     for name in ("confidence_accepted", "inertial_only", "vision_only"):
         assert STRATEGIES[name](c2, ctx2).tolist() == [5], name
 
 
+def test_a_mask_outside_its_silhouette_keeps_a_pose_from_the_ablation_rows() -> None:
+    limit = PoseGate().max_unexplained
+    c, ctx = gated_candidates(np.full(12, 400))
+    assert STRATEGIES["inertial_only"](c, ctx).tolist() == [5]
+    c = with_unexplained(c, [5], min(1.0, limit + 0.1))
+    for name in ("confidence_accepted", "inertial_only", "vision_only"):
+        picked = STRATEGIES[name](c, ctx)
+        assert len(picked) == 1 and picked[0] != 5, name
+
+
 def test_a_given_selection_is_ours_and_the_baselines_stay_the_same() -> None:
-    c, ctx = _candidates(np.full(12, 400))
-    c = _contradicted(c, [5], 0.5)  # outside the default's and the default gate's limits
+    c, ctx = gated_candidates(np.full(12, 400))
+    c = with_contradicted(c, [5], 0.5)  # outside the default's and the default gate's limits
     lenient = SelectionConfig(steps=("vision",), eps_vis=0.9, max_contradicted=1.0)
     # "ours" is the given config: vision at 0.9 leaves only row 5 (ratio 1.0)
     assert indices(strategies_for(lenient)["ours_top1"](c, ctx)).tolist() == [5]
@@ -107,14 +80,14 @@ def test_a_given_selection_is_ours_and_the_baselines_stay_the_same() -> None:
 def test_an_inlier_minimum_rejects_weak_poses() -> None:
     inliers = np.full(12, 300)
     inliers[5] = 199
-    c, _ = _candidates(inliers)
+    c, _ = gated_candidates(inliers)
     assert 5 not in accepted_poses(c, PoseGate(min_inliers=200)).tolist()
     assert len(accepted_poses(c, PoseGate(min_inliers=200))) == 11
     assert len(accepted_poses(c, PoseGate(min_inliers=199))) == 12  # at least
 
 
 def test_contradicted_poses_are_no_baseline_s_choice() -> None:
-    c, _ = _candidates(np.full(12, 400))
+    c, _ = gated_candidates(np.full(12, 400))
     share = np.zeros(12)
     share[5] = 0.5
     attrs = {**c.attrs, "contradicted_px": share * 1000.0, "amodal_px": np.full(12, 1000.0)}
@@ -130,7 +103,7 @@ def test_contradicted_poses_are_no_baseline_s_choice() -> None:
 
 
 def test_without_an_inlier_column_every_row_is_a_hypothesis() -> None:
-    c, ctx = _candidates(None)
+    c, ctx = gated_candidates(None)
     assert accepted_poses(c).tolist() == list(range(12))
     assert STRATEGIES["inertial_only"](c, ctx).tolist() == [5]
 
@@ -139,8 +112,8 @@ def test_indices_map_back_to_the_full_set() -> None:
     def last(c: Candidates, ctx: Context) -> np.ndarray:
         return np.array([len(c) - 1, 0])
 
-    c, ctx = _candidates(np.full(12, 400))
-    c = _contradicted(c, slice(0, 6), 1.0)  # only rows 6.. are accepted
+    c, ctx = gated_candidates(np.full(12, 400))
+    c = with_contradicted(c, slice(0, 6), 1.0)  # only rows 6.. are accepted
     assert on_accepted_poses(last)(c, ctx).tolist() == [11, 6]
 
 
@@ -149,7 +122,7 @@ def test_a_tier_by_a_missing_column_is_unavailable_and_a_tier_by_visibility_read
 
     from jenga_stream.evaluation.strategies import Unavailable, ours
 
-    c, ctx = _candidates(None)
+    c, ctx = gated_candidates(None)
     by_inliers = SelectionConfig(steps=("structural",), tier_m=0.5, tier_key="inliers")
     with pytest.raises(Unavailable, match="n_inliers"):
         ours(c, ctx, cfg=by_inliers)
