@@ -61,7 +61,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise UserError(str(exc)) from None
     text = tables(scores, unavailable)
-    text += f"\nThe ablation rows' pose gate ({gate_source}): {gate.describe()}\n"
+    text += f"\n\nThe ablation rows' pose gate ({gate_source}): {gate.describe()}\n"
     protocol = {**meta.pop("protocol"), "pose_gate_from": gate_source}
     report = report_dict(scores, unavailable, protocol=protocol, meta=meta)
     write_report(args.out, report, text, scores)
