@@ -65,7 +65,7 @@ def test_with_too_few_images_the_incumbent_stays(small_dataset: Path, tmp_path: 
 def test_a_gate_that_drops_stray_poses_is_chosen_and_checked(
     small_dataset: Path, tmp_path: Path
 ) -> None:
-    data = _larger(small_dataset, tmp_path / "data", 5)
+    data = _larger(small_dataset, tmp_path / "data", 4)  # 80 images: the bound reaches 0.95
     pred = _predictions(data / "test", tmp_path / "p.csv")
     spec = f"{data}:test:{pred}"
     chosen = _run(spec, "--show", "3")
@@ -76,12 +76,13 @@ def test_a_gate_that_drops_stray_poses_is_chosen_and_checked(
     assert int(choice.split(">=")[1].split()[0]) > 220
     gate = tmp_path / "g.yaml"
     gate.write_text("min_inliers: 250\n")
-    checked = _run(spec, spec, "--check", str(gate))
+    small = f"{small_dataset}:test:{_predictions(small_dataset / 'test', tmp_path / 's.csv')}"
+    checked = _run(small, small, "--check", str(gate))
     assert checked.returncode == 0, checked.stderr
     inertial = [line for line in checked.stdout.splitlines() if "inertial_only" in line]
     assert len(inertial) == 3  # each split and pooled
     assert all(float(line.split("paired ")[1].split()[0]) > 0 for line in inertial)
     gate.write_text("min_inlier: 250\n")
-    bad = _run(spec, "--check", str(gate))
+    bad = _run(small, "--check", str(gate))
     assert bad.returncode != 0 and "unknown config key 'min_inlier'" in bad.stderr
     assert "Traceback" not in bad.stderr
