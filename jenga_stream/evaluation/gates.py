@@ -98,11 +98,16 @@ SPLIT_RECORD = "generation_config.json"
 
 
 def split_preset(split_dir: Path) -> str | None:
-    """The generator preset a split records (None: not generated here, or unreadable)."""
-    try:
-        preset = json.loads((Path(split_dir) / SPLIT_RECORD).read_text()).get("preset")
-    except (OSError, ValueError, AttributeError):
+    """The generator preset a split records; None when it records none (not generated
+    here). ConfigError when the record is there but unreadable."""
+    path = Path(split_dir) / SPLIT_RECORD
+    if not path.is_file():
         return None
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{path}: not readable as JSON ({exc}); give --pose-gate") from None
+    preset = record.get("preset") if isinstance(record, dict) else None
     return preset if isinstance(preset, str) else None
 
 

@@ -65,7 +65,9 @@ def test_a_report_takes_the_gate_of_the_split_s_preset(tmp_path: Path) -> None:
     (split / SPLIT_RECORD).write_text(json.dumps({"preset": "default"}))
     assert resolve_gate(None, split) == (NAMED["default"], "the split's preset 'default'")
     (split / SPLIT_RECORD).write_text("{not json")
-    assert resolve_gate(None, split)[0] == NAMED["default"]
+    with pytest.raises(ConfigError, match=r"generation_config\.json: not readable as JSON"):
+        resolve_gate(None, split)
+    assert resolve_gate("paper", split)[0] == NAMED["paper"]  # the record is not read
 
 
 def test_a_stricter_gate_keeps_a_misfit_pose_from_the_ablation_rows() -> None:
