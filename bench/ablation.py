@@ -21,11 +21,8 @@ from pathlib import Path
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from jenga_stream.config_file import ConfigError
-from jenga_stream.dataset.reader import iter_split
-from jenga_stream.evaluation.errors import load_error_model
 from jenga_stream.evaluation.gates import resolve_gate
-from jenga_stream.evaluation.predictions import read_predictions
-from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.run import replay_split
 from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
 from jenga_stream.evaluation.strategies import strategies_for
 from jenga_stream.selection.files import load_selection
@@ -84,14 +81,7 @@ def main() -> None:
         except ConfigError as exc:
             raise SystemExit(f"bench/ablation.py: {exc}") from None
         strategies = strategies_for(selection, gate)
-        ev = Evaluation(
-            load_error_model(Path(data) / "models"),
-            strategies={m: strategies[m] for m in METHODS},
-            oracle_pose={},
-        )
-        predictions = read_predictions(Path(pred))
-        for truth in iter_split(Path(data) / split):
-            ev.update(truth, predictions.get(truth.key))
+        ev = replay_split(Path(data), split, Path(pred), {m: strategies[m] for m in METHODS})
         parts.append(ev.accumulators)
         report(
             f"{data}/{split} {Path(pred).name}, pose gate {source}", ev.accumulators, args.bootstrap

@@ -29,11 +29,8 @@ from pathlib import Path
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from jenga_stream.config_file import ConfigError
-from jenga_stream.dataset.reader import iter_split
-from jenga_stream.evaluation.errors import load_error_model
 from jenga_stream.evaluation.gates import PoseGate, load_gate
-from jenga_stream.evaluation.predictions import read_predictions
-from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.run import replay_split
 from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
 from jenga_stream.evaluation.strategies import (
     Strategy,
@@ -65,11 +62,7 @@ def tag(g: PoseGate) -> str:
 
 def accumulate(spec: str, strategies: dict[str, Strategy]) -> dict[str, MethodAccumulator]:
     data, split, pred = spec.split(":")
-    ev = Evaluation(load_error_model(Path(data) / "models"), strategies=strategies, oracle_pose={})
-    predictions = read_predictions(Path(pred))
-    for truth in iter_split(Path(data) / split):
-        ev.update(truth, predictions.get(truth.key))
-    return ev.accumulators
+    return replay_split(Path(data), split, Path(pred), strategies).accumulators
 
 
 def choose(spec: str, incumbent: PoseGate, show: int, bootstrap: int) -> None:

@@ -20,23 +20,13 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
-from jenga_stream.dataset.reader import iter_split
-from jenga_stream.evaluation.errors import load_error_model
-from jenga_stream.evaluation.predictions import read_predictions
-from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.run import replay_split
 from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
 from jenga_stream.evaluation.strategies import ours
 
 
 def accumulate(data: Path, split: str, predictions: Path) -> MethodAccumulator:
-    ev = Evaluation(
-        load_error_model(data / "models"),
-        strategies={"ours_top1": partial(ours, k=1)},
-        oracle_pose={},
-    )
-    pred = read_predictions(predictions)
-    for truth in iter_split(data / split):
-        ev.update(truth, pred.get(truth.key))
+    ev = replay_split(data, split, predictions, {"ours_top1": partial(ours, k=1)})
     return ev.accumulators["ours_top1"]
 
 

@@ -21,10 +21,7 @@ from pathlib import Path
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 from jenga_stream.config_file import ConfigError
-from jenga_stream.dataset.reader import iter_split
-from jenga_stream.evaluation.errors import load_error_model
-from jenga_stream.evaluation.predictions import read_predictions
-from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.run import replay_split
 from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
 from jenga_stream.evaluation.strategies import ours
 from jenga_stream.evaluation.sweep import label
@@ -45,10 +42,7 @@ def accumulate(
     for k in ks:
         strategies[f"a{k}"] = partial(ours, k=k, cfg=a)
         strategies[f"b{k}"] = partial(ours, k=k, cfg=b)
-    ev = Evaluation(load_error_model(data / "models"), strategies=strategies, oracle_pose={})
-    pred = read_predictions(predictions)
-    for truth in iter_split(data / split):
-        ev.update(truth, pred.get(truth.key))
+    ev = replay_split(data, split, predictions, strategies)
     if ev.unavailable:
         raise ValueError(f"{predictions} cannot replay the selections: {ev.unavailable}")
     return {k: (ev.accumulators[f"a{k}"], ev.accumulators[f"b{k}"]) for k in ks}

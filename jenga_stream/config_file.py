@@ -12,7 +12,7 @@ import dataclasses
 import json
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,21 @@ def load_mapping(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a mapping of config fields")
     return data
+
+
+def named_or_file(spec: str | Path, names: Iterable[str], kind: str) -> Path | None:
+    """None when ``spec`` is one of ``names``, else the config file it names; ConfigError
+    for a bare word that is neither (``kind`` names what was asked for)."""
+    names = list(names)
+    if str(spec) in names:
+        return None
+    path = Path(spec)
+    if not path.exists() and path.suffix == "":
+        raise ConfigError(
+            f"unknown {kind} {str(spec)!r}: name one of {', '.join(names)} or give a "
+            ".yaml / .json file"
+        )
+    return path
 
 
 def apply_fields(node: Any, overrides: Mapping[str, Any], where: str = "") -> Any:

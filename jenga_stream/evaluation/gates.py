@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from jenga_stream.config_file import ConfigError, apply_fields, load_mapping
+from jenga_stream.config_file import ConfigError, apply_fields, load_mapping, named_or_file
 from jenga_stream.selection.select import SelectionConfig
 
 
@@ -74,15 +74,8 @@ NAMED: dict[str, PoseGate] = {
 def load_gate(spec: str | Path) -> PoseGate:
     """A name of :data:`NAMED`, or a YAML / JSON file of :class:`PoseGate` fields (a field
     left out takes the default gate's value); ConfigError naming what is wrong."""
-    if str(spec) in NAMED:
-        return NAMED[str(spec)]
-    path = Path(spec)
-    if not path.exists() and path.suffix == "":
-        raise ConfigError(
-            f"unknown pose gate {str(spec)!r}: name one of {', '.join(NAMED)} or give a "
-            ".yaml / .json file"
-        )
-    return gate_from(load_mapping(path), str(path))
+    path = named_or_file(spec, NAMED, "pose gate")
+    return NAMED[str(spec)] if path is None else gate_from(load_mapping(path), str(path))
 
 
 def gate_from(fields: Mapping[str, Any], where: str = "the pose gate") -> PoseGate:

@@ -7,7 +7,7 @@ takes its rows. ``oracle_pose_top1`` runs the "ours" selection on GT poses.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
@@ -110,6 +110,18 @@ class Evaluation:
         return {
             n: a.compute(bootstrap=bootstrap, seed=self.seed) for n, a in self.accumulators.items()
         }
+
+
+def replay_split(
+    data: Path, split: str, predictions: Path, strategies: Mapping[str, Strategy]
+) -> Evaluation:
+    """``strategies`` over a split's predictions file, no oracle-pose rows: the
+    accumulators that the paired comparisons (the benches, ``sweep_verdict``) read."""
+    ev = Evaluation(load_error_model(data / "models"), strategies=dict(strategies), oracle_pose={})
+    pred = read_predictions(predictions)
+    for truth in iter_split(data / split):
+        ev.update(truth, pred.get(truth.key))
+    return ev
 
 
 def evaluate_images(

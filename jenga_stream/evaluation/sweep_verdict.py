@@ -6,10 +6,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from jenga_stream.dataset.reader import iter_split
-from jenga_stream.evaluation.errors import load_error_model
-from jenga_stream.evaluation.predictions import read_predictions
-from jenga_stream.evaluation.run import Evaluation
+from jenga_stream.evaluation.run import replay_split
 from jenga_stream.evaluation.scores import paired_map_difference
 from jenga_stream.evaluation.strategies import ours
 from jenga_stream.evaluation.sweep import MIN_COVERAGE, coverage_lower_bound, label
@@ -51,18 +48,11 @@ def versus_default(
     lower on two fresh splits; docs/benchmark.md); an incumbent that covers too few images
     gives way to one that covers enough at no measurable cost in mAP."""
     incumbent = incumbent or SelectionConfig()
-    model = load_error_model(data / "models")
-    pred = read_predictions(predictions)
-    ev = Evaluation(
-        model,
-        strategies={
-            "challenger": partial(ours, k=1, cfg=challenger),
-            "incumbent": partial(ours, k=1, cfg=incumbent),
-        },
-        oracle_pose={},
-    )
-    for truth in iter_split(data / split):
-        ev.update(truth, pred.get(truth.key))
+    strategies = {
+        "challenger": partial(ours, k=1, cfg=challenger),
+        "incumbent": partial(ours, k=1, cfg=incumbent),
+    }
+    ev = replay_split(data, split, predictions, strategies)
     diff, lo, hi = paired_map_difference(
         ev.accumulators["challenger"], ev.accumulators["incumbent"], bootstrap=bootstrap
     )

@@ -19,7 +19,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from jenga_stream.config_file import ConfigError, apply_fields, load_mapping
+from jenga_stream.config_file import ConfigError, apply_fields, load_mapping, named_or_file
 from jenga_stream.selection.select import SelectionConfig
 
 #: Selections chosen by ``jenga-stream sweep`` for a generator preset, as fields that
@@ -61,14 +61,9 @@ def selection_from(fields: Mapping[str, Any], where: str = "the selection") -> S
 
 def load_selection(spec: str | Path) -> SelectionConfig:
     """A name of :data:`NAMED`, or a path to a YAML / JSON file (a sweep's best.json too)."""
-    if str(spec) in NAMED:
+    path = named_or_file(spec, NAMED, "selection")
+    if path is None:
         return selection_from(NAMED[str(spec)], f"selection {spec!r}")
-    path = Path(spec)
-    if not path.exists() and path.suffix == "":
-        raise ConfigError(
-            f"unknown selection {str(spec)!r}: name one of {', '.join(NAMED)} or give a "
-            ".yaml / .json file"
-        )
     data = load_mapping(path)
     if isinstance(data.get("config"), Mapping):  # a sweep's best.json
         data = dict(data["config"])
