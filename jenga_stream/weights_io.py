@@ -49,6 +49,21 @@ def load_weights(path: Path, what: str, *, required: tuple[str, ...] = ()) -> di
     return blob
 
 
+def init_record(path: Path, blob: dict[str, Any]) -> dict[str, Any]:
+    """What a fine-tune started from, for its weights' meta: the init file's id, its
+    training schedule and data, and (nested) what *it* started from, so a chain of
+    fine-tunes reads back to the run that started from random weights."""
+    meta = dict(blob.get("meta", {}))
+    record: dict[str, Any] = {"file": str(path), "id": file_id(path), "epoch": meta.get("epoch")}
+    train = dict(blob.get("config", {})).get("train")
+    if isinstance(train, dict):
+        record["train"] = {k: train[k] for k in ("epochs", "lr") if k in train}
+    for key in ("train_data", "val_data", "init"):
+        if key in meta:
+            record[key] = meta[key]
+    return record
+
+
 def split_record(split_dir: Path, n_used: int) -> dict[str, Any]:
     """Which data a network was trained on: the split's generation record + how much was used."""
     record: dict[str, Any] = {"dir": str(split_dir), "used": n_used}

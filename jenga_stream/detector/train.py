@@ -36,7 +36,7 @@ from jenga_stream.detector.postprocess import decode
 from jenga_stream.detector.targets import make_targets
 from jenga_stream.runtime.cpu import train_bf16, train_machine
 from jenga_stream.stats import wilson_lower_bound
-from jenga_stream.weights_io import file_id, load_weights, save_weights, split_record
+from jenga_stream.weights_io import init_record, load_weights, save_weights, split_record
 
 
 class Samples(torch.utils.data.Dataset):
@@ -241,9 +241,10 @@ def train_detector(
         out.with_suffix(out.suffix + ".log.jsonl"),
     )
     visible = cfg.train.anchor == "visible"
-    init_blob, init_id = None, None
+    init_blob, init_rec = None, None
     if init is not None:  # checked before minutes of image loading
-        init_blob, init_id = load_weights(init, "detector"), file_id(init)
+        init_blob = load_weights(init, "detector")
+        init_rec = init_record(init, init_blob)
         if DetectorConfig.from_dict(init_blob["config"]).model != cfg.model:
             raise ValueError(f"{init} has another model config; it cannot start this training")
     if visible and (written := ensure_anchor_cache(data / "train")):
@@ -274,12 +275,12 @@ def train_detector(
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optim"])
         epoch, step, best = int(state["epoch"]), int(state["step"]), float(state["best"])
-        init_id = state.get("init")
+        init_rec = state.get("init")
         ema_state = state.get("ema")
         print(f"resuming from {ckpt_path} at epoch {epoch}" + (" (--init ignored)" if init else ""))
-    elif init_blob is not None:
+    elif init_blob is not None and init_rec is not None:
         model.load_state_dict(init_blob["state_dict"])
-        print(f"starting from {init} ({init_id})")
+        print(f"starting from {init} ({init_rec['id']})")
     # the moving average starts from the weights training starts from (resumed: its own)
     ema = WeightAverage(model, cfg.train.ema_decay) if cfg.train.ema_decay > 0 else None
     if ema is not None and ema_state is not None:
@@ -354,8 +355,8 @@ def train_detector(
                 "trained_with": "jenga-stream train detector",
                 **train_machine(cfg.train.bf16),
             }
-            if init_id is not None:
-                meta["init"] = init_id
+            if init_rec is not None:
+                meta["init"] = init_rec
             save_weights(out, shipped, cfg.to_dict(), meta)
         torch.save(
             {
@@ -366,7 +367,7 @@ def train_detector(
                 "best": best,
                 "config": cfg.to_dict(),
                 **({"ema": ema.state_dict()} if ema is not None else {}),
-                **({"init": init_id} if init_id is not None else {}),
+                **({"init": init_rec} if init_rec is not None else {}),
             },
             ckpt_path,
         )

@@ -29,7 +29,7 @@ from jenga_stream.pose.model import RoiUNet
 from jenga_stream.pose.raycast import ConvexShape
 from jenga_stream.pose.samples import Instance, read_instances, training_sample
 from jenga_stream.runtime.cpu import train_bf16, train_machine
-from jenga_stream.weights_io import file_id, load_weights, save_weights, split_record
+from jenga_stream.weights_io import init_record, load_weights, save_weights, split_record
 
 
 class PoseSamples(torch.utils.data.Dataset):
@@ -183,7 +183,7 @@ def train_pose(
     symmetries = np.stack(obj.symmetries)
     shape = ConvexShape.from_mesh(obj.mesh)
     ckpt, log = out.with_suffix(out.suffix + ".ckpt"), out.with_suffix(out.suffix + ".log.jsonl")
-    init_blob, init_record, expand_head = None, None, False
+    init_blob, init_rec, expand_head = None, None, False
     # the code: the init net's (it carries it) or, on resume, the run's own
     bits, per_code = cfg.model.bits, cfg.model.samples_per_code
     resumed = torch.load(ckpt, map_location="cpu", weights_only=True) if ckpt.is_file() else None
@@ -202,11 +202,7 @@ def train_pose(
             raise ValueError(
                 f"{init} was trained with another surface code (another object or sampling: {exc})"
             ) from None
-        init_record = {
-            "file": str(init),
-            "id": file_id(init),
-            "epoch": dict(init_blob.get("meta", {})).get("epoch"),
-        }
+        init_rec = init_record(init, init_blob)
     if code is None:
         code = build_code(source, bits, per_code)
     centres = torch.from_numpy(code.centres.astype(np.float32))
@@ -254,14 +250,14 @@ def train_pose(
             float(state["best"]),
             state["err"],
         )
-        init_record = state.get("init")
+        init_rec = state.get("init")
         print(f"resuming from {ckpt} at epoch {epoch}" + (" (--init ignored)" if init else ""))
-    elif init_blob is not None and init_record is not None:
+    elif init_blob is not None and init_rec is not None:
         if expand_head:
             load_expanding_head(model, init_blob["state_dict"])
         else:
             model.load_state_dict(init_blob["state_dict"])
-        print(f"starting from {init} ({init_record['id']})")
+        print(f"starting from {init} ({init_rec['id']})")
     out.parent.mkdir(parents=True, exist_ok=True)
     samples = PoseSamples(train_inst, images, code, shape, symmetries, cfg)
     val_samples = PoseSamples(val_inst, images, code, shape, symmetries, cfg)
@@ -333,7 +329,7 @@ def train_pose(
                 "train_data": split_record(data / "train", len(train_inst)),
                 "val_data": split_record(data / "val", len(val_inst)),
                 "epochs_history": history,
-                **({"init": init_record} if init_record else {}),
+                **({"init": init_rec} if init_rec else {}),
                 **train_machine(cfg.train.bf16),
                 "code": {"checksum": code.checksum(), "flipped_nodes": int(code.orientation.sum())},
             }
@@ -349,7 +345,7 @@ def train_pose(
                 "config": cfg.to_dict(),
                 "epochs_history": history,
                 **code_tensors,
-                **({"init": init_record} if init_record else {}),
+                **({"init": init_rec} if init_rec else {}),
             },
             ckpt,
         )

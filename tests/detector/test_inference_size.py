@@ -13,7 +13,7 @@ from jenga_stream.detector.config import DetectorConfig, InferenceConfig
 from jenga_stream.detector.data import load_rgb, read_split, resize_for_network
 from jenga_stream.detector.infer import Detector
 from jenga_stream.detector.postprocess import iou_matrix
-from jenga_stream.weights_io import load_weights
+from jenga_stream.weights_io import file_id, load_weights
 
 
 def test_the_size_defaults_to_the_training_input_and_is_checked() -> None:
@@ -93,6 +93,12 @@ def test_a_finished_run_takes_a_new_size_and_rechooses_the_threshold_there(
     for k, v in before["state_dict"].items():
         assert torch.equal(after["state_dict"][k], v)
     assert "lower_bound_by_threshold" in after["meta"]["operating_threshold"]
+    # a fine-tune from it records where it started, with that run's schedule and data
+    tuned = tmp_path / "tuned.pt"
+    train_detector(tiny_detector_data, tuned, cfg, progress=False, init=out, loader_workers=0)
+    rec = load_weights(tuned, "detector")["meta"]["init"]
+    assert rec["id"] == file_id(out) and rec["epoch"] == 1
+    assert rec["train_data"] == after["meta"]["train_data"] and rec["train"]["epochs"] == 1
     # another training config is still refused
     other = dataclasses.replace(cfg, train=dataclasses.replace(cfg.train, lr=1e-3))
     with pytest.raises(ValueError, match="another config"):

@@ -132,7 +132,9 @@ def test_fine_tune_an_amodal_net_from_the_shipped_weights(
     # an amodal net starts another amodal run as it is, but not a visible-only one
     again = tmp_path / "again.pt"
     train_pose(tiny_detector_data, again, cfg, progress=False, init=out, loader_workers=0)
-    assert load_weights(again, "pose")["meta"]["init"]["id"] == file_id(out)
+    chain = load_weights(again, "pose")["meta"]["init"]
+    assert chain["id"] == file_id(out) and chain["init"]["id"] == file_id(WEIGHTS)
+    assert chain["train"] == {"epochs": 1, "lr": 1e-4}
     with pytest.raises(ValueError, match="is an amodal net"):
         train_pose(
             tiny_detector_data,
