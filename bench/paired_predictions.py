@@ -3,12 +3,13 @@ top-1 mAP and coverage, and the paired difference with a 95% interval that resam
 whole scenes on both sides together.
 
     python bench/paired_predictions.py DATA SPLIT A.csv B.csv [--also DATA SPLIT A.csv B.csv]...
-        [--bootstrap 2000]
+        [--bootstrap 2000] [--selection NAME|FILE]
 
 A and B are ``jenga-stream predict`` files of DATA/SPLIT (say ``--backend openvino
 --precision int8`` and ``--backend torch --precision fp32``); the difference is A - B.
 Each ``--also`` adds another split's pair; the difference pooled over all the splits
-follows, each split's scenes resampled as their own clusters.
+follows, each split's scenes resampled as their own clusters. ``--selection``: the
+selection ours runs on both (default: the shipped one).
 """
 
 from __future__ import annotations
@@ -20,13 +21,18 @@ from pathlib import Path
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
+from jenga_stream.config_file import ConfigError
 from jenga_stream.evaluation.run import replay_split
 from jenga_stream.evaluation.scores import MethodAccumulator, paired_map_difference, pooled
 from jenga_stream.evaluation.strategies import ours
+from jenga_stream.selection.files import load_selection
+from jenga_stream.selection.select import SelectionConfig
 
 
-def accumulate(data: Path, split: str, predictions: Path) -> MethodAccumulator:
-    ev = replay_split(data, split, predictions, {"ours_top1": partial(ours, k=1)})
+def accumulate(
+    data: Path, split: str, predictions: Path, cfg: SelectionConfig
+) -> MethodAccumulator:
+    ev = replay_split(data, split, predictions, {"ours_top1": partial(ours, k=1, cfg=cfg)})
     return ev.accumulators["ours_top1"]
 
 
@@ -45,13 +51,20 @@ def main() -> None:
         help="another split's pair of files; the pooled difference is printed too",
     )
     ap.add_argument("--bootstrap", type=int, default=2000)
+    ap.add_argument(
+        "--selection", default="default", help="the selection ours runs (as `evaluate --selection`)"
+    )
     args = ap.parse_args()
+    try:
+        cfg = load_selection(args.selection)
+    except ConfigError as exc:
+        raise SystemExit(f"bench/paired_predictions.py: {exc}") from None
     pairs = [(args.data, args.split, args.a, args.b)]
     pairs += [(Path(d), split, Path(a), Path(b)) for d, split, a, b in args.also]
     sides: tuple[list[MethodAccumulator], list[MethodAccumulator]] = ([], [])
     for data, split, a_csv, b_csv in pairs:
         print(f"{data / split}:")
-        acc = (accumulate(data, split, a_csv), accumulate(data, split, b_csv))
+        acc = (accumulate(data, split, a_csv, cfg), accumulate(data, split, b_csv, cfg))
         for p, a in zip((a_csv, b_csv), acc, strict=True):
             s = a.compute(bootstrap=0)
             print(f"  {p}: ours top-1 mAP {s.map:.4f}, coverage {s.coverage:.3f} ({len(a)} images)")
