@@ -15,6 +15,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from jenga_stream.dataset.reader import generation_record
+
 
 def file_id(path: Path) -> str:
     """Short content hash identifying a weights file in every output."""
@@ -67,9 +69,8 @@ def init_record(path: Path, blob: dict[str, Any]) -> dict[str, Any]:
 def split_record(split_dir: Path, n_used: int) -> dict[str, Any]:
     """Which data a network was trained on: the split's generation record + how much was used."""
     record: dict[str, Any] = {"dir": str(split_dir), "used": n_used}
-    gen = split_dir / "generation_config.json"
-    if gen.is_file():
-        g = json.loads(gen.read_text())
+    g = generation_record(split_dir)
+    if g is not None:
         record.update(
             split=g.get("split"),
             seed=g.get("seed"),

@@ -25,6 +25,7 @@ from jenga_stream import __version__
 from jenga_stream.dataset.bop import BopSceneWriter, dump_json, write_models
 from jenga_stream.dataset.coco import CocoSceneWriter
 from jenga_stream.dataset.groundtruth import image_gt, scene_graspable
+from jenga_stream.dataset.reader import GENERATION_RECORD
 from jenga_stream.objects import ObjectModel, cuboid_model, model_from_source
 from jenga_stream.render.renderer import RenderedView
 from jenga_stream.scene import SceneSpec, ViewSpec, as_matrix, spec_to_json
@@ -32,7 +33,7 @@ from jenga_stream.synth.config import GeneratorConfig
 from jenga_stream.synth.sampler import SPLIT_CODES, sample_scene
 from jenga_stream.synth.sensor import SensorConfig, degrade
 
-CONFIG_FILE = "generation_config.json"
+CONFIG_FILE = GENERATION_RECORD
 SENSOR_STREAM = 7  # the sensor effects' own random stream of a scene's seed
 
 

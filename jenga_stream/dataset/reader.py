@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -13,6 +15,9 @@ from jenga_stream.dataset.bop import load_json, scene_dirs
 from jenga_stream.imu import up_in_camera
 
 F64 = NDArray[np.float64]
+
+#: the record ``jenga-stream generate`` writes beside a split's scenes: its settings
+GENERATION_RECORD = "generation_config.json"
 MM_TO_M = 1e-3
 
 
@@ -76,3 +81,15 @@ def iter_split(split_dir: Path) -> Iterator[ImageTruth]:
                     f"{scene}: image {im} is in scene_gt.json but not in all BOP files"
                 )
             yield _image_truth(int(scene.name), im, gt[im], info[im], cam[im], imu)
+
+
+def generation_record(split_dir: Path) -> Any:
+    """What a split records it was generated with (the parsed ``GENERATION_RECORD``), or
+    None when it has none; ValueError naming the file when it is not readable JSON."""
+    path = Path(split_dir) / GENERATION_RECORD
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not readable as JSON ({exc})") from None

@@ -18,13 +18,13 @@ split was generated with (:func:`resolve_gate`), whatever selection ``ours`` run
 
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from jenga_stream.config_file import ConfigError, apply_fields, load_mapping, named_or_file
+from jenga_stream.dataset.reader import GENERATION_RECORD, generation_record
 from jenga_stream.selection.select import SelectionConfig
 
 
@@ -86,20 +86,17 @@ def gate_from(fields: Mapping[str, Any], where: str = "the pose gate") -> PoseGa
     return gate
 
 
-#: what a generated split records its preset in (``dataset.generate.CONFIG_FILE``)
-SPLIT_RECORD = "generation_config.json"
+#: what a generated split records its preset in
+SPLIT_RECORD = GENERATION_RECORD
 
 
 def split_preset(split_dir: Path) -> str | None:
     """The generator preset a split records; None when it records none (not generated
     here). ConfigError when the record is there but unreadable."""
-    path = Path(split_dir) / SPLIT_RECORD
-    if not path.is_file():
-        return None
     try:
-        record = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{path}: not readable as JSON ({exc}); give --pose-gate") from None
+        record = generation_record(split_dir)
+    except ValueError as exc:
+        raise ConfigError(f"{exc}; give --pose-gate") from None
     preset = record.get("preset") if isinstance(record, dict) else None
     return preset if isinstance(preset, str) else None
 
